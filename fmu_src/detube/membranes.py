@@ -1,0 +1,165 @@
+"""The two limiting cases of MODEL.md: flat, homogeneous membranes under the same normalised force.
+
+* Unclamped membrane under uniaxial tension: ``s1 = f``, ``s2 = 0``.
+* Clamped membrane under constant tension: ``lambda2 = b/B`` held, ``s1 = f``.
+
+Both curves are traced with the axial stretch ``l1`` as the parameter, which is monotone along them, so a voltage
+maximum is passed without special treatment: for a given ``l1`` the voltage follows in closed form (clamped) or
+from one scalar equation (unclamped). Normalised as in ``material``.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .errors import SolverError
+from .material import GentDielectric
+
+
+@dataclass
+class FlatCurve:
+    """A voltage-strain curve of a flat membrane: arrays along the curve, and why it ended."""
+
+    l1: np.ndarray
+    l2: np.ndarray
+    voltage: np.ndarray
+    strain: np.ndarray
+    end_reason: str
+
+    @property
+    def max_strain(self):
+        return float(self.strain[-1])
+
+
+def _gent_ok(mat, l1, l2, margin=1e-9):
+    return mat.gent_fraction(l1, l2) < 1.0 - margin
+
+
+def clamped_voltage(mat, l1, prestretch, force):
+    """Voltage phi at which the clamped membrane (l2 = prestretch) has axial stretch l1 under force f; NaN if none."""
+    s1, _ = mat.stresses(l1, prestretch, 0.0)
+    p2 = (s1 - force) / (l1 * prestretch ** 2)
+    return np.sqrt(p2) if p2 >= 0 else np.nan
+
+
+def clamped_stretch_range(mat, prestretch):
+    """Open interval of axial stretches l1 that the Gent law admits at l2 = prestretch.
+
+    With u = l1^2, I - 3 < Jlim reads u^2 - K u + b^-2 < 0 with K = Jlim + 3 - b^2.
+    """
+    K = mat.jlim + 3.0 - prestretch ** 2
+    disc = K * K - 4.0 / prestretch ** 2
+    if disc <= 0:
+        raise SolverError(f"pre-stretch {prestretch:g} is at or past the Gent limit (Jlim = {mat.jlim:g})")
+    sq = np.sqrt(disc)
+    return np.sqrt((K - sq) / 2.0), np.sqrt((K + sq) / 2.0)
+
+
+def clamped_rest_stretch(mat, prestretch, force):
+    """Axial stretch of the clamped membrane at zero voltage: s1(l1, b, 0) = f (s1 rises from -inf to +inf across
+    the admissible range, so the root is bracketed)."""
+    lo, hi = clamped_stretch_range(mat, prestretch)
+    eps = 1e-12
+    return brentq(lambda a: mat.stresses(a, prestretch, 0.0)[0] - force, lo * (1 + eps), hi * (1 - eps),
+                  xtol=1e-15, rtol=1e-15)
+
+
+def unclamped_state(mat, l1, force):
+    """For a given axial stretch, (l2, phi) of the unclamped membrane with s1 = f, s2 = 0; None if none exists.
+
+    s2 = 0 gives phi^2 = G a2 / (l1^2 l2), with a2 = l2 - l1^-2 l2^-3; inserted into s1 = f it leaves
+    G (l1^2 - l2^2) / l1 = f in l2 alone. phi^2 >= 0 needs a2 >= 0, that is l2 >= l1^-1/2.
+    """
+
+    def g(l2):
+        return (l1 * l1 - l2 * l2) / l1 / (1.0 - mat.gent_fraction(l1, l2)) - force
+
+    lo = l1 ** -0.5
+    if not _gent_ok(mat, l1, lo) or g(lo) < 0:
+        return None
+    hi = lo
+    while g(hi) > 0:
+        hi *= 1.05
+        if not _gent_ok(mat, l1, hi):
+            return None
+    l2 = lo if hi == lo else brentq(g, hi / 1.05, hi, xtol=1e-15, rtol=1e-15)
+    G = 1.0 / (1.0 - mat.gent_fraction(l1, l2))
+    p2 = G * (l2 - 1.0 / (l1 ** 2 * l2 ** 3)) / (l1 ** 2 * l2)
+    return l2, float(np.sqrt(max(p2, 0.0)))
+
+
+def unclamped_rest_stretch(mat, force):
+    """Axial stretch of the unclamped membrane at zero voltage (uniaxial tension f, l2 = l1^-1/2)."""
+
+    def g(a):
+        return (a - a ** -2) / (1.0 - mat.gent_fraction(a, a ** -0.5)) - force
+
+    return brentq(g, 1.0, _gent_l1_max(mat) * (1 - 1e-12), xtol=1e-15, rtol=1e-15)
+
+
+def _gent_l1_max(mat):
+    # uniaxial: l2 = l1^-1/2 gives I = l1^2 + 2/l1 = Jlim + 3
+    return brentq(lambda a: a * a + 2.0 / a - 3.0 - mat.jlim, 1.0, np.sqrt(mat.jlim + 3.0) + 1.0)
+
+
+def clamped_curve(mat, prestretch, force, points=200, gent_margin=0.01):
+    """Voltage-strain curve of the clamped membrane, from zero voltage to loss of tension (s2 = 0) or the Gent limit."""
+    l10 = clamped_rest_stretch(mat, prestretch, force)
+
+    def s2_at(a):
+        phi = clamped_voltage(mat, a, prestretch, force)
+        return mat.stresses(a, prestretch, phi)[1]
+
+    def gent_gap(a):
+        return mat.gent_fraction(a, prestretch) - (1.0 - gent_margin)
+
+    hi = l10
+    reason = None
+    step = 1.01
+    while reason is None:
+        nxt = hi * step
+        if gent_gap(nxt) >= 0:
+            reason = "gent_limit"
+            end = brentq(gent_gap, hi, nxt, xtol=1e-14)
+        elif s2_at(nxt) <= 0:
+            reason = "loss_of_tension"
+            end = brentq(s2_at, hi, nxt, xtol=1e-14)
+        hi = nxt
+    l1 = np.linspace(l10, end, points)
+    phi = np.array([clamped_voltage(mat, a, prestretch, force) for a in l1])
+    phi[0] = 0.0
+    return FlatCurve(l1, np.full_like(l1, prestretch), phi, l1 / l10 - 1.0, reason)
+
+
+def unclamped_curve(mat, force, points=200, gent_margin=0.01, max_voltage=None):
+    """Voltage-strain curve of the unclamped membrane under uniaxial tension, to the Gent limit.
+
+    It has no loss of tension (s2 = 0 throughout); it ends at the Gent margin, or where the voltage would exceed
+    ``max_voltage`` if given.
+    """
+    l10 = unclamped_rest_stretch(mat, force)
+    l1_max = _gent_l1_max(mat)
+
+    def state(a):
+        return unclamped_state(mat, a, force)
+
+    def gent_gap(a):
+        st = state(a)
+        return 1.0 if st is None else mat.gent_fraction(a, st[0]) - (1.0 - gent_margin)
+
+    end = brentq(gent_gap, l10, l1_max * (1 - 1e-12), xtol=1e-13)
+    l1 = np.linspace(l10, end, points)
+    st = [state(a) for a in l1]
+    l2 = np.array([s[0] for s in st])
+    phi = np.array([s[1] for s in st])
+    phi[0] = 0.0
+    reason = "gent_limit"
+    if max_voltage is not None and np.any(phi > max_voltage):
+        k = int(np.argmax(phi > max_voltage))
+        l1, l2, phi = l1[:k], l2[:k], phi[:k]
+        reason = "max_voltage"
+    return FlatCurve(l1, l2, phi, l1 / l10 - 1.0, reason)
+
+
+def default_material(jlim=120.0):
+    return GentDielectric(jlim)
