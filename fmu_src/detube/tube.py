@@ -85,6 +85,23 @@ def default_nodes(aspect):
     return n + 1 if n % 2 == 0 else n
 
 
+def rest_shape(tube, f, Z):
+    """A starting shape at zero voltage, at heights Z: the clamped membrane's stretch at the rings, relaxing towards
+    the uniaxial state in the middle of a long tube over a length of the order of the radius. Returns
+    (r, theta - pi/2, lambda1)."""
+    mat, b, half = tube.material, tube.prestretch, 0.5 * tube.aspect
+    l1c = membranes.clamped_rest_stretch(mat, b, f)
+    l1u = membranes.unclamped_rest_stretch(mat, f)
+    ru = l1u ** -0.5
+    delta = 0.5 * (b + ru)
+    w = np.cosh(Z / delta) / np.cosh(half / delta)
+    r = ru + (b - ru) * w
+    l1 = l1c * w + l1u * (1 - w)
+    drdZ = (b - ru) * np.sinh(Z / delta) / (delta * np.cosh(half / delta))
+    t = -np.arcsin(np.clip(drdZ / l1, -0.9, 0.9))
+    return r, t, l1
+
+
 class Extra:
     """One extra scalar equation g(y, phi) = 0 with phi as an extra unknown (a bordered Newton system)."""
 
@@ -330,20 +347,8 @@ class TubeSolver:
 
     # ------------------------------------------------------------------ guesses
     def rest_guess(self, f):
-        """A starting shape at zero voltage: the clamped membrane's stretch near the rings, relaxing towards the
-        uniaxial state in the middle of a long tube over a length of the order of the radius."""
-        b = self.tube.prestretch
-        l1c = membranes.clamped_rest_stretch(self.mat, b, f)
-        l1u = membranes.unclamped_rest_stretch(self.mat, f)
-        ru = l1u ** -0.5
-        Z = 0.5 * self.tube.aspect * self.grid.x
-        delta = 0.5 * (b + ru)
-        w = np.cosh(Z / delta) / np.cosh(0.5 * self.tube.aspect / delta)
-        r = ru + (b - ru) * w
-        l1 = l1c * w + l1u * (1 - w)
-        # slope from the kinematics, dr/dZ = l1 cos(theta)
-        drdZ = self._kD_even @ r
-        t = -np.arcsin(np.clip(drdZ / l1, -0.9, 0.9))
+        """Nodal values of ``rest_shape`` (a starting shape at zero voltage)."""
+        r, t, l1 = rest_shape(self.tube, f, 0.5 * self.tube.aspect * self.grid.x)
         return np.concatenate((r, t, l1))
 
     def _cold_rest(self, f):

@@ -1,0 +1,232 @@
+"""Tracing equilibrium curves: pseudo-arclength continuation in voltage, with events located to solver precision.
+
+The curve is followed in the space of (nodal values y, voltage phi) with the scaled arclength
+ds^2 = |dy|^2 / (3M) + dphi^2, so it passes a voltage maximum (snap-through) where a curve traced by voltage alone
+must stop. Each step predicts along the tangent and corrects with the bordered Newton iteration of ``TubeSolver``
+(the arclength equation is the extra equation); the step length adapts to the number of Newton iterations.
+
+Events are the zeros of scalar functions of the state, watched at every accepted point. When one changes sign
+between two points, its zero is found by the Illinois method on the arclength of the step, each trial being a
+fully converged corrector, to a relative 1e-12 in arclength: the event is located to solver precision, not at the
+last grid point.
+
+* ``loss_of_tension``: hoop stress sigma2 at the ring = 0 (terminal; the paper's end of the curve).
+* ``snap_through``: d phi / ds = 0 with phi falling afterwards, a voltage maximum (recorded; the curve goes on
+  unless ``stop_at_snap_through``).
+* ``breakdown``: the largest field along the tube reaches ``breakdown_field`` (terminal).
+* ``gent_limit``: (I - 3)/Jlim reaches 1 - ``gent_margin`` anywhere (terminal): the chains are near full extension,
+  where the stiffening is so steep that a physical membrane ruptures.
+"""
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SolverError, check_range
+from .tube import Extra, TubeSolver, check_force
+
+TERMINAL = ("loss_of_tension", "breakdown", "gent_limit")
+
+
+class Arclength(Extra):
+    """W-weighted projection of (y - y_pred, phi - phi_pred) on the tangent = 0."""
+
+    def __init__(self, y_pred, phi_pred, ty, tp, wy):
+        self.y_pred, self.phi_pred, self.ty, self.tp, self.wy = y_pred, phi_pred, ty, tp, wy
+
+    def __call__(self, solver, y, phi, lin):
+        return (self.wy * self.ty @ (y - self.y_pred) + self.tp * (phi - self.phi_pred), self.wy * self.ty, self.tp)
+
+
+@dataclass
+class Event:
+    kind: str
+    voltage: float
+    state: object = field(repr=False)
+
+
+@dataclass
+class Curve:
+    """A traced voltage-strain curve. ``states`` run from zero voltage to the end state (included)."""
+
+    states: list
+    end_reason: str
+    events: list
+    runtime_s: float
+
+    @property
+    def rest(self):
+        return self.states[0]
+
+    @property
+    def end(self):
+        return self.states[-1]
+
+    @property
+    def rest_separation(self):
+        return self.rest.separation
+
+    def strain(self, state):
+        return state.separation / self.rest_separation - 1.0
+
+    @property
+    def max_actuation_strain(self):
+        return max(self.strain(s) for s in self.states)
+
+    @property
+    def snap_through_voltage(self):
+        for e in self.events:
+            if e.kind == "snap_through":
+                return e.voltage
+        return None
+
+    def arrays(self):
+        """Voltage, strain, charge and separation along the curve (normalised)."""
+        v = np.array([s.voltage for s in self.states])
+        sep = np.array([s.separation for s in self.states])
+        q = np.array([s.charge for s in self.states])
+        return {"voltage": v, "strain": sep / self.rest_separation - 1.0, "charge": q, "separation": sep}
+
+
+class _Tracer:
+    def __init__(self, solver, force, breakdown_field, gent_margin, stop_at_snap_through):
+        self.s = solver
+        self.f = force
+        self.bd = breakdown_field
+        self.gent_margin = gent_margin
+        self.stop_at_snap = stop_at_snap_through
+        self.wy = 1.0 / (3 * solver.m)
+
+    def tangent(self, state, prev_t):
+        """Unit tangent at a state, oriented like ``prev_t`` (a pair ty, tp)."""
+        s = self.s
+        lin = state.lin if state.lin is not None else s.residual(state.y, state.voltage, self.f)[1]
+        n = 3 * s.m
+        ty0, tp0 = prev_t
+        rhs = np.zeros(n + 1)
+        rhs[n] = 1.0
+        d = s.linear_solve(lin, rhs, border=(s.phi_column(lin), self.wy * ty0, tp0))
+        ty, tp = d[:n], d[n]
+        norm = np.sqrt(self.wy * ty @ ty + tp * tp)
+        return ty / norm, tp / norm
+
+    def correct(self, state, t, ds):
+        ty, tp = t
+        yp, pp = state.y + ds * ty, state.voltage + ds * tp
+        y, phi, it, lin = self.s.newton(yp, pp, self.f, extra=Arclength(yp, pp, ty, tp, self.wy), max_iter=12)
+        return self.s._state(y, phi, self.f, it, lin)
+
+    def indicators(self, state, t):
+        out = {
+            "loss_of_tension": state.ring_hoop_stress,
+            "snap_through": t[1],
+            "gent_limit": (1.0 - self.gent_margin) - state.gent_fraction,
+        }
+        if self.bd is not None:
+            out["breakdown"] = self.bd - state.max_field
+        return out
+
+    def locate(self, state, t, ds, kind, g0, g1):
+        """Zero of indicator ``kind`` on the step from ``state`` along ``t`` (Illinois), as (state, tangent)."""
+        a, b, ga, gb = 0.0, ds, g0, g1
+        side = 0
+        best = None
+        for _ in range(60):
+            c = b - gb * (b - a) / (gb - ga)
+            st = self.correct(state, t, c)
+            tc = self.tangent(st, t)
+            gc = self.indicators(st, tc)[kind]
+            best = (st, tc)
+            if gc == 0.0 or abs(b - a) < 1e-12 * abs(ds):
+                break
+            if np.sign(gc) == np.sign(gb):
+                b, gb = c, gc
+                if side == -1:
+                    ga *= 0.5
+                side = -1
+            else:
+                a, ga = c, gc
+                if side == 1:
+                    gb *= 0.5
+                side = 1
+            if abs(gc) < 1e-14:
+                break
+        return best
+
+    def run(self, ds0, ds_max, max_steps):
+        s = self.s
+        t0 = time.perf_counter()
+        rest = s.solve(0.0, self.f)
+        states = [rest]
+        events = []
+        t = (np.zeros(3 * s.m), 1.0)  # at phi = 0 the curve is symmetric in phi: dy/dphi = 0
+        g = self.indicators(rest, t)
+        state, ds = rest, ds0
+        for _ in range(max_steps):
+            try:
+                nxt = self.correct(state, t, ds)
+                ok = nxt.voltage >= 0.0
+            except SolverError:
+                ok = False
+            if not ok:
+                ds *= 0.5
+                if ds < 1e-9 * ds0:
+                    raise SolverError(f"continuation stalled at voltage {state.voltage:.6g} "
+                                      f"(step {ds:.2e}): no equilibrium beyond it on this branch",
+                                      value=state.voltage)
+                continue
+            tn = self.tangent(nxt, t)
+            gn = self.indicators(nxt, tn)
+            crossed = [k for k in gn if np.sign(gn[k]) != np.sign(g[k]) and g[k] != 0.0
+                       and (k != "snap_through" or g[k] > 0)]
+            if crossed:
+                # the first event along the step ends or interrupts it
+                found = []
+                for k in crossed:
+                    st, tk = self.locate(state, t, ds, k, g[k], gn[k])
+                    found.append((s_of(state, st, t, self.wy), k, st, tk))
+                found.sort(key=lambda x: x[0])
+                _, kind, st, tk = found[0]
+                states.append(st)
+                events.append(Event(kind, st.voltage, st))
+                if kind in TERMINAL or (kind == "snap_through" and self.stop_at_snap):
+                    return Curve(states, kind, events, time.perf_counter() - t0)
+                state, t = st, tk
+                g = self.indicators(state, t)
+                g["snap_through"] = -1e-300  # past the maximum: the voltage now falls
+                continue
+            states.append(nxt)
+            state, t, g = nxt, tn, gn
+            ds = min(ds * (1.6 if nxt.iterations <= 3 else 1.0 if nxt.iterations <= 5 else 0.5), ds_max)
+        raise SolverError(f"the curve reached no end within {max_steps} steps (voltage {state.voltage:.6g})",
+                          value=state.voltage)
+
+
+def s_of(a, b, t, wy):
+    """Arclength coordinate of state b along tangent t from state a."""
+    return wy * t[0] @ (b.y - a.y) + t[1] * (b.voltage - a.voltage)
+
+
+def trace_curve(solver, force, breakdown_field=None, gent_margin=0.01, stop_at_snap_through=False, points=None,
+                ds=0.01, max_steps=20000):
+    """Trace the voltage-strain curve of ``solver``'s tube at normalised ``force`` from zero voltage to its end.
+
+    The end is the first terminal event (loss of tension, breakdown at normalised ``breakdown_field``, or the Gent
+    margin); with ``stop_at_snap_through`` a voltage maximum ends it too. ``points`` asks for at least that many
+    states along the curve (the step is shortened and the curve traced again if needed).
+    Returns a ``Curve``; raises ``SolverError`` if the continuation stalls.
+    """
+    f = check_force(force)
+    if breakdown_field is not None:
+        check_range("breakdown field", breakdown_field, lo=0.0, lo_open=True)
+    check_range("gent margin", gent_margin, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    tr = _Tracer(solver, f, breakdown_field, gent_margin, stop_at_snap_through)
+    t0 = time.perf_counter()
+    curve = tr.run(ds, 0.05, max_steps)
+    if points and len(curve.states) < points:
+        arc = sum(np.sqrt(tr.wy * (b.y - a.y) @ (b.y - a.y) + (b.voltage - a.voltage) ** 2)
+                  for a, b in zip(curve.states, curve.states[1:]))
+        step = arc / (1.2 * points)
+        curve = tr.run(min(ds, step), step, max_steps)
+    curve.runtime_s = time.perf_counter() - t0
+    return curve
