@@ -68,6 +68,13 @@ class HalfGrid:
         t = bw / (0.0 - x)
         t /= t.sum()
         self.centre = t[:m] + t[::-1][:m]
+        # the four highest Chebyshev coefficients of an even function from its values (for error estimates)
+        eye = np.eye(m)
+        full = np.vstack([eye, eye[::-1]])  # (n+1) x m: values at all points
+        ext = np.vstack([full, full[-2:0:-1]])
+        coef = np.real(np.fft.fft(ext, axis=0))[: n + 1] / n
+        coef[n] /= 2
+        self.tail = coef[n - 3:].copy()
 
     def at_centre(self, u_even):
         """Value at x = 0 of the even polynomial with values ``u_even`` at the points."""

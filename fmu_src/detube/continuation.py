@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import SolverError, check_range
-from .tube import Extra, TubeSolver, check_force
+from .tube import Extra, ResolutionError, TubeSolver, check_force
 
 TERMINAL = ("loss_of_tension", "breakdown", "gent_limit")
 
@@ -166,6 +166,8 @@ class _Tracer:
             try:
                 nxt = self.correct(state, t, ds)
                 ok = nxt.voltage >= 0.0
+            except ResolutionError:
+                raise
             except SolverError:
                 ok = False
             if not ok:
@@ -214,19 +216,26 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=0.01, stop_at_s
     The end is the first terminal event (loss of tension, breakdown at normalised ``breakdown_field``, or the Gent
     margin); with ``stop_at_snap_through`` a voltage maximum ends it too. ``points`` asks for at least that many
     states along the curve (the step is shortened and the curve traced again if needed).
-    Returns a ``Curve``; raises ``SolverError`` if the continuation stalls.
+    If the discretisation error estimate grows past the solver's bound along the way, the curve is traced again
+    on a finer grid (``TubeSolver.refined``). Returns a ``Curve``; raises ``SolverError`` if the continuation
+    stalls.
     """
     f = check_force(force)
     if breakdown_field is not None:
         check_range("breakdown field", breakdown_field, lo=0.0, lo_open=True)
     check_range("gent margin", gent_margin, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
-    tr = _Tracer(solver, f, breakdown_field, gent_margin, stop_at_snap_through)
     t0 = time.perf_counter()
-    curve = tr.run(ds, 0.05, max_steps)
-    if points and len(curve.states) < points:
-        arc = sum(np.sqrt(tr.wy * (b.y - a.y) @ (b.y - a.y) + (b.voltage - a.voltage) ** 2)
-                  for a, b in zip(curve.states, curve.states[1:]))
-        step = arc / (1.2 * points)
-        curve = tr.run(min(ds, step), step, max_steps)
+    while True:
+        tr = _Tracer(solver, f, breakdown_field, gent_margin, stop_at_snap_through)
+        try:
+            curve = tr.run(ds, 0.05, max_steps)
+            if points and len(curve.states) < points:
+                arc = sum(np.sqrt(tr.wy * (b.y - a.y) @ (b.y - a.y) + (b.voltage - a.voltage) ** 2)
+                          for a, b in zip(curve.states, curve.states[1:]))
+                step = arc / (1.2 * points)
+                curve = tr.run(min(ds, step), step, max_steps)
+            break
+        except ResolutionError:
+            solver = solver.refined()  # the fields sharpened beyond the grid: trace again on a finer one
     curve.runtime_s = time.perf_counter() - t0
     return curve

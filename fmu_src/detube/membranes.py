@@ -52,7 +52,8 @@ def clamped_stretch_range(mat, prestretch):
     if disc <= 0:
         raise SolverError(f"pre-stretch {prestretch:g} is at or past the Gent limit (Jlim = {mat.jlim:g})")
     sq = np.sqrt(disc)
-    return np.sqrt((K - sq) / 2.0), np.sqrt((K + sq) / 2.0)
+    u_hi = (K + sq) / 2.0
+    return np.sqrt(1.0 / (prestretch ** 2 * u_hi)), np.sqrt(u_hi)  # u_lo u_hi = b^-2, free of cancellation
 
 
 def clamped_rest_stretch(mat, prestretch, force):

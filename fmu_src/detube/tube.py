@@ -81,7 +81,7 @@ def check_force(force):
 def default_nodes(aspect):
     """Number of Chebyshev intervals (odd) for a tube: enough for a discretisation error near 1e-9 (see the
     convergence table of ``detube bench solver``); the ring boundary layer of long tubes needs more points."""
-    n = int(round(20 + 2.5 * aspect))
+    n = int(round(25 + 3.0 * aspect))
     return n + 1 if n % 2 == 0 else n
 
 
@@ -100,6 +100,13 @@ def rest_shape(tube, f, Z):
     drdZ = (b - ru) * np.sinh(Z / delta) / (delta * np.cosh(half / delta))
     t = -np.arcsin(np.clip(drdZ / l1, -0.9, 0.9))
     return r, t, l1
+
+
+MAX_NODES = 401
+
+
+class ResolutionError(SolverError):
+    """The state is solved, but the grid is too coarse for the requested accuracy; use ``TubeSolver.refined``."""
 
 
 class Extra:
@@ -287,10 +294,12 @@ class TubeSolver:
 
     # ------------------------------------------------------------------ Newton
     def _admissible(self, y):
-        r, t, l1 = self.unpack(y)
-        if not np.all(np.isfinite(y)) or np.any(r <= 0) or np.any(l1 <= 0) or np.any(np.abs(t) >= 0.5 * np.pi):
+        """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test)."""
+        m = self.m
+        r, t, l1 = y[:m], y[m:2 * m], y[2 * m:]
+        if not (r.min() > 0.0 and l1.min() > 0.0 and np.abs(t).max() < 0.5 * np.pi):
             return False
-        return bool(np.all(self.mat.gent_fraction(l1, r) < 1.0))
+        return bool(self.mat.gent_fraction(l1, r).max() < 1.0)
 
     def newton(self, y, phi, f, extra=None, max_iter=None):
         """Newton's method from ``y`` (and ``phi``); with ``extra``, phi is an unknown too.
@@ -321,6 +330,15 @@ class TubeSolver:
                 norm0 = max(np.max(np.abs(R)), abs(g))
             if not np.all(np.isfinite(d)) or not np.isfinite(dp):
                 raise SolverError(f"non-finite Newton step at phi = {phi:.6g}, f = {f:.6g}", value=phi)
+            step = max(np.max(np.abs(d)), abs(dp))
+            # error left after this step: |d| theta/(1 - theta) with the contraction theta of the last two steps;
+            # when it is below xtol the step is taken without evaluating the residual again
+            if prev is not None and step < 0.5 * prev:
+                theta = step / prev
+                if step * theta / (1.0 - theta) <= self.xtol or step <= 1e-14:
+                    yn = y + d
+                    if self._admissible(yn):
+                        return yn, phi + dp, it, lin
             lam = 1.0
             while True:
                 yn, pn = y + lam * d, phi + lam * dp
@@ -333,15 +351,10 @@ class TubeSolver:
                 if lam < 1e-4:
                     raise SolverError(f"Newton cannot stay in the domain of the Gent law at phi = {phi:.6g}, "
                                       f"f = {f:.6g}", value=phi, limit="gent_limit")
-            step = lam * max(np.max(np.abs(d)), abs(dp))
-            y, phi, R, lin_prev, lin = yn, pn, Rn, lin, linn
-            # error after this step: |d| for the first step, |d| theta/(1 - theta) with the contraction theta
-            if lam == 1.0:
-                theta = step / prev if prev else 1.0
-                err = step * theta / (1.0 - theta) if theta < 0.5 else step
-                if err <= self.xtol or step <= 1e-14:
-                    return y, phi, it, lin
-            prev = step
+            y, phi, R, lin = yn, pn, Rn, linn
+            if lam == 1.0 and prev is None and step <= self.xtol:
+                return y, phi, it, lin
+            prev = lam * step if lam == 1.0 else None
         raise SolverError(f"Newton did not converge in {max_iter} iterations at phi = {phi:.6g}, f = {f:.6g} "
                           f"(last step {step:.2e})", value=phi)
 
@@ -352,15 +365,40 @@ class TubeSolver:
         return np.concatenate((r, t, l1))
 
     def _cold_rest(self, f):
-        y0 = self.rest_guess(f)
+        """The rest state (zero voltage) without a guess: Newton from ``rest_shape``; failing that, continuation in
+        the aspect ratio from a short tube; failing that, continuation in the force from a larger one."""
         try:
-            return self.newton(y0, 0.0, f, max_iter=80)[0]
+            return self.newton(self.rest_guess(f), 0.0, f, max_iter=80)[0]
         except SolverError:
             pass
-        # continuation in the aspect ratio from a short tube, whose shape is near the clamped one
-        aspects = np.geomspace(min(0.5, self.tube.aspect), self.tube.aspect, 12)
+        try:
+            return self._aspect_homotopy(f)
+        except SolverError:
+            pass
+        f_hi = max(2.0, 4.0 * f)
+        y = self._aspect_homotopy(f_hi)
+        fk, step = f_hi, 0.5
+        while fk > f:
+            fn = max(f, fk * (1.0 - step))
+            try:
+                y = self.newton(y, 0.0, fn)[0]
+                fk = fn
+                step = min(0.5, step * 1.5)
+            except SolverError:
+                step *= 0.5
+                if step < 1e-6:
+                    lin = self.residual(y, 0.0, fk)[1]
+                    gent = float(np.max(self.mat.gent_fraction(y[2 * self.m:], y[:self.m])))
+                    raise SolverError(
+                        f"no taut rest state for L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g} under "
+                        f"force {f:g}: following the rest state down from force {f_hi:g}, it ends at force "
+                        f"{fk:.6g} (largest (I-3)/Jlim there {gent:.3f}); below it the force cannot hold the "
+                        "pre-stretched tube open against its hoop tension", value=f, limit=fk) from None
+        return y
+
+    def _aspect_homotopy(self, f):
         y = None
-        for a in aspects:
+        for a in np.geomspace(min(0.5, self.tube.aspect), self.tube.aspect, 12):
             s = TubeSolver(Tube(a, self.tube.prestretch, self.tube.jlim), nodes=self.grid.n, xtol=self.xtol)
             y = s.newton(s.rest_guess(f) if y is None else y, 0.0, f, max_iter=80)[0]
         return y
@@ -445,10 +483,40 @@ class TubeSolver:
         if self.max_resolution_error is not None:
             err = st.resolution_error
             if err > self.max_resolution_error:
-                raise SolverError(f"discretisation too coarse: estimated error {err:.2e} > "
-                                  f"{self.max_resolution_error:.0e} with {self.grid.n} intervals at phi = {phi:.6g};"
-                                  " pass more nodes", value=phi)
+                raise ResolutionError(f"discretisation too coarse: estimated error {err:.2e} > "
+                                      f"{self.max_resolution_error:.0e} with {self.grid.n} intervals at "
+                                      f"phi = {phi:.6g}; use more nodes", value=phi, limit=self.grid.n)
         return st
+
+    def refined(self, factor=1.5):
+        """A solver for the same tube with about ``factor`` times as many points (same tolerances)."""
+        n = int(self.grid.n * factor) | 1
+        if n > MAX_NODES:
+            raise SolverError(f"the tube needs more than {MAX_NODES} Chebyshev intervals to resolve "
+                              f"(aspect {self.tube.aspect:g}, pre-stretch {self.tube.prestretch:g}): "
+                              "outside the solver's range", limit=MAX_NODES)
+        return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
+                          max_resolution_error=self.max_resolution_error)
+
+    def transfer(self, state):
+        """A state of this solver's grid interpolated from a state on another grid (a starting guess)."""
+        if state.solver.grid.n == self.grid.n:
+            return state
+        g, x = state.solver.grid, self.grid.x
+        y = np.concatenate((g.interpolate(state.r, x, +1), g.interpolate(state.y[g.m:2 * g.m], x, -1),
+                            g.interpolate(state.lambda1, x, +1)))
+        return TubeState(self, y, state.voltage, state.force, 0, None)
+
+    def solve_resolved(self, voltage, force, guess=None):
+        """``solve``, moving to finer solvers while the discretisation error estimate is too large.
+        Returns (state, solver) where solver is the one that resolved it."""
+        solver = self
+        while True:
+            try:
+                g = solver.transfer(guess) if guess is not None else None
+                return solver.solve(voltage, force, guess=g), solver
+            except ResolutionError:
+                solver = solver.refined()
 
 
 @dataclass
@@ -552,16 +620,8 @@ class TubeState:
     def resolution_error(self):
         """Estimate of the discretisation error: the size of the highest Chebyshev coefficients of r and lambda1
         relative to their largest, from the values at the points."""
-        g = self.solver.grid
-        est = 0.0
-        for u in (self.r, self.lambda1):
-            full = np.concatenate([u, u[::-1]])
-            n = g.n
-            c = np.real(np.fft.fft(np.concatenate([full, full[-2:0:-1]])))[: n + 1] / n
-            c[0] /= 2
-            c[n] /= 2
-            est = max(est, np.max(np.abs(c[-4:])) / np.max(np.abs(u)))
-        return float(est)
+        tail = self.solver.grid.tail
+        return float(max(np.max(np.abs(tail @ u)) / np.max(np.abs(u)) for u in (self.r, self.lambda1)))
 
     def sensitivities(self):
         """Derivatives of separation and charge with respect to voltage and force at fixed other load.

@@ -1,0 +1,141 @@
+"""Command line: ``detube curve``, ``detube figures``, ``detube bench``.
+
+Bad arguments give a one-line error on stderr and exit status 2; a solver failure gives a one-line error and
+exit status 1.
+"""
+import argparse
+import json
+import sys
+import time
+
+from .errors import DetubeError, ParameterError, SolverError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, status 2 (argparse prints the usage as well by default)
+        self.exit(2, f"detube: error: {message}\n")
+
+
+def _finite(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if v != v or v in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
+    return v
+
+
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{v} must be at least 1")
+    return v
+
+
+def curve_summary(curve):
+    """The JSON object of ``detube curve --json`` (the command-line contract)."""
+    pts = curve.arrays()
+    return {
+        "rest_separation": curve.rest_separation,
+        "max_actuation_strain": curve.max_actuation_strain,
+        "end_voltage": curve.end.voltage,
+        "end_reason": curve.end_reason,
+        "field_ratio": curve.end.field_ratio,
+        "snap_through_voltage": curve.snap_through_voltage,
+        "runtime_s": curve.runtime_s,
+        "nodes": curve.end.solver.grid.n,
+        "points": [
+            {"voltage": float(v), "strain": float(s), "charge": float(q), "separation": float(l)}
+            for v, s, q, l in zip(pts["voltage"], pts["strain"], pts["charge"], pts["separation"])
+        ],
+    }
+
+
+def cmd_curve(args):
+    from .continuation import trace_curve
+    from .tube import Tube, TubeSolver
+
+    solver = TubeSolver(Tube(args.aspect, args.prestretch, args.jlim), nodes=args.nodes)
+    curve = trace_curve(solver, args.force, breakdown_field=args.breakdown, gent_margin=args.gent_margin,
+                        stop_at_snap_through=args.stop_at_snap_through, points=args.points)
+    out = curve_summary(curve)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        snap = out["snap_through_voltage"]
+        print(f"L/B = {args.aspect:g}, b/B = {args.prestretch:g}, P/(2 pi mu B H) = {args.force:g}, "
+              f"Jlim = {args.jlim:g}")
+        print(f"rest separation L_pre/B      {out['rest_separation']:.8g}")
+        print(f"max actuation strain         {out['max_actuation_strain']:.8g}")
+        print(f"end voltage Phi/(H sqrt(mu/eps))  {out['end_voltage']:.10g}  ({out['end_reason']})")
+        print(f"field ratio ring/middle      {out['field_ratio']:.6g}")
+        print(f"snap-through voltage         {'none' if snap is None else f'{snap:.10g}'}")
+        print(f"{len(out['points'])} points in {out['runtime_s'] * 1e3:.1f} ms")
+    return 0
+
+
+def cmd_figures(args):
+    from .paper import figures
+
+    t0 = time.perf_counter()
+    figures(args.outdir, log=lambda m: print(m, flush=True))
+    print(f"figures and claims written to {args.outdir} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_bench(args):
+    from . import bench
+
+    return bench.run(args.what, quick=args.quick)
+
+
+def build_parser():
+    p = _Parser(prog="detube", description="Ring-clamped dielectric elastomer tube: solver, FMU and scenarios.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    c = sub.add_parser("curve", help="trace the voltage-strain curve of a tube (normalised)")
+    c.add_argument("--aspect", type=_finite, required=True, help="L/B")
+    c.add_argument("--prestretch", type=_finite, required=True, help="b/B")
+    c.add_argument("--force", type=_finite, required=True, help="P/(2 pi mu B H)")
+    c.add_argument("--jlim", type=_finite, default=120.0, help="Gent constant (default 120)")
+    c.add_argument("--points", type=_positive_int, default=None, help="at least this many points")
+    c.add_argument("--breakdown", type=_finite, default=None,
+                   help="normalised breakdown field E_b/sqrt(mu/eps) (default: none)")
+    c.add_argument("--gent-margin", type=_finite, default=0.01,
+                   help="end the curve where (I-3)/Jlim reaches 1 - margin (default 0.01)")
+    c.add_argument("--stop-at-snap-through", action="store_true",
+                   help="end at the first voltage maximum (voltage control) instead of passing it")
+    c.add_argument("--nodes", type=_positive_int, default=None, help="Chebyshev intervals (odd; default by L/B)")
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.set_defaults(func=cmd_curve)
+
+    f = sub.add_parser("figures", help="reproduce the paper's Figs. 2-7 (PNG, CSV) and check its statements")
+    f.add_argument("outdir")
+    f.set_defaults(func=cmd_figures)
+
+    b = sub.add_parser("bench", help="print benchmark figures")
+    b.add_argument("what", choices=["solver"])
+    b.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ParameterError as e:
+        print(f"detube: error: {e}", file=sys.stderr)
+        return 2
+    except (SolverError, DetubeError) as e:
+        print(f"detube: solver error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,126 @@
+"""Parameter sets in SI units, with their sources, and the SI front end of the tube solver.
+
+A ``TubeDesign`` holds the dimensional parameters of one transducer. Its ``tube`` is the normalised ``Tube`` the
+solver works on, and its scales convert loads and results (MODEL.md, "Normalisation"):
+
+    length B,  stress mu,  force 2 pi mu B H,  voltage H sqrt(mu/eps),  field sqrt(mu/eps),
+    charge 2 pi B^2 sqrt(mu eps),  capacitance 2 pi B^2 eps / H.
+"""
+from dataclasses import asdict, dataclass, fields
+import math
+
+from .errors import ParameterError, check_range
+from .tube import Tube
+
+EPS0 = 8.8541878128e-12  # F/m, vacuum permittivity (CODATA 2018)
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A parameter's default with its unit, description and source."""
+
+    value: float
+    unit: str
+    description: str
+    source: str
+
+
+#: A VHB 4910-like acrylic film in a small tube actuator (the default design). Geometry chosen so that the tube has
+#: the paper's pre-stretch b/B = 3 and an aspect L/B = 2 between its two studied cases.
+VHB4910_TUBE = {
+    "B": Parameter(0.01, "m", "reference (unstretched) tube radius", "design choice"),
+    "L": Parameter(0.02, "m", "reference tube length", "design choice (L/B = 2)"),
+    "H": Parameter(0.5e-3, "m", "reference membrane thickness", "design choice (VHB 4910 is 1 mm as sold)"),
+    "b": Parameter(0.03, "m", "ring radius (hoop pre-stretch b/B)", "Lu et al. 2014 use b/B = 3"),
+    "mu": Parameter(50e3, "Pa", "shear modulus", "MODEL.md: 10-100 kPa, 45-60 kPa common for VHB"),
+    "eps_r": Parameter(4.7, "1", "relative permittivity", "MODEL.md: about 4.7 for VHB"),
+    "Jlim": Parameter(120.0, "1", "Gent limit constant", "Lu et al. 2014, after Gent 1996"),
+    "breakdown_field": Parameter(200e6, "V/m", "electrical breakdown strength", "Lu et al. 2014 assume 200 MV/m"),
+    "density": Parameter(960.0, "kg/m3", "elastomer density", "MODEL.md: about 960 kg/m3 for VHB"),
+}
+
+#: The ocean-buoy roll the paper cites (radius 15 cm, length 20 cm), with the same film and pre-stretch.
+BUOY_ROLL = dict(VHB4910_TUBE, **{
+    "B": Parameter(0.05, "m", "reference tube radius", "ring radius 15 cm at b/B = 3 (Lu et al. 2014, ref. 17)"),
+    "L": Parameter(0.20, "m", "reference tube length", "roll length 20 cm (Lu et al. 2014, ref. 17)"),
+    "b": Parameter(0.15, "m", "ring radius", "roll radius 15 cm (Lu et al. 2014, ref. 17)"),
+    "H": Parameter(1.0e-3, "m", "reference membrane thickness", "VHB 4910 as sold"),
+})
+
+
+@dataclass(frozen=True)
+class TubeDesign:
+    """A dimensional tube transducer. Lengths in m, mu in Pa, breakdown field in V/m, density in kg/m^3."""
+
+    B: float = VHB4910_TUBE["B"].value
+    L: float = VHB4910_TUBE["L"].value
+    H: float = VHB4910_TUBE["H"].value
+    b: float = VHB4910_TUBE["b"].value
+    mu: float = VHB4910_TUBE["mu"].value
+    eps_r: float = VHB4910_TUBE["eps_r"].value
+    Jlim: float = VHB4910_TUBE["Jlim"].value
+    breakdown_field: float = VHB4910_TUBE["breakdown_field"].value
+    density: float = VHB4910_TUBE["density"].value
+
+    def __post_init__(self):
+        for name in ("B", "L", "H", "b", "mu", "breakdown_field", "density"):
+            check_range(f"{name} [{VHB4910_TUBE[name].unit}]", getattr(self, name), lo=0.0, lo_open=True)
+        check_range("eps_r", self.eps_r, lo=1.0)
+        check_range("H/B (membrane thickness over radius)", self.H / self.B, hi=0.1)
+        if self.b < self.B:
+            raise ParameterError(f"ring radius b = {self.b:g} m is below the tube radius B = {self.B:g} m: "
+                                 "the model needs a hoop pre-stretch b/B >= 1")
+        self.tube  # validates aspect, pre-stretch and Jlim
+
+    @classmethod
+    def from_set(cls, pset=VHB4910_TUBE, **overrides):
+        values = {k: p.value for k, p in pset.items()}
+        values.update(overrides)
+        unknown = set(values) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ParameterError(f"unknown parameter(s) {sorted(unknown)}; known: {[f.name for f in fields(cls)]}")
+        return cls(**values)
+
+    def as_dict(self):
+        return asdict(self)
+
+    @property
+    def tube(self):
+        return Tube(aspect=self.L / self.B, prestretch=self.b / self.B, jlim=self.Jlim)
+
+    @property
+    def eps(self):
+        return self.eps_r * EPS0
+
+    @property
+    def force_scale(self):
+        """N per unit normalised force."""
+        return 2.0 * math.pi * self.mu * self.B * self.H
+
+    @property
+    def field_scale(self):
+        return math.sqrt(self.mu / self.eps)
+
+    @property
+    def voltage_scale(self):
+        """V per unit normalised voltage."""
+        return self.H * self.field_scale
+
+    @property
+    def charge_scale(self):
+        """C per unit normalised charge."""
+        return 2.0 * math.pi * self.B ** 2 * math.sqrt(self.mu * self.eps)
+
+    @property
+    def capacitance_scale(self):
+        """F per unit normalised capacitance."""
+        return 2.0 * math.pi * self.B ** 2 * self.eps / self.H
+
+    @property
+    def mass(self):
+        """Elastomer mass, kg."""
+        return self.density * 2.0 * math.pi * self.B * self.L * self.H
+
+    @property
+    def breakdown_normalised(self):
+        return self.breakdown_field / self.field_scale
