@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import SolverError, check_range
-from .tube import Extra, ResolutionError, TubeSolver, check_force
+from .tube import GENT_MARGIN, Extra, ResolutionError, TubeSolver, check_force
 
 TERMINAL = ("loss_of_tension", "breakdown", "gent_limit")
 
@@ -209,7 +209,7 @@ def s_of(a, b, t, wy):
     return wy * t[0] @ (b.y - a.y) + t[1] * (b.voltage - a.voltage)
 
 
-def trace_curve(solver, force, breakdown_field=None, gent_margin=0.01, stop_at_snap_through=False, points=None,
+def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, stop_at_snap_through=False, points=None,
                 ds=0.01, max_steps=20000):
     """Trace the voltage-strain curve of ``solver``'s tube at normalised ``force`` from zero voltage to its end.
 

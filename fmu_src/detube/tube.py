@@ -43,7 +43,7 @@ from functools import cached_property
 import numpy as np
 
 from .chebyshev import HalfGrid
-from .errors import ParameterError, SolverError, check_range
+from .errors import LimitExceeded, ParameterError, SolverError, check_range
 from .material import GentDielectric
 from . import membranes
 
@@ -103,6 +103,9 @@ def rest_shape(tube, f, Z):
 
 
 MAX_NODES = 401
+#: a state whose (I - 3)/Jlim exceeds 1 - GENT_MARGIN anywhere counts as at the Gent limit (chains near full
+#: extension; the stiffening there is so steep that real membranes rupture, and the fields need ever finer grids)
+GENT_MARGIN = 0.01
 
 
 class ResolutionError(SolverError):
@@ -378,22 +381,43 @@ class TubeSolver:
         f_hi = max(2.0, 4.0 * f)
         y = self._aspect_homotopy(f_hi)
         fk, step = f_hi, 0.5
+        gent_max = 1.0 - GENT_MARGIN
+
+        def gent(yy):
+            return float(np.max(self.mat.gent_fraction(yy[2 * self.m:], yy[:self.m])))
+
         while fk > f:
             fn = max(f, fk * (1.0 - step))
             try:
-                y = self.newton(y, 0.0, fn)[0]
-                fk = fn
-                step = min(0.5, step * 1.5)
+                yn = self.newton(y, 0.0, fn)[0]
+                self._state(yn, 0.0, fn, 0, None)  # ResolutionError if the grid no longer resolves it
+            except ResolutionError:
+                raise
             except SolverError:
                 step *= 0.5
                 if step < 1e-6:
-                    lin = self.residual(y, 0.0, fk)[1]
-                    gent = float(np.max(self.mat.gent_fraction(y[2 * self.m:], y[:self.m])))
                     raise SolverError(
-                        f"no taut rest state for L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g} under "
-                        f"force {f:g}: following the rest state down from force {f_hi:g}, it ends at force "
-                        f"{fk:.6g} (largest (I-3)/Jlim there {gent:.3f}); below it the force cannot hold the "
-                        "pre-stretched tube open against its hoop tension", value=f, limit=fk) from None
+                        f"no rest state found for L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g} under "
+                        f"force {f:g}: following it down from force {f_hi:g}, Newton's method fails below force "
+                        f"{fk:.6g} (largest (I-3)/Jlim there {gent(y):.3f})", value=f, limit=fk) from None
+                continue
+            if gent(yn) >= gent_max:
+                # the rest state reaches the Gent margin between fn and fk: locate the force by bisection
+                lo, hi, ylo = fn, fk, y
+                while hi - lo > 1e-10 * hi:
+                    mid = 0.5 * (lo + hi)
+                    ym = self.newton(ylo, 0.0, mid)[0]
+                    if gent(ym) >= gent_max:
+                        lo = mid
+                    else:
+                        hi, ylo = mid, ym
+                raise LimitExceeded(
+                    f"no taut rest state for L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g} under "
+                    f"force {f:g}: below force {hi:.8g} the rest state passes the Gent limit margin "
+                    f"((I-3)/Jlim > {gent_max:g}): the force is too small to hold the pre-stretched tube open "
+                    "against its hoop tension", "gent_limit", value=f, limit=hi)
+            y, fk = yn, fn
+            step = min(0.5, step * 1.5)
         return y
 
     def _aspect_homotopy(self, f):
@@ -488,13 +512,14 @@ class TubeSolver:
                                       f"phi = {phi:.6g}; use more nodes", value=phi, limit=self.grid.n)
         return st
 
-    def refined(self, factor=1.5):
+    def refined(self, factor=1.5, state=None):
         """A solver for the same tube with about ``factor`` times as many points (same tolerances)."""
         n = int(self.grid.n * factor) | 1
         if n > MAX_NODES:
-            raise SolverError(f"the tube needs more than {MAX_NODES} Chebyshev intervals to resolve "
-                              f"(aspect {self.tube.aspect:g}, pre-stretch {self.tube.prestretch:g}): "
-                              "outside the solver's range", limit=MAX_NODES)
+            raise SolverError(f"the boundary layer at the rings is too thin to resolve with {MAX_NODES} Chebyshev "
+                              f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}): the "
+                              "hoop tension far exceeds the axial force; raise the force or shorten the tube",
+                              limit=MAX_NODES)
         return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
                           max_resolution_error=self.max_resolution_error)
 

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# One command for each job; each sets up what it needs first (idempotent, fast when already done):
+#   ./detube.sh main   - the main job: reproduces the paper's figures into out/paper (PNG, CSV, claims)
+#   ./detube.sh test   - the test suite
+#   ./detube.sh setup  - only the set-up: system packages, .venv with detube and its dependencies
+# Extra arguments after `test` go to pytest.
+set -euo pipefail
+cd "$(dirname "$0")"
+VENV=.venv
+PY=python3
+
+need_apt=()
+system_packages() {
+  # nothing is required from the system yet beyond python3-venv
+  if ! $PY -c "import venv, ensurepip" >/dev/null 2>&1; then need_apt+=(python3-venv); fi
+  if [ ${#need_apt[@]} -gt 0 ]; then
+    SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
+    $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need_apt[@]}"
+  fi
+}
+
+setup() {
+  system_packages
+  [ -x "$VENV/bin/python" ] || $PY -m venv "$VENV"
+  stamp="$VENV/.detube-installed"
+  if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+    "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' 2>&1 | grep -v "is ignored" || true
+    "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest" && touch "$stamp"
+  fi
+}
+
+cmd="${1:-main}"; shift || true
+case "$cmd" in
+  setup) setup ;;
+  main)
+    setup
+    "$VENV/bin/detube" figures out/paper "$@"
+    ;;
+  test)
+    setup
+    exec "$VENV/bin/python" -m pytest -q tests "$@"
+    ;;
+  *) echo "usage: ./detube.sh main|test|setup" >&2; exit 2 ;;
+esac

@@ -1,0 +1,53 @@
+"""The command-line contract of ``detube curve`` (users script it), run as a real process."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def detube(*args):
+    return subprocess.run([sys.executable, "-m", "detube", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_curve_json_contract():
+    p = detube("curve", "--aspect", "6", "--prestretch", "3", "--force", "1", "--points", "40", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    for key in ("rest_separation", "max_actuation_strain", "end_voltage", "end_reason", "field_ratio",
+                "snap_through_voltage", "runtime_s", "points"):
+        assert key in d
+    assert d["end_reason"] == "loss_of_tension" and d["snap_through_voltage"] is None
+    assert len(d["points"]) >= 40
+    assert set(d["points"][0]) >= {"voltage", "strain", "charge", "separation"}
+    assert d["points"][0]["voltage"] == 0.0 and d["points"][-1]["voltage"] == pytest.approx(d["end_voltage"])
+    assert d["max_actuation_strain"] == pytest.approx(max(p["strain"] for p in d["points"]))
+    assert d["rest_separation"] == pytest.approx(d["points"][0]["separation"])
+    assert 0 < d["runtime_s"] < 60
+
+
+def test_curve_reports_a_snap_through_voltage():
+    d = json.loads(detube("curve", "--aspect", "2", "--prestretch", "6", "--force", "1", "--json").stdout)
+    v = [p["voltage"] for p in d["points"]]
+    i = v.index(d["snap_through_voltage"])           # the located maximum is one of the points
+    assert v[i - 1] < v[i] > v[i + 1]
+    assert d["end_reason"] == "loss_of_tension" and i < len(v) - 1
+
+
+def test_curve_human_summary():
+    p = detube("curve", "--aspect", "0.5", "--prestretch", "3", "--force", "1")
+    assert p.returncode == 0 and "max actuation strain" in p.stdout and "loss_of_tension" in p.stdout
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("--aspect", "6", "--prestretch", "3", "--force", "-1"), "force P/(2 pi mu B H) = -1 is out of range"),
+    (("--aspect", "6", "--prestretch", "3", "--force", "nan"), "'nan' is not finite"),
+    (("--aspect", "100", "--prestretch", "3", "--force", "1"), "aspect L/B = 100 is out of range: it must be <= 20"),
+    (("--aspect", "6", "--prestretch", "3"), "required: --force"),
+    (("--aspect", "x", "--prestretch", "3", "--force", "1"), "'x' is not a number"),
+])
+def test_bad_arguments_give_one_line_and_status_2(args, needle):
+    p = detube("curve", *args)
+    assert p.returncode == 2
+    assert needle in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1

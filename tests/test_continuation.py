@@ -1,0 +1,83 @@
+"""Curves and their events: located to solver precision, through a snap-through, ending for the right reason."""
+import numpy as np
+import pytest
+
+from detube.continuation import trace_curve
+from detube.errors import ParameterError
+from detube.tube import RingHoopStress, Tube, TubeSolver
+
+
+def test_loss_of_tension_is_located_to_solver_precision():
+    s = TubeSolver(Tube(6.0, 3.0))
+    c = trace_curve(s, 1.0)
+    assert c.end_reason == "loss_of_tension"
+    assert abs(c.end.ring_hoop_stress) < 1e-10
+    # independent location: Newton on the bordered system {equilibrium, sigma2(ring) = 0} for (state, voltage)
+    y, phi, _, _ = s.newton(c.states[-2].y, c.states[-2].voltage, 1.0, extra=RingHoopStress())
+    assert c.end.voltage == pytest.approx(phi, rel=1e-10)
+    # taut all along the curve before the end
+    assert all(np.min(st.sigma2) > 0 for st in c.states[:-1])
+
+
+def test_short_tube_loses_tension_where_the_clamped_membrane_does():
+    # For a short tube the whole membrane loses hoop tension at once: the state at loss of tension is the uniform
+    # cylinder with s2 = 0, an exact solution for any L/B, whose voltage is the clamped membrane's.
+    from detube import membranes
+    from detube.material import GentDielectric
+
+    cl = membranes.clamped_curve(GentDielectric(120.0), 3.0, 1.0)
+    c = trace_curve(TubeSolver(Tube(0.5, 3.0)), 1.0)
+    assert c.end_reason == "loss_of_tension"
+    assert c.end.voltage == pytest.approx(cl.voltage[-1], rel=1e-9)
+    assert np.ptp(c.end.r) < 1e-6 and c.end.field_ratio == pytest.approx(1.0, abs=1e-6)
+
+
+def test_curve_passes_a_snap_through_and_marks_it():
+    s = TubeSolver(Tube(2.0, 6.0))
+    c = trace_curve(s, 1.0)
+    v = c.snap_through_voltage
+    assert v is not None and c.end_reason == "loss_of_tension"
+    volts = np.array([st.voltage for st in c.states])
+    e = [ev for ev in c.events if ev.kind == "snap_through"][0].state
+    i = next(i for i, st in enumerate(c.states) if st is e)
+    assert volts[i - 1] < v and volts[i + 1] < v                   # a local voltage maximum
+    assert e.voltage == pytest.approx(v)
+    assert c.end.separation > e.separation                          # and the curve went on past it
+    # at the fold the voltage derivative of the state blows up: d separation / d phi is huge
+    assert abs(e.sensitivities()["dsep_dphi"]) > 1e3
+    # charge control passes it: a charge beyond the fold gives a voltage below the maximum
+    q = e.solver.solve_charge(1.05 * e.charge, 1.0, guess=e)
+    assert q.voltage < v and q.separation > e.separation
+
+
+def test_stop_at_snap_through():
+    c = trace_curve(TubeSolver(Tube(2.0, 6.0)), 1.0, stop_at_snap_through=True)
+    assert c.end_reason == "snap_through" and c.end.voltage == pytest.approx(c.snap_through_voltage)
+
+
+def test_breakdown_ends_the_curve_at_the_given_field():
+    c = trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, breakdown_field=2.0)
+    assert c.end_reason == "breakdown"
+    assert c.end.max_field == pytest.approx(2.0, rel=1e-10)
+    assert all(st.max_field < 2.0 for st in c.states[:-1])
+
+
+def test_gent_limit_ends_the_curve_at_the_margin():
+    c = trace_curve(TubeSolver(Tube(0.5, 3.0, jlim=10.0)), 1.0)
+    assert c.end_reason == "gent_limit"
+    assert c.end.gent_fraction == pytest.approx(0.99, rel=1e-10)
+
+
+def test_points_request_and_strain_definition():
+    c = trace_curve(TubeSolver(Tube(2.0, 3.0)), 1.0, points=80)
+    arr = c.arrays()
+    assert len(arr["voltage"]) >= 80
+    assert arr["strain"][0] == 0.0 and arr["voltage"][0] == 0.0
+    assert np.all(np.diff(arr["strain"]) > 0)
+    assert arr["strain"] == pytest.approx(arr["separation"] / c.rest_separation - 1)
+    assert np.all(np.isfinite(arr["charge"]))
+
+
+def test_bad_breakdown_field_is_refused():
+    with pytest.raises(ParameterError, match="breakdown field = -1"):
+        trace_curve(TubeSolver(Tube(2.0, 3.0)), 1.0, breakdown_field=-1.0)

@@ -1,0 +1,156 @@
+"""The collocation solver against independent solutions of the same model, and its own consistency."""
+import numpy as np
+import pytest
+
+from detube import shooting
+from detube.errors import ParameterError, SolverError
+from detube.tube import ChargeEquation, Tube, TubeSolver
+
+
+def first_integral(state):
+    """s1 lambda1 - Wt is constant along Z for every solution of the model (the equations are autonomous in Z and
+    come from a variational principle): an exactness check that does not use the discretisation."""
+    m = state.solver.mat
+    s1, _ = m.stresses(state.lambda1, state.lambda2, state.voltage)
+    return s1 * state.lambda1 - m.enthalpy(state.lambda1, state.lambda2, state.voltage)
+
+
+@pytest.mark.parametrize("aspect", [0.5, 2.0, 6.0])
+@pytest.mark.parametrize("phi", [0.0, 0.2])
+def test_collocation_agrees_with_the_papers_shooting_method(aspect, phi):
+    tube = Tube(aspect, 3.0)
+    col = TubeSolver(tube).solve(phi, 1.0)
+    sh = shooting.shoot(tube, phi, 1.0)
+    assert col.separation == pytest.approx(sh.separation, rel=1e-8)
+    assert col.capacitance == pytest.approx(sh.capacitance, rel=1e-7)
+    assert col.centre_radius == pytest.approx(sh.centre_radius, rel=1e-8)
+
+
+@pytest.mark.parametrize("aspect", [0.05, 20.0])
+def test_collocation_agrees_with_solve_bvp_at_the_ends_of_the_range(aspect):
+    tube = Tube(aspect, 3.0)
+    col = TubeSolver(tube).solve(0.22, 1.0)
+    ref = shooting.bvp(tube, 0.22, 1.0, tol=1e-10)
+    assert col.separation == pytest.approx(ref["separation"], rel=1e-8)
+    assert col.charge == pytest.approx(ref["charge"], rel=1e-7)
+
+
+@pytest.mark.parametrize("aspect,phi", [(0.5, 0.3), (6.0, 0.25), (20.0, 0.25)])
+def test_solution_satisfies_the_model_exactly(aspect, phi):
+    st = TubeSolver(Tube(aspect, 3.0)).solve(phi, 1.0)
+    s1, s2 = st.solver.mat.stresses(st.lambda1, st.lambda2, phi)
+    assert np.max(np.abs(s1 * np.sin(st.theta) - 1.0)) < 1e-10          # axial balance
+    assert st.r[0] == pytest.approx(3.0, abs=1e-13)                        # clamped to the ring
+    H = first_integral(st)
+    assert np.max(H) - np.min(H) < 1e-7 * max(1.0, np.max(np.abs(H)))
+    # z integrates dz/dZ = lambda1 sin(theta) from z(0) = 0; separation is twice z at the ring
+    assert 2 * st.z[0] == pytest.approx(st.separation, rel=1e-12)
+    assert np.all(np.isfinite(st.y))
+
+
+def test_error_falls_geometrically_with_the_number_of_points():
+    tube = Tube(6.0, 3.0)
+    ref = TubeSolver(tube, nodes=201, max_resolution_error=None).solve(0.25, 1.0).separation
+    errs = [abs(TubeSolver(tube, nodes=n, max_resolution_error=None).solve(0.25, 1.0).separation / ref - 1)
+            for n in (11, 21, 41)]
+    assert errs[0] > 10 * errs[1] > 100 * errs[2]
+    assert errs[2] < 1e-8
+
+
+def test_resolution_estimate_bounds_the_true_error():
+    tube = Tube(20.0, 3.0)
+    ref = TubeSolver(tube, nodes=201, max_resolution_error=None).solve(0.25, 1.0)
+    for n in (41, 61, 81):
+        st = TubeSolver(tube, nodes=n, max_resolution_error=None).solve(0.25, 1.0)
+        assert abs(st.separation / ref.separation - 1) <= st.resolution_error
+        assert abs(st.charge / ref.charge - 1) <= 10 * st.resolution_error
+
+
+def test_too_coarse_grid_raises_instead_of_returning_a_poor_answer():
+    from detube.tube import ResolutionError
+    with pytest.raises(ResolutionError, match="discretisation too coarse"):
+        TubeSolver(Tube(20.0, 3.0), nodes=15).solve(0.2, 1.0)
+    st, solver = TubeSolver(Tube(20.0, 3.0), nodes=15).solve_resolved(0.2, 1.0)
+    assert solver.grid.n > 15 and st.resolution_error <= 1e-6
+
+
+def test_linear_solve_inverts_the_jacobian():
+    s = TubeSolver(Tube(2.0, 3.0), nodes=21)
+    st = s.solve(0.2, 1.0)
+    y = st.y + 1e-3 * np.sin(np.arange(st.y.size))
+    R0, lin = s.residual(y, 0.2, 1.0)
+    v = np.cos(3.0 * np.arange(y.size))
+    h = 1e-7
+    Jv = (s.residual(y + h * v, 0.2, 1.0)[0] - s.residual(y - h * v, 0.2, 1.0)[0]) / (2 * h)
+    d = s.linear_solve(lin, Jv)
+    assert d == pytest.approx(v, abs=1e-6)
+    # the phi column and the bordered system
+    Jp = (s.residual(y, 0.2 + h, 1.0)[0] - s.residual(y, 0.2 - h, 1.0)[0]) / (2 * h)
+    assert s.phi_column(lin) == pytest.approx(Jp, abs=1e-7)
+    row, corner = np.linspace(0, 1, y.size), 0.7
+    b = np.append(Jv + Jp * 0.3, row @ v + corner * 0.3)
+    d = s.linear_solve(lin, b, border=(s.phi_column(lin), row, corner))
+    assert d[:-1] == pytest.approx(v, abs=1e-6) and d[-1] == pytest.approx(0.3, abs=1e-6)
+
+
+def test_sensitivities_against_finite_differences():
+    s = TubeSolver(Tube(2.0, 3.0))
+    st = s.solve(0.2, 1.0)
+    sens = st.sensitivities()
+    h = 1e-5
+    up, dn = s.solve(0.2 + h, 1.0, guess=st), s.solve(0.2 - h, 1.0, guess=st)
+    assert sens["dsep_dphi"] == pytest.approx((up.separation - dn.separation) / (2 * h), rel=1e-6)
+    assert sens["dq_dphi"] == pytest.approx((up.charge - dn.charge) / (2 * h), rel=1e-6)
+    up, dn = s.solve(0.2, 1.0 + h, guess=st), s.solve(0.2, 1.0 - h, guess=st)
+    assert sens["dsep_df"] == pytest.approx((up.separation - dn.separation) / (2 * h), rel=1e-6)
+    assert sens["dq_df"] == pytest.approx((up.charge - dn.charge) / (2 * h), rel=1e-6)
+
+
+def test_charge_control_returns_the_voltage_control_state():
+    s = TubeSolver(Tube(2.0, 3.0))
+    st = s.solve(0.25, 1.0)
+    qs = s.solve_charge(st.charge, 1.0)
+    assert qs.charge == pytest.approx(st.charge, rel=1e-13)
+    assert qs.voltage == pytest.approx(0.25, rel=1e-10)
+    assert qs.separation == pytest.approx(st.separation, rel=1e-10)
+    warm = s.solve_charge(1.01 * st.charge, 1.0, guess=qs)
+    assert warm.charge == pytest.approx(1.01 * st.charge, rel=1e-13)
+
+
+def test_warm_start_converges_in_few_iterations_and_matches_cold():
+    s = TubeSolver(Tube(6.0, 3.0))
+    a = s.solve(0.200, 1.0)
+    b = s.solve(0.201, 1.0, guess=a)
+    c = s.solve(0.202, 1.0, guess=b, previous=a)
+    cold = s.solve(0.202, 1.0)
+    assert c.iterations <= 2
+    assert c.separation == pytest.approx(cold.separation, rel=1e-11)
+
+
+@pytest.mark.parametrize("bad,match", [
+    (dict(voltage=float("nan"), force=1.0), "voltage = nan is not finite"),
+    (dict(voltage=0.1, force=0.0), r"force P/\(2 pi mu B H\) = 0 is out of range: it must be > 0"),
+    (dict(voltage=0.1, force=-2.0), "= -2 is out of range"),
+    (dict(voltage=-0.1, force=1.0), "voltage = -0.1 is out of range: it must be >= 0"),
+    (dict(voltage=0.1, force=50.0), "= 50 is out of range: it must be <= 5"),
+])
+def test_bad_loads_are_refused_with_value_and_limit(bad, match):
+    with pytest.raises(ParameterError, match=match):
+        TubeSolver(Tube(1.0, 3.0)).solve(**bad)
+
+
+@pytest.mark.parametrize("kw,match", [
+    (dict(aspect=0.01, prestretch=3.0), "aspect L/B = 0.01 is out of range: it must be >= 0.05"),
+    (dict(aspect=1.0, prestretch=0.9), "pre-stretch b/B = 0.9 is out of range: it must be >= 1"),
+    (dict(aspect=1.0, prestretch=12.0), "pre-stretch b/B = 12 is out of range: it must be < 11.0"),
+    (dict(aspect=float("inf"), prestretch=3.0), "aspect L/B = inf is not finite"),
+])
+def test_bad_geometry_is_refused(kw, match):
+    with pytest.raises(ParameterError, match=match):
+        Tube(**kw)
+
+
+def test_unresolvable_boundary_layer_is_reported_not_returned():
+    # a weak force against a large hoop pre-stretch turns the meridian radial in a thin layer at the rings
+    with pytest.raises(SolverError, match=r"boundary layer at the rings is too thin to resolve with 401"):
+        TubeSolver(Tube(0.5, 6.0)).solve_resolved(0.0, 0.05)
