@@ -26,12 +26,11 @@ def test_curve_json_contract():
     assert 0 < d["runtime_s"] < 60
 
 
-def test_curve_reports_a_snap_through_voltage():
+def test_curve_with_interior_loss_of_tension_has_no_snap_through():
     d = json.loads(detube("curve", "--aspect", "2", "--prestretch", "6", "--force", "1", "--json").stdout)
     v = [p["voltage"] for p in d["points"]]
-    i = v.index(d["snap_through_voltage"])           # the located maximum is one of the points
-    assert v[i - 1] < v[i] > v[i + 1]
-    assert d["end_reason"] == "loss_of_tension" and i < len(v) - 1
+    assert d["end_reason"] == "loss_of_tension" and d["snap_through_voltage"] is None
+    assert all(x < y for x, y in zip(v, v[1:]))             # monotone: no voltage maximum on the taut curve
 
 
 def test_curve_human_summary():

@@ -32,11 +32,22 @@ def test_short_tube_loses_tension_where_the_clamped_membrane_does():
     assert np.ptp(c.end.r) < 1e-6 and c.end.field_ratio == pytest.approx(1.0, abs=1e-6)
 
 
+def test_large_prestretch_loses_tension_inside_the_tube_first():
+    c = trace_curve(TubeSolver(Tube(2.0, 6.0)), 1.0)
+    assert c.end_reason == "loss_of_tension" and abs(c.end.min_hoop_stress) < 1e-10
+    k = int(np.argmin(c.end.sigma2))
+    assert k > 0 and c.end.ring_hoop_stress > 1.0          # the minimum is inside, the ring still taut
+    assert all(st.min_hoop_stress > 0 for st in c.states[:-1])
+
+
+# No taut curve of the validated range was found to pass a voltage maximum before loss of tension (README). The
+# fold-passing numerics are exercised on the taut equations followed past loss of tension (ignore=...), where a
+# voltage maximum exists: a mathematical check of the continuation, not a physical result.
 def test_curve_passes_a_snap_through_and_marks_it():
     s = TubeSolver(Tube(2.0, 6.0))
-    c = trace_curve(s, 1.0)
+    c = trace_curve(s, 1.0, ignore=("loss_of_tension",))
     v = c.snap_through_voltage
-    assert v is not None and c.end_reason == "loss_of_tension"
+    assert v is not None and c.end_reason == "gent_limit"
     volts = np.array([st.voltage for st in c.states])
     e = [ev for ev in c.events if ev.kind == "snap_through"][0].state
     i = next(i for i, st in enumerate(c.states) if st is e)
@@ -51,7 +62,7 @@ def test_curve_passes_a_snap_through_and_marks_it():
 
 
 def test_stop_at_snap_through():
-    c = trace_curve(TubeSolver(Tube(2.0, 6.0)), 1.0, stop_at_snap_through=True)
+    c = trace_curve(TubeSolver(Tube(2.0, 6.0)), 1.0, stop_at_snap_through=True, ignore=("loss_of_tension",))
     assert c.end_reason == "snap_through" and c.end.voltage == pytest.approx(c.snap_through_voltage)
 
 

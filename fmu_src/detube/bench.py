@@ -83,12 +83,12 @@ def solver_bench(quick=False, out=print):
                        iters=float(np.median(its)))
             rows.append(row)
             _print_row(out, row)
-        prev_guess = shooting.bvp(tube, ramp[-2], 1.0, tol=1e-10)["sol"]
         for tol in BVP_TOLS:
             try:
                 r = shooting.bvp(tube, phi, 1.0, tol=tol)
                 cold = _median_time(lambda: shooting.bvp(tube, phi, 1.0, tol=tol), repeat)
-                g = (prev_guess.x, prev_guess.y)
+                prev_sol = shooting.bvp(tube, ramp[-2], 1.0, tol=tol)["sol"]  # one ramp step earlier, same tol
+                g = (prev_sol.x, prev_sol.y)
                 warm = _median_time(lambda: shooting.bvp(tube, phi, 1.0, tol=tol, guess=g), repeat)
                 row = dict(aspect=a, method="solve_bvp", setting=f"tol={tol:.0e}",
                            err_sep=_rel(r["separation"], ref.separation), err_charge=_rel(r["charge"], ref.charge),
@@ -147,9 +147,80 @@ def _speedup(rows, out):
                 "no solve_bvp setting reached that error")
 
 
+def fmu_bench(quick=False, out=print, fmu_path=None):
+    """One co-simulation step of DielectricTube.fmu through FMPy's FMU2Slave (setReal voltage, doStep, getReal of
+    stroke, charge and capacitance) against the same step without FMI (TubeCoSim) and a bare warm solver call, on
+    the default tube (VHB-like, L/B = 2, b/B = 3, f = 1) along a voltage ramp to 80% of loss of tension."""
+    import tempfile
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from .fmu.build import build_fmu
+    from .fmu.model import TubeCoSim
+    from .params import TubeDesign
+
+    n = 200 if quick else 1000
+    d = TubeDesign()
+    lot = trace_curve(TubeSolver(d.tube), 1.0).end.voltage * d.voltage_scale
+    volts = np.linspace(0.0, 0.8 * lot, n + 1)[1:]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = fmu_path or build_fmu(tmp, log=lambda *a: None)
+        md = read_model_description(str(path))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        unzip = extract(str(path))
+        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="bench")
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        outs = [vr["stroke"], vr["charge"], vr["capacitance"]]
+        ts, last = [], None
+        for i, v in enumerate(volts):
+            t0 = time.perf_counter()
+            s.setReal([vr["voltage"]], [v])
+            s.doStep(i * 1e-3, 1e-3)
+            last = s.getReal(outs)
+            ts.append(time.perf_counter() - t0)
+        s.terminate()
+        s.freeInstance()
+    m = TubeCoSim()
+    m.initialize()
+    tm, direct = [], None
+    for v in volts:
+        t0 = time.perf_counter()
+        m.inputs["voltage"] = v
+        o = m.evaluate()
+        m.commit()
+        direct = (o["stroke"], o["charge"], o["capacitance"])
+        tm.append(time.perf_counter() - t0)
+    solver = TubeSolver(d.tube)
+    prev, cur, tsol = None, solver.solve(0.0, 1.0), []
+    for v in volts:
+        t0 = time.perf_counter()
+        nxt = solver.solve(v / d.voltage_scale, 1.0, guess=cur, previous=prev)
+        tsol.append(time.perf_counter() - t0)
+        prev, cur = cur, nxt
+    fmu_ms, model_ms, solver_ms = (1e3 * float(np.median(x)) for x in (ts, tm, tsol))
+    out(f"default tube, {n}-step voltage ramp to {0.8 * lot:.0f} V (80% of loss of tension at {lot:.0f} V)")
+    out(f"{'':<44}{'median ms':>10}{'p95 ms':>9}")
+    for label, x in (("FMU step through FMPy (set, doStep, get)", ts), ("same step without FMI (TubeCoSim)", tm),
+                     ("bare warm solver call", tsol)):
+        out(f"{label:<44}{1e3 * np.median(x):>10.3f}{1e3 * np.percentile(x, 95):>9.3f}")
+    agree = max(abs(a / b - 1) for a, b in zip(last, direct))
+    out(f"FMU and direct outputs at the last step agree to {agree:.1e} (relative)")
+    out("target: one warm FMU step <= 1 ms median")
+    out(f"machine: {machine()}")
+    return {"fmu_ms": fmu_ms, "model_ms": model_ms, "solver_ms": solver_ms, "agreement": agree}
+
+
 def run(what, quick=False):
     if what == "solver":
         rows = solver_bench(quick=quick)
         print("\nJSON " + json.dumps(rows))
+        return 0
+    if what == "fmu":
+        print("\nJSON " + json.dumps(fmu_bench(quick=quick)))
         return 0
     raise ValueError(what)

@@ -87,6 +87,13 @@ def cmd_figures(args):
     return 0
 
 
+def cmd_build_fmu(args):
+    from .fmu.build import build_fmu
+
+    build_fmu(args.outdir)
+    return 0
+
+
 def cmd_bench(args):
     from . import bench
 
@@ -117,8 +124,12 @@ def build_parser():
     f.add_argument("outdir")
     f.set_defaults(func=cmd_figures)
 
+    u = sub.add_parser("build-fmu", help="write DielectricTube.fmu (FMI 2.0 co-simulation)")
+    u.add_argument("outdir", nargs="?", default=".")
+    u.set_defaults(func=cmd_build_fmu)
+
     b = sub.add_parser("bench", help="print benchmark figures")
-    b.add_argument("what", choices=["solver"])
+    b.add_argument("what", choices=["solver", "fmu"])
     b.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     b.set_defaults(func=cmd_bench)
     return p

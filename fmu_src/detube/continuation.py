@@ -10,7 +10,8 @@ between two points, its zero is found by the Illinois method on the arclength of
 fully converged corrector, to a relative 1e-12 in arclength: the event is located to solver precision, not at the
 last grid point.
 
-* ``loss_of_tension``: hoop stress sigma2 at the ring = 0 (terminal; the paper's end of the curve).
+* ``loss_of_tension``: the smallest hoop stress sigma2 along the tube = 0 (terminal; the paper's end of the
+  curve, where it is at the ring; with a large pre-stretch the middle can lose tension first).
 * ``snap_through``: d phi / ds = 0 with phi falling afterwards, a voltage maximum (recorded; the curve goes on
   unless ``stop_at_snap_through``).
 * ``breakdown``: the largest field along the tube reaches ``breakdown_field`` (terminal).
@@ -89,7 +90,8 @@ class Curve:
 
 
 class _Tracer:
-    def __init__(self, solver, force, breakdown_field, gent_margin, stop_at_snap_through):
+    def __init__(self, solver, force, breakdown_field, gent_margin, stop_at_snap_through, ignore=()):
+        self.ignore = set(ignore)
         self.s = solver
         self.f = force
         self.bd = breakdown_field
@@ -118,12 +120,14 @@ class _Tracer:
 
     def indicators(self, state, t):
         out = {
-            "loss_of_tension": state.ring_hoop_stress,
+            "loss_of_tension": state.min_hoop_stress,
             "snap_through": t[1],
             "gent_limit": (1.0 - self.gent_margin) - state.gent_fraction,
         }
         if self.bd is not None:
             out["breakdown"] = self.bd - state.max_field
+        for k in self.ignore:
+            out.pop(k, None)
         return out
 
     def locate(self, state, t, ds, kind, g0, g1):
@@ -210,7 +214,7 @@ def s_of(a, b, t, wy):
 
 
 def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, stop_at_snap_through=False, points=None,
-                ds=0.01, max_steps=20000):
+                ds=0.01, max_steps=20000, ignore=()):
     """Trace the voltage-strain curve of ``solver``'s tube at normalised ``force`` from zero voltage to its end.
 
     The end is the first terminal event (loss of tension, breakdown at normalised ``breakdown_field``, or the Gent
@@ -218,7 +222,9 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
     states along the curve (the step is shortened and the curve traced again if needed).
     If the discretisation error estimate grows past the solver's bound along the way, the curve is traced again
     on a finer grid (``TubeSolver.refined``). Returns a ``Curve``; raises ``SolverError`` if the continuation
-    stalls.
+    stalls. ``ignore`` names events not to watch: ``ignore=("loss_of_tension",)`` follows the equations of the
+    taut membrane past loss of tension, where they no longer describe the physical membrane (for studies of the
+    equations themselves, not for results).
     """
     f = check_force(force)
     if breakdown_field is not None:
@@ -226,7 +232,7 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
     check_range("gent margin", gent_margin, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     t0 = time.perf_counter()
     while True:
-        tr = _Tracer(solver, f, breakdown_field, gent_margin, stop_at_snap_through)
+        tr = _Tracer(solver, f, breakdown_field, gent_margin, stop_at_snap_through, ignore)
         try:
             curve = tr.run(ds, 0.05, max_steps)
             if points and len(curve.states) < points:
@@ -239,3 +245,70 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
             solver = solver.refined()  # the fields sharpened beyond the grid: trace again on a finer one
     curve.runtime_s = time.perf_counter() - t0
     return curve
+
+
+def first_limit(state, voltage, breakdown_field=None, gent_margin=GENT_MARGIN, substeps=16):
+    """The first limit met on the way from ``state`` to normalised ``voltage`` at the state's force, as
+    ``(reason, voltage_at_limit)``, or None if the voltage is reached within all limits.
+
+    The voltage is ramped in ``substeps`` steps with the limit indicators of ``trace_curve`` watched; a sign change
+    is located by bisection to 1e-10 relative. If the ramp cannot be continued (no equilibrium nearby) before any
+    indicator changes sign, the path has passed a voltage maximum: ``("snap_through", largest voltage reached)``.
+    """
+    solver, f = state.solver, state.force
+
+    def indicators(st):
+        out = {"loss_of_tension": st.min_hoop_stress, "gent_limit": (1.0 - gent_margin) - st.gent_fraction,
+               "snap_through": st.sensitivities()["dsep_dphi"] if st.voltage > 0 else 1.0}
+        if breakdown_field is not None:
+            out["breakdown"] = breakdown_field - st.max_field
+        return out
+
+    def crossed(g):
+        return [k for k, v in g.items() if v <= 0.0]
+
+    g0 = indicators(state)
+    if crossed(g0):
+        return crossed(g0)[0], state.voltage
+    cur = state
+    for v in np.linspace(state.voltage, voltage, substeps + 1)[1:]:
+        try:
+            nxt = solver.solve(v, f, guess=cur)
+        except SolverError:
+            # no continuation: bisect for the largest reachable voltage
+            lo, hi, st = cur.voltage, v, cur
+            while abs(hi - lo) > 1e-10 * abs(hi):
+                mid = 0.5 * (lo + hi)
+                try:
+                    st = solver.newton(st.y, mid, f, max_iter=12)[0], mid
+                    st = solver._state(st[0], mid, f, 0, None)
+                    if crossed(indicators(st)):
+                        return _bisect(solver, cur, st, indicators, crossed(indicators(st))[0])
+                    lo = mid
+                except SolverError:
+                    hi = mid
+                    st = cur if lo == cur.voltage else st
+            return "snap_through", lo
+        bad = crossed(indicators(nxt))
+        if bad:
+            return _bisect(solver, cur, nxt, indicators, bad[0])
+        cur = nxt
+    return None
+
+
+def _bisect(solver, a, b, indicators, kind):
+    """Voltage where indicator ``kind`` changes sign between states a (positive) and b (not)."""
+    f = a.force
+    lo, hi, st = a.voltage, b.voltage, a
+    while abs(hi - lo) > 1e-10 * max(abs(hi), 1e-300):
+        mid = 0.5 * (lo + hi)
+        try:
+            s = solver.solve(mid, f, guess=st)
+        except SolverError:
+            hi = mid
+            continue
+        if indicators(s)[kind] > 0:
+            lo, st = mid, s
+        else:
+            hi = mid
+    return kind, 0.5 * (lo + hi)

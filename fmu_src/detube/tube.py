@@ -623,6 +623,12 @@ class TubeState:
         return float(self.sigma2[0])
 
     @property
+    def min_hoop_stress(self):
+        """The smallest true hoop stress along the tube (nodal): loss of tension where it reaches zero. For the
+        paper's cases it sits at the ring; with a large pre-stretch it can sit inside the tube."""
+        return float(np.min(self.sigma2))
+
+    @property
     def max_field(self):
         return float(np.max(self.field))
 
@@ -654,6 +660,9 @@ class TubeState:
         Returns a dict with ``dsep_dphi``, ``dsep_df``, ``dq_dphi``, ``dq_df`` (normalised), from the Jacobian of
         the converged Newton iteration (implicit differentiation).
         """
+        cached = self.__dict__.get("_sensitivities")
+        if cached is not None:
+            return dict(cached)
         s = self.solver
         lin = self.lin if self.lin is not None else s.residual(self.y, self.voltage, self.force)[1]
         dy = s.linear_solve(lin, -np.column_stack((s.phi_column(lin), s.force_column(lin))))
@@ -661,12 +670,14 @@ class TubeState:
         cap, gc = s.capacitance_and_gradient(self.y)
         dsep = gs @ dy
         dcap = gc @ dy
-        return {
+        out = {
             "dsep_dphi": float(dsep[0]),
             "dsep_df": float(dsep[1]),
             "dq_dphi": float(cap + self.voltage * dcap[0]),
             "dq_df": float(self.voltage * dcap[1]),
         }
+        self.__dict__["_sensitivities"] = out
+        return dict(out)
 
     @property
     def limits(self):

@@ -1,0 +1,204 @@
+"""DielectricTube.fmu, built for real and loaded through FMPy: standards, state, modes, bad input."""
+import math
+import os
+import subprocess
+import sys
+import zipfile
+from xml.etree import ElementTree as ET
+
+import pytest
+from fmpy import simulate_fmu
+
+from detube.fmu.model import TubeCoSim
+from detube.params import TubeDesign
+from fmu_helpers import Tube
+
+LOT_V = 5059.54  # loss of tension of the default tube under the default force (tests/test_continuation)
+
+
+@pytest.fixture(scope="session")
+def fmu(tmp_path_factory):
+    from detube.fmu.build import build_fmu
+    return build_fmu(tmp_path_factory.mktemp("fmu"), log=lambda *a: None)
+
+
+def test_fmpy_validate_reports_no_problem(fmu):
+    p = subprocess.run([os.path.join(os.path.dirname(sys.executable), "fmpy"), "validate", str(fmu)], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "No problems found" in p.stdout
+
+
+def test_model_description_has_units_descriptions_and_structure(fmu):
+    root = ET.fromstring(zipfile.ZipFile(fmu).read("modelDescription.xml"))
+    svs = {sv.get("name"): sv for sv in root.find("ModelVariables")}
+    units = {n: sv[0].get("unit") for n, sv in svs.items()}
+    assert units["voltage"] == "V" and units["force"] == "N" and units["stroke"] == "m"
+    assert units["charge"] == "C" and units["capacitance"] == "F" and units["compliance"] == "m/N"
+    assert units["max_field"] == "V/m" and units["ring_hoop_stress"] == "Pa"
+    assert all(sv.get("description") for sv in svs.values())
+    assert svs["force"][0].get("start") and float(svs["force"][0].get("start")) > 0
+    names = list(svs)
+    inputs = {str(names.index(n) + 1) for n in ("voltage", "force", "charge_in", "open_circuit")}
+    outs = root.find("ModelStructure/Outputs")
+    for u in outs:
+        assert set(u.get("dependencies").split()) == inputs   # direct feedthrough, declared
+    assert len(root.find("ModelStructure/InitialUnknowns")) == len(outs)
+    cs = root.find("CoSimulation")
+    assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+    assert {n for n in zipfile.ZipFile(fmu).namelist() if n.startswith("binaries/")} == {
+        "binaries/linux64/DielectricTube.so", "binaries/linux64/pythonfmu-export.so"}
+
+
+def test_simulate_fmu_matches_the_solver(fmu):
+    import numpy as np
+    inp = np.array([(0.0, 0.0), (1.0, 4000.0)], dtype=[("time", float), ("voltage", float)])
+    r = simulate_fmu(str(fmu), stop_time=1.0, output_interval=0.25, input=inp, output=["stroke", "charge"])
+    m = TubeCoSim()
+    m.initialize()
+    # FMPy applies the input at the start of each step; with direct feedthrough the output recorded at t = 1
+    # is the tube under the voltage of t = 0.75
+    m.inputs["voltage"] = float(r["time"][-2]) * 4000.0
+    ref = m.evaluate()
+    assert r["stroke"][-1] == pytest.approx(ref["stroke"], rel=1e-9)
+    assert r["charge"][-1] == pytest.approx(ref["charge"], rel=1e-9)
+    assert r["stroke"][-1] > 1e-3
+
+
+def test_outputs_follow_inputs_at_once(fmu):
+    t = Tube(fmu)
+    a = t.get("stroke")
+    t.set("voltage", 3000.0)
+    b = t.get("stroke")           # no doStep in between: direct feedthrough
+    assert a == 0.0 and b > 1e-3
+    assert t.get("terminal_voltage") == pytest.approx(3000.0)
+    assert t.get("capacitance") == pytest.approx(t.get("charge") / 3000.0, rel=1e-12)
+    t.close()
+
+
+def test_state_rollback_and_serialisation_are_exact(fmu):
+    t = Tube(fmu)
+    for v in (1000.0, 2000.0):
+        assert t.step(voltage=v) == 0
+    st = t.s.getFMUstate()
+    seq = []
+    for v in (2500.0, 3000.0):
+        t.step(voltage=v)
+        seq.append((t.get("stroke"), t.get("charge")))
+    t.s.setFMUstate(st)
+    assert t.get("stroke") == pytest.approx(t.get("stroke"))
+    again = []
+    for v in (2500.0, 3000.0):
+        t.step(voltage=v)
+        again.append((t.get("stroke"), t.get("charge")))
+    assert again == seq            # bit-identical after a rollback
+    blob = t.s.serializeFMUstate(st)
+    t.s.setFMUstate(t.s.deSerializeFMUstate(blob))
+    t.step(voltage=2500.0)
+    assert (t.get("stroke"), t.get("charge")) == seq[0]
+    t.s.freeFMUstate(st)
+    t.close()
+
+
+def test_two_instances_and_two_loads_in_one_process(fmu):
+    from fmpy import extract
+    a, b = Tube(fmu, "a"), Tube(fmu, "b")
+    c = Tube(fmu, "c", unzip=extract(str(fmu)))   # the same FMU loaded a second time, from another folder
+    a.step(voltage=3000.0)
+    b.step(voltage=1000.0)
+    c.step(voltage=3000.0)
+    assert a.get("stroke") > b.get("stroke") > 0
+    assert c.get("stroke") == a.get("stroke")
+    for t in (a, b, c):
+        t.close()
+
+
+def test_generator_mode_holds_the_charge_exactly_in_open_circuit(fmu):
+    t = Tube(fmu)
+    F0 = TubeDesign().force_scale
+    assert t.step(voltage=3000.0, force=2.0 * F0) == 0          # stretched and primed
+    q0 = t.get("charge")
+    assert t.step(open_circuit=True) == 0                         # open the circuit: nothing moves
+    assert t.get("charge") == q0 and t.get("terminal_voltage") == pytest.approx(3000.0, rel=1e-10)
+    volts = []
+    for F in (1.5 * F0, 1.0 * F0, 0.8 * F0):                      # release at constant charge
+        assert t.step(force=F) == 0
+        assert abs(t.get("charge") / q0 - 1) <= 1e-12
+        volts.append(t.get("terminal_voltage"))
+    assert volts[0] < volts[1] < volts[2] and volts[0] > 3000.0   # the voltage rises as the film thickens
+    assert t.step(open_circuit=False, voltage=volts[-1]) == 0     # close on the same voltage: same state
+    assert t.get("charge") == pytest.approx(q0, rel=1e-10)
+    t.close()
+
+
+def test_charge_control_gives_the_voltage_control_state(fmu):
+    v = Tube(fmu, "v")
+    v.step(voltage=3500.0)
+    q = Tube(fmu, "q", params={"control": 1})
+    q.step(charge_in=v.get("charge"))
+    assert q.get("terminal_voltage") == pytest.approx(3500.0, rel=1e-10)
+    assert q.get("stroke") == pytest.approx(v.get("stroke"), rel=1e-10)
+    # at fixed charge the tube is stiffer than at fixed voltage (the field falls as it stretches)
+    assert 0 < q.get("compliance") < v.get("compliance")
+    assert v.get("incremental_capacitance") > v.get("capacitance")
+    v.close()
+    q.close()
+
+
+@pytest.mark.parametrize("inputs,needle", [
+    ({"voltage": math.nan}, "voltage = nan V is not finite"),
+    ({"force": 0.0}, "force = 0 N is out of range: the membrane carries no compression, it must be > 0 N"),
+    ({"force": -1.0}, "force = -1 N is out of range"),
+    ({"force": 100.0}, "force = 100 N is out of range: it must lie in"),
+    ({"voltage": 6000.0}, f"voltage = 6000 V is past loss of tension"),
+])
+def test_bad_input_is_discarded_with_a_message_and_the_next_step_works(fmu, inputs, needle):
+    t = Tube(fmu)
+    assert t.step(voltage=2000.0) == 0
+    good = t.get("stroke")
+    status = t.step(**inputs)
+    assert status in (2, 3)                        # Discard or Error, never a crash
+    assert any(needle in m for m in t.messages), t.messages
+    assert t.get("solver_status") in (1, 2)
+    assert t.get("stroke") == good                 # outputs hold the last valid state
+    assert t.step(voltage=2500.0, force=TubeDesign().force_scale) == 0
+    assert t.get("stroke") > good and t.get("solver_status") == 0
+    t.close()
+
+
+def test_voltage_past_loss_of_tension_names_where_it_lies(fmu):
+    t = Tube(fmu)
+    t.step(voltage=4000.0)
+    assert t.step(voltage=5200.0) == 2
+    assert t.get("tension_lost") is True
+    msg = [m for m in t.messages if "loss of tension" in m][-1]
+    assert f"at {LOT_V:.6g} V" in msg
+    t.close()
+
+
+def test_interior_loss_of_tension_is_caught_in_both_control_modes(fmu):
+    # b/B = 6: the hoop stress vanishes inside the tube before it does at the ring (tests/test_continuation)
+    p = dict(b=0.06, breakdown_field=1e9)
+    d = TubeDesign(**p)
+    from detube.continuation import trace_curve
+    from detube.tube import TubeSolver
+    end = trace_curve(TubeSolver(d.tube), 1.0).end
+    v_lot, q_lot = end.voltage * d.voltage_scale, end.charge * d.charge_scale
+    t = Tube(fmu, params=p)
+    assert t.step(voltage=0.99 * v_lot) == 0
+    assert t.step(voltage=1.01 * v_lot) == 2 and t.get("tension_lost") is True
+    assert any(f"past loss of tension" in m and f"at {v_lot:.6g} V" in m for m in t.messages), t.messages
+    q = Tube(fmu, params=dict(p, control=1))
+    assert q.step(charge_in=0.99 * q_lot) == 0
+    assert q.step(charge_in=1.01 * q_lot) == 2 and q.get("tension_lost") is True
+    t.close()
+    q.close()
+
+
+def test_bad_parameter_fails_initialisation_with_its_name(fmu):
+    t = Tube(fmu, params={"H": -1e-3})
+    assert t.init_error is not None
+    assert any("H [m] = -0.001 is out of range: it must be > 0" in m for m in t.messages), t.messages
+    ok = Tube(fmu)                                   # the host goes on
+    assert ok.step(voltage=1000.0) == 0
+    ok.close()
