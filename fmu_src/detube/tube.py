@@ -204,6 +204,7 @@ class TubeSolver:
         self._d10 = (m + i) * (2 * m) + i
         self._d11 = (m + i) * (2 * m + 1)
         self._wL = self.grid.w * tube.aspect  # sum(wL * u) = int_{-L/2}^{L/2} u dZ for even u
+        self._kappa = 1e3  # estimate of the quadratic-convergence constant (updated by newton)
 
     # ------------------------------------------------------------------ equations
     def unpack(self, y):
@@ -334,14 +335,19 @@ class TubeSolver:
             if not np.all(np.isfinite(d)) or not np.isfinite(dp):
                 raise SolverError(f"non-finite Newton step at phi = {phi:.6g}, f = {f:.6g}", value=phi)
             step = max(np.max(np.abs(d)), abs(dp))
-            # error left after this step: |d| theta/(1 - theta) with the contraction theta of the last two steps;
-            # when it is below xtol the step is taken without evaluating the residual again
+            # error left after this step: |d| theta/(1 - theta) with the contraction theta of the last two steps,
+            # or, on the first step, kappa |d|^2 with the largest quadratic-convergence constant kappa seen lately
+            # on this tube; when it is below xtol the step is taken without evaluating the residual again
             if prev is not None and step < 0.5 * prev:
                 theta = step / prev
-                if step * theta / (1.0 - theta) <= self.xtol or step <= 1e-14:
-                    yn = y + d
-                    if self._admissible(yn):
-                        return yn, phi + dp, it, lin
+                self._kappa = max(0.5 * self._kappa, step / (prev * prev))
+                done = step * theta / (1.0 - theta) <= self.xtol
+            else:
+                done = prev is None and self._kappa * step * step <= self.xtol
+            if done or step <= 1e-14:
+                yn = y + d
+                if self._admissible(yn):
+                    return yn, phi + dp, it, lin
             lam = 1.0
             while True:
                 yn, pn = y + lam * d, phi + lam * dp
