@@ -41,6 +41,8 @@ class TubeCoSim:
         self._outputs = None
         self._pending = None      # (state, held charge) solved for the present inputs, not yet committed
         self.committed = None     # TubeState at the last communication point
+        self._last = None         # the last state solved since (a warm start)
+        self.committed_inputs = None
         self.previous = None      # the one before (for extrapolated warm starts)
         self.held_charge = 0.0    # C, the charge of the committed state (kept exactly in open circuit)
         self.rest_separation = None
@@ -95,10 +97,14 @@ class TubeCoSim:
         self._cache_key = key
         self.flags = {k: False for k in self.flags}
         try:
-            state, held = self._solve()
+            if self.committed_inputs == self.inputs and self.committed is not None:
+                state, held = self.committed, self.held_charge   # nothing changed since the last commit
+            else:
+                state, held = self._solve()
             self._check_limits(state)
             self.status, self.message = OK, ""
             self._pending = (state, held)
+            self._last = state
             self._outputs = self._make_outputs(state, held)
         except LimitExceeded as e:
             self.status, self.message = LIMIT, str(e)
@@ -124,7 +130,10 @@ class TubeCoSim:
     def _solve(self):
         d = self.design
         f = self._normal_force(self.inputs["force"])
-        base = self.committed
+        # warm start from the last state solved since the last commit (a master iterating a loop moves little
+        # between its passes), else from the committed one; both are part of the FMU state, so a rollback
+        # repeats the same sequence bit for bit
+        base = self._last if self._last is not None else self.committed
         open_c = bool(self.inputs["open_circuit"])
         if open_c or int(self.params["control"]) == 1:
             Q = self.held_charge if open_c else _finite("charge_in", self.inputs["charge_in"], "C")
@@ -244,6 +253,8 @@ class TubeCoSim:
         if state is not self.committed:
             self.previous, self.committed = self.committed, state
         self.held_charge = held
+        self._last = None
+        self.committed_inputs = dict(self.inputs)
         self._cache_key = self._key()
         return True
 
@@ -254,8 +265,11 @@ class TubeCoSim:
             return {"y": st.y.tolist(), "voltage": st.voltage, "force": st.force, "n": st.solver.grid.n}
 
         return {"inputs": dict(self.inputs), "params": dict(self.params), "committed": pack(self.committed),
+                "committed_inputs": dict(self.committed_inputs) if self.committed_inputs else None,
                 "previous": pack(self.previous), "held_charge": self.held_charge,
-                "rest_separation": self.rest_separation, "nodes_now": self.solver.grid.n if self.design else None}
+                "rest_separation": self.rest_separation, "nodes_now": self.solver.grid.n if self.design else None,
+                # the solver's convergence estimate decides when Newton stops: part of the state for exact replays
+                "kappa": self.solver._kappa if self.design else None}
 
     def set_state(self, s):
         self.inputs = dict(s["inputs"])
@@ -272,8 +286,12 @@ class TubeCoSim:
         self.committed = unpack(s["committed"])
         self.previous = unpack(s["previous"])
         self.held_charge = s["held_charge"]
+        self.committed_inputs = dict(s["committed_inputs"]) if s.get("committed_inputs") else None
         self.rest_separation = s["rest_separation"]
         self.solver = self._solver_for(s["nodes_now"])
+        if s.get("kappa") is not None:
+            self.solver._kappa = s["kappa"]
+        self._last = None
         self._cache_key = None
         self._outputs = None
 

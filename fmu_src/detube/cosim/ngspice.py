@@ -1,0 +1,181 @@
+"""Real ngspice (Debian's libngspice0) through PySpice's shared-library interface, stepped one macro step at a time.
+
+The transducer sits in the netlist as a charge-form variable capacitor, ``Ct <n+> <n-> Q='1e-9*v(ccap)*v(<n+>,<n->)'``,
+whose capacitance in nF is the external source ``Vcap ccap 0 external``: the charge form conserves charge when the
+capacitance changes in open circuit (the capacitance form ``C=`` does not). Time-dependent sources are external
+too, driven by Python functions of absolute time.
+
+Each macro step is a fresh transient from the saved state (``.ic`` on every node that carries charge), so a step
+can be run again with another capacitance path: this is what lets the master iterate the electrical loop to
+convergence (an implicit coupling) although ngspice itself cannot roll back. Over a step the capacitance follows
+the straight line between its values at the two ends, and the callback is a pure function of time, as ngspice
+requires (it is called at rejected time points too). A step costs about 1 ms.
+
+ngspice is a process-wide singleton (PySpice ``new_instance``); one circuit at a time.
+"""
+import math
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DetubeError
+
+LIBRARY_CANDIDATES = ("/usr/lib/x86_64-linux-gnu/libngspice.so.0", "/usr/lib/aarch64-linux-gnu/libngspice.so.0",
+                      "/usr/lib/libngspice.so.0")
+
+
+class CircuitError(DetubeError):
+    """A netlist or ngspice failure; the message names the netlist and what failed."""
+
+
+_ENGINE = None
+
+
+def engine():
+    """The process's ngspice, loaded once."""
+    global _ENGINE
+    if _ENGINE is not None:
+        return _ENGINE
+    if "NGSPICE_LIBRARY_PATH" not in os.environ:
+        for cand in LIBRARY_CANDIDATES:
+            if os.path.exists(cand):
+                os.environ["NGSPICE_LIBRARY_PATH"] = cand
+                break
+        else:
+            raise CircuitError("libngspice not found (install Debian's libngspice0, or set NGSPICE_LIBRARY_PATH)")
+    import logging
+
+    logging.getLogger("PySpice").setLevel(logging.ERROR)
+    from PySpice.Spice.NgSpice.Shared import NgSpiceShared
+
+    class _Engine(NgSpiceShared):
+        externals = {}
+        t_offset = 0.0
+        messages = []
+
+        def get_vsrc_data(self, voltage, time, node, ngspice_id):
+            fn = self.externals.get(node.lower())
+            voltage[0] = fn(self.t_offset + time) if fn is not None else 0.0
+            return 0
+
+        def send_char(self, message, ngspice_id):
+            self.messages.append(message)
+            del self.messages[:-200]
+            return 0
+
+    _ENGINE = _Engine.new_instance(send_data=False)
+    return _ENGINE
+
+
+def _param_pairs(line):
+    """[(name, value text)] of a ``.param`` line, [] for any other line."""
+    m = re.match(r"^\s*\.param\s+(.*)$", line, flags=re.I)
+    return re.findall(r"(\w+)\s*=\s*([^\s=]+)", m.group(1)) if m else []
+
+
+class Circuit:
+    """A netlist from ``circuits/`` with the transducer between ``node`` and ground.
+
+    ``params``: SPICE ``.param`` values (SI floats); ``sources``: {source name: function of time}; ``initial``:
+    {node: voltage} at t = 0. ``capacitor_nodes``: the nodes whose voltage is saved between steps (all nodes with
+    a capacitor to them, the transducer's included).
+    """
+
+    def __init__(self, netlist, params=None, sources=None, initial=None, transducer_node="t",
+                 capacitor_nodes=None, reltol=1e-9, points_per_step=20):
+        self.path = Path(netlist)
+        if not self.path.is_file():
+            raise CircuitError(f"netlist {self.path} does not exist")
+        self.text = self.path.read_text()
+        self.params = dict(params or {})
+        self.sources = {k.lower(): v for k, v in (sources or {}).items()}
+        self.node = transducer_node
+        declared = {k for ln in self.text.splitlines() for k, _ in _param_pairs(ln)}
+        for k in self.params:
+            if k not in declared:
+                raise CircuitError(f"netlist {self.path}: parameter {k!r} is not declared by a .param line "
+                                   f"(declared: {sorted(declared)})")
+        for name in self.sources:
+            if not re.search(rf"^\s*{name}\s+\S+\s+\S+\s+external\s*$", self.text, flags=re.M | re.I):
+                raise CircuitError(f"netlist {self.path}: no external source {name!r} "
+                                   f"(a line '{name} n+ n- external')")
+        if not re.search(r"^\s*vcap\s+ccap\s+0\s+external", self.text, flags=re.M | re.I):
+            raise CircuitError(f"netlist {self.path}: the transducer's control source 'Vcap ccap 0 external' "
+                               "is missing")
+        self.cap_nodes = list(capacitor_nodes or [transducer_node])
+        self.state = {n: 0.0 for n in self.cap_nodes}
+        for n, v in (initial or {}).items():
+            if n not in self.state:
+                raise CircuitError(f"netlist {self.path}: initial voltage given for {n!r}, which is not one of the "
+                                   f"charge-carrying nodes {self.cap_nodes}")
+            self.state[n] = float(v)
+        self.reltol = reltol
+        self.points = points_per_step
+
+    def _netlist(self, state):
+        lines = []
+        for ln in self.text.splitlines():
+            pairs = _param_pairs(ln)
+            if pairs:
+                ln = ".param " + " ".join(f"{k}={float(self.params[k])!r}" if k in self.params else f"{k}={v}"
+                                          for k, v in pairs)
+            if ln.strip().lower() == ".end":
+                continue
+            lines.append(ln)
+        ics = " ".join(f"v({n})={float(v)!r}" for n, v in state.items())
+        lines.append(f".ic {ics}")
+        lines.append(f".options reltol={self.reltol:g} abstol=1e-15 vntol=1e-9 chgtol=1e-20 method=gear")
+        lines.append(".end")
+        return "\n".join(lines) + "\n"
+
+    def step(self, t0, h, c0, c1, state=None):
+        """Run [t0, t0 + h] from ``state`` (default: the saved one) with the transducer's capacitance going
+        linearly from c0 to c1 [F]. Returns a dict: ``state`` (node voltages at the end), ``v`` (transducer voltage
+        at the end), ``q`` (its charge), ``w_el`` (int v dq over the step: electrical energy into the transducer),
+        ``t``, ``vt``, ``qt`` (the ngspice time points). Does not change the saved state (``accept`` does)."""
+        ng = engine()
+        state = dict(self.state if state is None else state)
+        cn0, cn1 = c0 * 1e9, c1 * 1e9
+
+        def cap(t, t0=t0, h=h):
+            s = (t - t0) / h
+            return cn0 + (cn1 - cn0) * min(max(s, 0.0), 1.0)
+
+        ng.externals = dict(self.sources)
+        ng.externals["vcap"] = cap
+        ng.t_offset = t0
+        try:
+            ng.remove_circuit()
+        except Exception:
+            pass
+        net = self._netlist(state)
+        try:
+            ng.load_circuit(net)
+        except Exception as e:
+            raise CircuitError(f"ngspice rejected netlist {self.path}: {e}; last messages: "
+                               f"{' | '.join(ng.messages[-5:])}") from None
+        dt = h / self.points
+        try:
+            ng.exec_command(f"tran {dt:.12g} {h:.12g} 0 {dt:.12g}")
+            plot = ng.plot(None, ng.last_plot)
+            t = np.asarray(plot["time"]._data, dtype=float)
+            nodes = {n: np.asarray(plot[n]._data, dtype=float) for n in self.cap_nodes}
+        except Exception as e:
+            raise CircuitError(f"ngspice transient failed for {self.path} at t = {t0:.6g} s: {e}; last messages: "
+                               f"{' | '.join(ng.messages[-5:])}") from None
+        if t.size < 2 or not math.isclose(t[-1], h, rel_tol=1e-6):
+            raise CircuitError(f"ngspice stopped early for {self.path} at t = {t0 + (t[-1] if t.size else 0):.6g} s; "
+                               f"last messages: {' | '.join(ng.messages[-5:])}")
+        vt = nodes[self.node]
+        ct = cn0 + (cn1 - cn0) * (t / h)
+        qt = 1e-9 * ct * vt
+        w = float(np.sum(0.5 * (vt[1:] + vt[:-1]) * np.diff(qt)))
+        end = {n: float(v[-1]) for n, v in nodes.items()}
+        if not all(math.isfinite(x) for x in end.values()):
+            raise CircuitError(f"ngspice returned a non-finite node voltage for {self.path} at t = {t0 + h:.6g} s")
+        return {"state": end, "v": end[self.node], "q": float(qt[-1]), "w_el": w, "t": t0 + t, "vt": vt, "qt": qt}
+
+    def accept(self, result):
+        self.state = dict(result["state"])
