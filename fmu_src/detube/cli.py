@@ -94,6 +94,56 @@ def cmd_build_fmu(args):
     return 0
 
 
+def _scenario_path(name):
+    from pathlib import Path
+
+    p = Path(name)
+    if p.is_dir():
+        p = p / "scenario.toml"
+    if not p.exists():
+        here = Path(__file__).resolve().parents[2] / "scenarios" / name / "scenario.toml"
+        if here.exists():
+            p = here
+    return p
+
+
+def cmd_run(args):
+    import os
+
+    from .cosim.runner import run_scenario
+    from .fmu.build import cached_fmu
+    from .report import write
+    from .scenario import load_scenario
+
+    sc = load_scenario(_scenario_path(args.scenario))
+    out = args.out or os.path.join("out", sc.name)
+    fmu = args.fmu or cached_fmu(log=lambda m: print(m, flush=True))
+
+    def progress(i, n):
+        print(f"  {sc.name}: {i}/{n}", flush=True)
+
+    print(f"{sc.name}: {sc.description}", flush=True)
+    try:
+        results, summary = run_scenario(sc, fmu, step=args.step, coupling=args.coupling, progress=progress)
+    except DetubeError as e:
+        partial = getattr(e, "results", None)
+        write(out, partial, {"scenario": sc.name, "error": str(e)})
+        raise
+    write(out, results, summary)
+    keys = ("steps", "runtime_s", "peak_stroke_m", "max_coupling_residual", "energy_per_cycle_J",
+            "energy_per_cycle_J_per_g", "energy_balance_error")
+    for k in keys:
+        if summary.get(k) is not None:
+            v = summary[k]
+            print(f"  {k:<28}{v:.6g}" if isinstance(v, float) else f"  {k:<28}{v}")
+    for fl in summary["flags"]:
+        print(f"  flag {fl['flag']} at t = {fl['time_s']:.6g} s")
+    if summary.get("stopped"):
+        print(f"  {summary['stopped']}")
+    print(f"results in {out}")
+    return 0
+
+
 def cmd_bench(args):
     from . import bench
 
@@ -127,6 +177,14 @@ def build_parser():
     u = sub.add_parser("build-fmu", help="write DielectricTube.fmu (FMI 2.0 co-simulation)")
     u.add_argument("outdir", nargs="?", default=".")
     u.set_defaults(func=cmd_build_fmu)
+
+    r = sub.add_parser("run", help="run a coupled scenario (a name in scenarios/ or a path to a .toml)")
+    r.add_argument("scenario")
+    r.add_argument("--out", default=None, help="results folder (default out/NAME)")
+    r.add_argument("--step", type=_finite, default=None, help="macro step in s (overrides the scenario)")
+    r.add_argument("--coupling", choices=["implicit", "explicit"], default=None)
+    r.add_argument("--fmu", default=None, help="use this FMU instead of building one")
+    r.set_defaults(func=cmd_run)
 
     b = sub.add_parser("bench", help="print benchmark figures")
     b.add_argument("what", choices=["solver", "fmu"])

@@ -161,6 +161,16 @@ class Master:
         f = self.fmu
         out = f.reals(OUTPUTS)
         self.scale = out["separation"]
+        if self.circuit is not None:
+            # a primed transducer: its initial charge q0 = C(q0) V0, by fixed point (C depends weakly on q)
+            for _ in range(50):
+                self.circuit.start(out["capacitance"])
+                f.set("charge_in", self.circuit.charge)
+                new = f.reals(OUTPUTS)
+                if abs(new["capacitance"] - out["capacitance"]) <= 1e-13 * new["capacitance"]:
+                    break
+                out = new
+            out = new
         s = dict(t=0.0, P=self.load.tension if self.load is not None else self.force(0.0), x=out["stroke"], v=0.0,
                  Q=out["charge"], V=out["terminal_voltage"], C=out["capacitance"], compliance=out["compliance"])
         cols = {k: [] for k in ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity",

@@ -1,15 +1,24 @@
 """Real ngspice (Debian's libngspice0) through PySpice's shared-library interface, stepped one macro step at a time.
 
-The transducer sits in the netlist as a charge-form variable capacitor, ``Ct <n+> <n-> Q='1e-9*v(ccap)*v(<n+>,<n->)'``,
-whose capacitance in nF is the external source ``Vcap ccap 0 external``: the charge form conserves charge when the
-capacitance changes in open circuit (the capacitance form ``C=`` does not). Time-dependent sources are external
-too, driven by Python functions of absolute time.
+The transducer sits in the netlist as a voltage q/C(t) whose charge q is the integral of its own current:
 
-Each macro step is a fresh transient from the saved state (``.ic`` on every node that carries charge), so a step
-can be run again with another capacitance path: this is what lets the master iterate the electrical loop to
-convergence (an implicit coupling) although ngspice itself cannot roll back. Over a step the capacitance follows
-the straight line between its values at the two ends, and the callback is a pure function of time, as ngspice
-requires (it is called at rejected time points too). A step costs about 1 ms.
+    Vsense t tx DC 0             (the transducer's current)
+    Bt tx 0 V = v(qt)/v(ccap)     (its voltage: charge over capacitance)
+    Fq 0 qt Vsense 1              (the current charges an integrator ...)
+    Cq qt 0 1n                    (... so that v(qt) = q / 1 nF)
+    Rq qt 0 1e20                  (a DC path that leaks nothing measurable)
+    Vcap ccap 0 external          (the capacitance in nF, from the FMU)
+
+This charge form conserves charge exactly in open circuit, whatever the capacitance does (the plain capacitance
+form, I = C dV/dt, loses it), and, unlike ngspice's behavioural charge capacitor ``Q='...'``, it does not fail
+with "timestep too small" next to diodes at zero bias, which the harvesting circuit has. Time-dependent sources
+are external too, driven by Python functions of absolute time.
+
+Each macro step is a fresh transient from the saved state (``.ic`` on the charge integrator and on every other
+node that carries charge), so a step can be run again with another capacitance path: this is what lets the master
+iterate the electrical loop to convergence (an implicit coupling) although ngspice itself cannot roll back. Over a
+step the capacitance follows the straight line between its values at the two ends, and the callback is a pure
+function of time, as ngspice requires (it is called at rejected time points too). A step costs about 1-4 ms.
 
 ngspice is a process-wide singleton (PySpice ``new_instance``); one circuit at a time.
 """
@@ -79,8 +88,9 @@ class Circuit:
     """A netlist from ``circuits/`` with the transducer between ``node`` and ground.
 
     ``params``: SPICE ``.param`` values (SI floats); ``sources``: {source name: function of time}; ``initial``:
-    {node: voltage} at t = 0. ``capacitor_nodes``: the nodes whose voltage is saved between steps (all nodes with
-    a capacitor to them, the transducer's included).
+    {node: voltage} at t = 0 (the transducer node's initial voltage sets its initial charge, see ``start``).
+    ``capacitor_nodes``: the nodes whose voltage is saved between steps (every node with a capacitor to it); the
+    transducer's charge integrator ``qt`` is saved too.
     """
 
     def __init__(self, netlist, params=None, sources=None, initial=None, transducer_node="t",
@@ -101,16 +111,23 @@ class Circuit:
             if not re.search(rf"^\s*{name}\s+\S+\s+\S+\s+external\s*$", self.text, flags=re.M | re.I):
                 raise CircuitError(f"netlist {self.path}: no external source {name!r} "
                                    f"(a line '{name} n+ n- external')")
-        if not re.search(r"^\s*vcap\s+ccap\s+0\s+external", self.text, flags=re.M | re.I):
-            raise CircuitError(f"netlist {self.path}: the transducer's control source 'Vcap ccap 0 external' "
-                               "is missing")
-        self.cap_nodes = list(capacitor_nodes or [transducer_node])
+        for need in (r"^\s*vcap\s+ccap\s+0\s+external", r"^\s*bt\s+tx\s+0\s+v\s*=", r"^\s*cq\s+qt\s+0\s"):
+            if not re.search(need, self.text, flags=re.M | re.I):
+                raise CircuitError(f"netlist {self.path}: the transducer block (Vsense, Bt, Fq, Cq, Rq, Vcap on "
+                                   "nodes t, tx, qt, ccap; see circuits/drive.cir) is incomplete")
+        nodes = list(capacitor_nodes or [transducer_node])
+        self.cap_nodes = [n for n in nodes if n != transducer_node] + ["qt"]
         self.state = {n: 0.0 for n in self.cap_nodes}
+        self.initial_voltage = 0.0
+        self._complete = False
         for n, v in (initial or {}).items():
-            if n not in self.state:
+            if n == transducer_node:
+                self.initial_voltage = float(v)
+            elif n in self.state:
+                self.state[n] = float(v)
+            else:
                 raise CircuitError(f"netlist {self.path}: initial voltage given for {n!r}, which is not one of the "
-                                   f"charge-carrying nodes {self.cap_nodes}")
-            self.state[n] = float(v)
+                                   f"charge-carrying nodes {nodes}")
         self.reltol = reltol
         self.points = points_per_step
 
@@ -126,9 +143,18 @@ class Circuit:
             lines.append(ln)
         ics = " ".join(f"v({n})={float(v)!r}" for n, v in state.items())
         lines.append(f".ic {ics}")
-        lines.append(f".options reltol={self.reltol:g} abstol=1e-15 vntol=1e-9 chgtol=1e-20 method=gear")
+        lines.append(f".options reltol={self.reltol:g} abstol=1e-15 vntol=1e-9 method=gear")
         lines.append(".end")
         return "\n".join(lines) + "\n"
+
+    def start(self, c0):
+        """Set the transducer's initial charge from its initial voltage and capacitance c0 [F]."""
+        self.state["qt"] = c0 * self.initial_voltage * 1e9
+        self._complete = False
+
+    @property
+    def charge(self):
+        return self.state["qt"] * 1e-9
 
     def step(self, t0, h, c0, c1, state=None):
         """Run [t0, t0 + h] from ``state`` (default: the saved one) with the transducer's capacitance going
@@ -158,10 +184,14 @@ class Circuit:
                                f"{' | '.join(ng.messages[-5:])}") from None
         dt = h / self.points
         try:
-            ng.exec_command(f"tran {dt:.12g} {h:.12g} 0 {dt:.12g}")
+            # from a full saved state: uic (no operating point, the state is the initial solution); the first step
+            # of a run knows only the charge-carrying nodes: an operating point under those .ic
+            uic = " uic" if self._complete else ""
+            ng.exec_command(f"tran {dt:.12g} {h:.12g} 0 {dt:.12g}{uic}")
             plot = ng.plot(None, ng.last_plot)
             t = np.asarray(plot["time"]._data, dtype=float)
-            nodes = {n: np.asarray(plot[n]._data, dtype=float) for n in self.cap_nodes}
+            nodes = {n: np.asarray(v._data, dtype=float) for n, v in plot.items()
+                     if n != "time" and "#" not in n}
         except Exception as e:
             raise CircuitError(f"ngspice transient failed for {self.path} at t = {t0:.6g} s: {e}; last messages: "
                                f"{' | '.join(ng.messages[-5:])}") from None
@@ -169,13 +199,16 @@ class Circuit:
             raise CircuitError(f"ngspice stopped early for {self.path} at t = {t0 + (t[-1] if t.size else 0):.6g} s; "
                                f"last messages: {' | '.join(ng.messages[-5:])}")
         vt = nodes[self.node]
-        ct = cn0 + (cn1 - cn0) * (t / h)
-        qt = 1e-9 * ct * vt
+        qt = 1e-9 * nodes["qt"]
         w = float(np.sum(0.5 * (vt[1:] + vt[:-1]) * np.diff(qt)))
+        # every node's voltage is saved, the driven ones too: with uic the next step starts from exactly this
+        # consistent state (a node left out starts at 0 V: next to a diode, or under Bt's division by v(ccap), that
+        # stalls ngspice)
         end = {n: float(v[-1]) for n, v in nodes.items()}
         if not all(math.isfinite(x) for x in end.values()):
             raise CircuitError(f"ngspice returned a non-finite node voltage for {self.path} at t = {t0 + h:.6g} s")
-        return {"state": end, "v": end[self.node], "q": float(qt[-1]), "w_el": w, "t": t0 + t, "vt": vt, "qt": qt}
+        return {"state": end, "v": float(vt[-1]), "q": float(qt[-1]), "w_el": w, "t": t0 + t, "vt": vt, "qt": qt}
 
     def accept(self, result):
         self.state = dict(result["state"])
+        self._complete = True

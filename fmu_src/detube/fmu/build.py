@@ -134,3 +134,30 @@ def build_fmu(outdir=".", log=print):
         os.replace(part, target)
     log(f"wrote {target}")
     return target
+
+
+def source_hash():
+    """A digest of everything that goes into the FMU (this package, pythonfmu's version, the libpython)."""
+    import hashlib
+
+    import pythonfmu
+
+    h = hashlib.sha256()
+    for p in sorted(PACKAGE_DIR.rglob("*")):
+        if p.suffix in (".py", ".c") and "__pycache__" not in p.parts:
+            h.update(str(p.relative_to(PACKAGE_DIR)).encode())
+            h.update(p.read_bytes())
+    h.update(pythonfmu.__version__.encode())
+    h.update(libpython_path().encode())
+    return h.hexdigest()[:16]
+
+
+def cached_fmu(cache_dir=None, log=print):
+    """The FMU built from the present sources, built once into a cache folder (``$DETUBE_CACHE`` or
+    ``~/.cache/detube``) and reused while the sources do not change."""
+    root = Path(cache_dir or os.environ.get("DETUBE_CACHE") or Path.home() / ".cache" / "detube")
+    folder = root / f"fmu-{source_hash()}"
+    path = folder / f"{MODEL_NAME}.fmu"
+    if not path.exists():
+        build_fmu(folder, log=log)
+    return path

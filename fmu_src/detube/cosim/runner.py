@@ -1,0 +1,136 @@
+"""Run a Scenario: build its parts (only those it names), drive the master, and summarise the result.
+
+``run_scenario(scenario, fmu_path)`` returns (results, summary); ``detube.report.write`` puts them on disk.
+A frequency sweep runs one transient per frequency; a generator scenario adds the energy per cycle.
+"""
+import math
+import time
+
+import numpy as np
+
+from ..errors import DetubeError
+from .loads import Waveform
+from .master import Master, Results
+
+
+def _parts(sc, source_override=None):
+    circuit = None
+    if sc.circuit is not None:
+        from .ngspice import Circuit
+
+        sources = dict(sc.circuit["sources"])
+        if source_override:
+            sources.update(source_override)
+        circuit = Circuit(sc.circuit["netlist"], params=sc.circuit["params"], sources=sources,
+                          initial=sc.circuit["initial"], transducer_node=sc.circuit["node"],
+                          capacitor_nodes=sc.circuit["capacitor_nodes"])
+    return circuit
+
+
+def run_transient(sc, fmu_path, step=None, coupling=None, duration=None, progress=None, source_override=None):
+    circuit = _parts(sc, source_override)
+    m = Master(fmu_path, params=sc.tube, circuit=circuit, load=sc.load, force=sc.force, voltage=sc.drive,
+               coupling=coupling or sc.coupling, tol=sc.tolerance, progress=progress)
+    try:
+        return m.run(duration or sc.duration, step or sc.step)
+    finally:
+        m.close()
+
+
+def flags_summary(res):
+    return [{"flag": f["flag"], "time_s": f["time"]} for f in res.flags]
+
+
+def run_scenario(sc, fmu_path, step=None, coupling=None, progress=None):
+    t0 = time.perf_counter()
+    extra = {}
+    if sc.kind == "frequency_sweep":
+        rows, res = [], None
+        base = sc.circuit["sources"][sc.sweep["source"]]
+        steps = 0
+        maxres = 0.0
+        for fr in sc.sweep["frequencies"]:
+            period = 1.0 / fr
+            h = min(step or sc.step, period / 40.0)
+            dur = sc.sweep["cycles"] * period
+            src = Waveform("sine", dict(base.p, frequency=fr))
+            res = run_transient(sc, fmu_path, step=h, coupling=coupling, duration=dur,
+                                source_override={sc.sweep["source"]: src})
+            steps += res.steps
+            maxres = max(maxres, res.max_residual)
+            t, x = res.array("time"), res.array("stroke")
+            last = t >= t[-1] - period * (1 - 1e-9)
+            amp = 0.5 * (x[last].max() - x[last].min())
+            rows.append({"frequency_Hz": fr, "stroke_amplitude_m": amp, "mean_stroke_m": float(x[last].mean()),
+                         "voltage_amplitude_V": 0.5 * float(np.ptp(res.array("voltage")[last]))})
+            if progress:
+                progress(len(rows), len(sc.sweep["frequencies"]))
+            if res.stopped:
+                break
+        extra["sweep"] = rows
+        results = res
+        results.steps, results.max_residual = steps, maxres
+    else:
+        results = run_transient(sc, fmu_path, step=step, coupling=coupling, progress=progress)
+    summary = summarise(sc, results, coupling or sc.coupling, step or sc.step)
+    summary.update(extra)
+    if sc.kind == "generator":
+        summary.update(generator_energy(sc, results))
+    summary["runtime_s"] = time.perf_counter() - t0
+    return results, summary
+
+
+def summarise(sc, res, coupling, step):
+    x = res.array("stroke")
+    return {
+        "scenario": sc.name,
+        "description": sc.description,
+        "coupling": coupling,
+        "step_s": step,
+        "duration_s": sc.duration,
+        "steps": res.steps,
+        "peak_stroke_m": float(np.max(np.abs(x))) if x.size else 0.0,
+        "final_stroke_m": float(x[-1]) if x.size else 0.0,
+        "max_coupling_residual": res.max_residual,
+        "mean_iterations": float(np.mean(res.array("iterations")[1:])) if res.steps else 0.0,
+        "flags": flags_summary(res),
+        "stopped": res.stopped or None,
+        "runtime_s": res.runtime_s,
+    }
+
+
+def generator_energy(sc, res):
+    """Energy harvested per cycle: -(closed integral of V dQ) over the last full force cycle, with the mechanical
+    work on the tube over the same cycle; their sum is the energy-balance error (the tube is elastic, so over a
+    closed cycle the work in equals the electrical energy out)."""
+    f = sc.force.p.get("frequency") if sc.force is not None else None
+    if f is None and sc.load is not None and sc.load.excitation is not None:
+        f = sc.load.excitation.p.get("frequency")
+    if not f:
+        raise DetubeError(f"{sc.path}: a generator scenario needs a periodic force (a frequency) to define a cycle")
+    period = 1.0 / f
+    t = res.array("time")
+    ncyc = int(math.floor(t[-1] / period + 1e-9))
+    if ncyc < 1:
+        return {"energy_per_cycle_J": None, "energy_per_cycle_J_per_g": None, "energy_balance_error": None,
+                "cycles_completed": 0}
+    we, wm = res.array("work_el"), res.array("work_mech")
+    per = []
+    for k in range(ncyc):
+        a, b = k * period, (k + 1) * period
+        e_el = float(np.interp(b, t, we) - np.interp(a, t, we))
+        e_me = float(np.interp(b, t, wm) - np.interp(a, t, wm))
+        per.append((-e_el, e_me))
+    harvested, work = per[-1]
+    from ..params import TubeDesign
+
+    mass_g = TubeDesign.from_set(**sc.tube).mass * 1e3 if sc.tube else TubeDesign().mass * 1e3
+    return {
+        "energy_per_cycle_J": harvested,
+        "energy_per_cycle_J_per_g": harvested / mass_g,
+        "mechanical_work_per_cycle_J": work,
+        "energy_balance_error": abs(work - harvested) / abs(work) if work else None,
+        "cycles_completed": ncyc,
+        "energy_by_cycle_J": [p[0] for p in per],
+        "elastomer_mass_g": mass_g,
+    }

@@ -1,0 +1,74 @@
+"""Quantities with units in scenario files: ``"4 kV"``, ``"20 ms"``, ``"100 N/m"``, or a bare number in SI.
+
+A value is checked against the unit its key expects; a wrong dimension is an error that names the value and the
+expected unit ("'4 kg' has the unit kg, expected V").
+"""
+import re
+
+# unit symbol -> (factor to SI, dimension as exponents of kg, m, s, A)
+_BASE = {
+    "1": (1.0, (0, 0, 0, 0)),
+    "m": (1.0, (0, 1, 0, 0)),
+    "g": (1e-3, (1, 0, 0, 0)),
+    "s": (1.0, (0, 0, 1, 0)),
+    "Hz": (1.0, (0, 0, -1, 0)),
+    "N": (1.0, (1, 1, -2, 0)),
+    "V": (1.0, (1, 2, -3, -1)),
+    "A": (1.0, (0, 0, 0, 1)),
+    "C": (1.0, (0, 0, 1, 1)),
+    "F": (1.0, (-1, -2, 4, 2)),
+    "Ohm": (1.0, (1, 2, -3, -2)),
+    "Pa": (1.0, (1, -1, -2, 0)),
+    "J": (1.0, (1, 2, -2, 0)),
+    "W": (1.0, (1, 2, -3, 0)),
+    "N/m": (1.0, (1, 0, -2, 0)),
+    "N s/m": (1.0, (1, 0, -1, 0)),
+    "V/m": (1.0, (1, 1, -3, -1)),
+    "kg/m3": (1.0, (1, -3, 0, 0)),
+}
+_PREFIX = {"p": 1e-12, "n": 1e-9, "u": 1e-6, "µ": 1e-6, "m": 1e-3, "k": 1e3, "M": 1e6, "G": 1e9}
+_NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
+
+
+class UnitError(ValueError):
+    pass
+
+
+def _unit(sym):
+    if sym in _BASE:
+        return _BASE[sym]
+    if len(sym) > 1 and sym[0] in _PREFIX and sym[1:] in _BASE:
+        f, dim = _BASE[sym[1:]]
+        return _PREFIX[sym[0]] * f, dim
+    raise UnitError(f"unknown unit {sym!r}")
+
+
+def parse(value, unit):
+    """The SI value of ``value`` (a number, or a string 'number unit'), which must have the dimension of ``unit``."""
+    want = _unit(unit)[1]
+    if isinstance(value, bool):
+        raise UnitError(f"{value!r} is not a quantity in {unit}")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if not isinstance(value, str):
+        raise UnitError(f"{value!r} is not a quantity in {unit}")
+    m = _NUMBER.match(value)
+    if not m:
+        raise UnitError(f"{value!r} is not a number with a unit (expected {unit}, e.g. '1.5 {unit}')")
+    num, sym = float(m.group(1)), m.group(2) or "1"
+    factor, dim = _unit(sym)
+    if dim != want:
+        raise UnitError(f"{value!r} has the unit {sym}, expected {unit}")
+    return num * factor
+
+
+def parse_any(value):
+    """The SI value of a number or 'number unit' of any known unit (for SPICE parameters, whose units the netlist
+    defines)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, str):
+        m = _NUMBER.match(value)
+        if m:
+            return float(m.group(1)) * _unit(m.group(2) or "1")[0]
+    raise UnitError(f"{value!r} is not a number with a unit")
