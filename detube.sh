@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One command for each job; each sets up what it needs first (idempotent, fast when already done):
-#   ./detube.sh main   - the main job: reproduces the paper's figures into out/paper (PNG, CSV, claims)
+#   ./detube.sh main   - the main job: the default coupled scenario (actuator-step: FMU + ngspice + mass-spring)
+#                        into out/actuator-step (CSV, plots, summary.json)
 #   ./detube.sh test   - the test suite
 #   ./detube.sh setup  - only the set-up: system packages, .venv with detube and its dependencies
 # Extra arguments after `test` go to pytest.
@@ -11,11 +12,13 @@ PY=python3
 
 need_apt=()
 system_packages() {
-  # nothing is required from the system yet beyond python3-venv
+  # ngspice's shared library for the circuit scenarios, gcc for the FMU's loader, venv for the environment
+  if ! ls /usr/lib/*/libngspice.so.0 /usr/lib/libngspice.so.0 >/dev/null 2>&1; then need_apt+=(libngspice0); fi
+  if ! command -v gcc >/dev/null 2>&1; then need_apt+=(gcc libc6-dev); fi
   if ! $PY -c "import venv, ensurepip" >/dev/null 2>&1; then need_apt+=(python3-venv); fi
   if [ ${#need_apt[@]} -gt 0 ]; then
     SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
-    $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need_apt[@]}"
+    $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need_apt[@]}" >/dev/null
   fi
 }
 
@@ -25,7 +28,7 @@ setup() {
   stamp="$VENV/.detube-installed"
   if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' 2>&1 | grep -v "is ignored" || true
-    "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest" && touch "$stamp"
+    "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, pythonfmu, fmpy, PySpice" && touch "$stamp"
   fi
 }
 
@@ -34,7 +37,7 @@ case "$cmd" in
   setup) setup ;;
   main)
     setup
-    "$VENV/bin/detube" figures out/paper "$@"
+    "$VENV/bin/detube" run actuator-step --out out/actuator-step "$@"
     ;;
   test)
     setup

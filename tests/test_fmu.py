@@ -16,12 +16,6 @@ from fmu_helpers import Tube
 LOT_V = 5059.54  # loss of tension of the default tube under the default force (tests/test_continuation)
 
 
-@pytest.fixture(scope="session")
-def fmu(tmp_path_factory):
-    from detube.fmu.build import build_fmu
-    return build_fmu(tmp_path_factory.mktemp("fmu"), log=lambda *a: None)
-
-
 def test_fmpy_validate_reports_no_problem(fmu):
     p = subprocess.run([os.path.join(os.path.dirname(sys.executable), "fmpy"), "validate", str(fmu)], capture_output=True,
                        text=True, timeout=120)
@@ -202,3 +196,16 @@ def test_bad_parameter_fails_initialisation_with_its_name(fmu):
     ok = Tube(fmu)                                   # the host goes on
     assert ok.step(voltage=1000.0) == 0
     ok.close()
+
+
+def test_many_fmu_copies_in_a_python_host_exit_cleanly(fmu, tmp_path):
+    # pythonfmu's unload destructor writes into freed memory at exit; with 30 copies of the FMU in one process that
+    # corrupted the heap in 1 of 30 runs (measured) before the loader finalised pythonfmu's state from an exit handler
+    script = tmp_path / "many.py"
+    script.write_text(
+        "import sys\nfrom detube.cosim.fmu_driver import FmuTube\nts = []\n"
+        "for i in range(30):\n    t = FmuTube(sys.argv[1], name=f't{i}')\n    t.step(voltage=1000.0 + 10 * i)\n"
+        "    ts.append(t)\nfor t in ts[::2]:\n    t.close()\nprint('done')\n")
+    for _ in range(6):
+        p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0 and "done" in p.stdout, p.stderr[-500:]

@@ -20,12 +20,6 @@ def host(tmp_path_factory):
     return str(exe)
 
 
-@pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    from detube.fmu.build import build_fmu
-    return build_fmu(tmp_path_factory.mktemp("fmu"), log=lambda *a: None)
-
-
 def host_env():
     # what the README tells a C host: a Python with numpy and scipy for the embedded interpreter
     env = dict(os.environ, PYTHONPATH=sysconfig.get_paths()["purelib"])

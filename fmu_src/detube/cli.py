@@ -130,6 +130,15 @@ def cmd_run(args):
         write(out, partial, {"scenario": sc.name, "error": str(e)})
         raise
     write(out, results, summary)
+    if args.reference:
+        import shutil
+
+        for src, dst in (("timeseries.csv", "reference.csv"), ("timeseries.png", "reference.png"),
+                         ("summary.json", "reference-summary.json"), ("response.csv", "reference-response.csv"),
+                         ("loop.png", "reference-loop.png")):
+            if os.path.exists(os.path.join(out, src)):
+                shutil.copy(os.path.join(out, src), sc.folder / dst)
+        print(f"reference result written to {sc.folder}")
     keys = ("steps", "runtime_s", "peak_stroke_m", "max_coupling_residual", "energy_per_cycle_J",
             "energy_per_cycle_J_per_g", "energy_balance_error")
     for k in keys:
@@ -141,7 +150,7 @@ def cmd_run(args):
     if summary.get("stopped"):
         print(f"  {summary['stopped']}")
     print(f"results in {out}")
-    return 0
+    return 1 if summary.get("failed") else 0
 
 
 def cmd_bench(args):
@@ -184,6 +193,8 @@ def build_parser():
     r.add_argument("--step", type=_finite, default=None, help="macro step in s (overrides the scenario)")
     r.add_argument("--coupling", choices=["implicit", "explicit"], default=None)
     r.add_argument("--fmu", default=None, help="use this FMU instead of building one")
+    r.add_argument("--reference", action="store_true",
+                   help="also store the result as the scenario's reference (scenarios/NAME/reference.*)")
     r.set_defaults(func=cmd_run)
 
     b = sub.add_parser("bench", help="print benchmark figures")
@@ -201,9 +212,15 @@ def main(argv=None):
     except ParameterError as e:
         print(f"detube: error: {e}", file=sys.stderr)
         return 2
-    except (SolverError, DetubeError) as e:
-        print(f"detube: solver error: {e}", file=sys.stderr)
+    except DetubeError as e:
+        from .scenario import ScenarioError
+
+        if isinstance(e, ScenarioError):
+            print(f"detube: error: {e}", file=sys.stderr)
+            return 2
+        print(f"detube: {e}", file=sys.stderr)
         return 1
+
 
 
 if __name__ == "__main__":

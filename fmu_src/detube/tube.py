@@ -483,7 +483,10 @@ class TubeSolver:
                 y, phi, it, lin = self.newton(s.y, s.voltage, f, extra=ChargeEquation(qk))
                 s = self._state(y, phi, f, it, lin)
         if phi < 0:
-            raise SolverError(f"charge control gave a negative voltage {phi:.6g} for charge {q:.6g}", value=q)
+            if phi > -1e-12:
+                phi = 0.0 if q < 1e-14 else -phi  # round-off at vanishing charge; the model is even in phi
+            else:
+                raise SolverError(f"charge control gave a negative voltage {phi:.6g} for charge {q:.6g}", value=q)
         return self._state(y, phi, f, it, lin)
 
     def _ramp(self, start, phi, f, step):
@@ -647,6 +650,11 @@ class TubeState:
         """Field at the ring over field at the middle."""
         f = self.lambda1 * self.lambda2
         return float(f[0] / self.solver.grid.at_centre(f))
+
+    @property
+    def elastic_energy(self):
+        """Elastic energy of the membrane, in units of 2 pi mu B^2 H: int Ws/mu dZ over the tube."""
+        return float(self.solver._wL @ self.solver.mat.energy(self.lambda1, self.lambda2))
 
     @property
     def gent_fraction(self):

@@ -61,6 +61,9 @@ class FmuTube:
             return self.s.getReal(vr)[0]
         if k == "Integer":
             return self.s.getInteger(vr)[0]
+        if k == "String":
+            v = self.s.getString(vr)[0]
+            return v.decode() if isinstance(v, bytes) else v
         return bool(self.s.getBoolean(vr)[0])
 
     def reals(self, names):

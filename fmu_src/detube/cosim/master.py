@@ -32,7 +32,7 @@ from ..errors import DetubeError
 from .fmu_driver import FmuTube
 
 OUTPUTS = ["stroke", "charge", "capacitance", "terminal_voltage", "separation", "compliance", "max_field",
-           "ring_hoop_stress", "incremental_capacitance"]
+           "ring_hoop_stress", "incremental_capacitance", "free_energy"]
 FLAGS = ["tension_lost", "snap_through", "breakdown"]
 
 
@@ -52,6 +52,7 @@ class Results:
     runtime_s: float = 0.0
     steps: int = 0
     max_residual: float = 0.0
+    failure: bool = False
 
     def array(self, name):
         return np.asarray(self.columns[name], dtype=float)
@@ -91,7 +92,7 @@ class Master:
         out = f.reals(OUTPUTS)
         out["status"] = f.get("solver_status")
         if out["status"] != 0:
-            raise _StepFailure(f.last_message() or "the FMU reported a problem")
+            raise _StepFailure(f.get("solver_message") or f.last_message() or "the FMU reported a problem")
         return out
 
     def _mechanics(self, t, h, s, elec, P_guess, implicit):
@@ -174,8 +175,8 @@ class Master:
         s = dict(t=0.0, P=self.load.tension if self.load is not None else self.force(0.0), x=out["stroke"], v=0.0,
                  Q=out["charge"], V=out["terminal_voltage"], C=out["capacitance"], compliance=out["compliance"])
         cols = {k: [] for k in ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity",
-                                "separation", "max_field", "ring_hoop_stress", "iterations", "residual",
-                                "work_mech", "work_el")}
+                                "separation", "max_field", "ring_hoop_stress", "free_energy", "iterations",
+                                "residual", "work_mech", "work_el")}
         if self.circuit is not None:
             for node in self.circuit.cap_nodes:
                 cols[f"v({node})"] = []
@@ -193,6 +194,7 @@ class Master:
             cols["separation"].append(o["separation"])
             cols["max_field"].append(o["max_field"])
             cols["ring_hoop_stress"].append(o["ring_hoop_stress"])
+            cols["free_energy"].append(o["free_energy"])
             cols["iterations"].append(iters)
             cols["residual"].append(resid)
             cols["work_mech"].append(w_mech)
@@ -211,12 +213,13 @@ class Master:
             try:
                 st = self._step(t, h, s, prev)
             except (_StepFailure, DetubeError) as e:
-                f.s.setFMUstate(saved)
                 flags = {k: f.get(k) for k in FLAGS}
+                f.s.setFMUstate(saved)
                 for k, v in flags.items():
                     if v:
                         res.flags.append({"flag": k, "time": t + h})
                 res.stopped = f"stopped at t = {t + h:.6g} s: {e}"
+                res.failure = not any(flags.values())  # a limit of the model is a result; anything else a failure
                 break
             finally:
                 f.s.freeFMUstate(saved)

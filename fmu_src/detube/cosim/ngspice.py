@@ -40,6 +40,23 @@ class CircuitError(DetubeError):
 
 
 _ENGINE = None
+_VALIDATED = set()
+
+
+def _check():
+    """Child process of ``Circuit._validate``: load the netlist from stdin, print {"ok", "messages"} as JSON."""
+    import json
+    import sys
+
+    text = sys.stdin.read()
+    ng = engine()
+    try:
+        ng.load_circuit(text)
+        ok = True
+    except Exception:
+        ok = False
+    msgs = [m for m in ng.messages if m.startswith("stderr")]
+    print(json.dumps({"ok": ok, "messages": msgs}))
 
 
 def engine():
@@ -130,6 +147,32 @@ class Circuit:
                                    f"charge-carrying nodes {nodes}")
         self.reltol = reltol
         self.points = points_per_step
+        self._validate()
+
+    def _validate(self):
+        """Parse the netlist once in a separate process first: a netlist that ngspice rejects leaves the shared
+        library unusable for the rest of the process ("cannot recover and awaits to be detached"), which would
+        take every later circuit of the host down with it."""
+        import hashlib
+        import json
+        import subprocess
+        import sys
+
+        text = self._netlist(self.state)
+        key = hashlib.sha256(text.encode()).hexdigest()
+        if key in _VALIDATED:
+            return
+        p = subprocess.run([sys.executable, "-c", "from detube.cosim.ngspice import _check; _check()"],
+                           input=text, capture_output=True, text=True, timeout=120,
+                           env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                               [str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH", "")])))
+        try:
+            verdict = json.loads(p.stdout.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            raise CircuitError(f"netlist {self.path}: the ngspice check failed to run: {p.stderr[-500:]}") from None
+        if not verdict["ok"]:
+            raise CircuitError(f"ngspice rejects netlist {self.path}: " + " | ".join(verdict["messages"][-6:]))
+        _VALIDATED.add(key)
 
     def _netlist(self, state):
         lines = []
@@ -143,7 +186,8 @@ class Circuit:
             lines.append(ln)
         ics = " ".join(f"v({n})={float(v)!r}" for n, v in state.items())
         lines.append(f".ic {ics}")
-        lines.append(f".options reltol={self.reltol:g} abstol=1e-15 vntol=1e-9 method=gear")
+        # trtol=0.1 tightens the truncation-error control: about 3e-7 relative on RC charging (tests/test_circuits)
+        lines.append(f".options reltol={self.reltol:g} abstol=1e-15 vntol=1e-9 trtol=0.1 method=gear")
         lines.append(".end")
         return "\n".join(lines) + "\n"
 
@@ -172,10 +216,6 @@ class Circuit:
         ng.externals = dict(self.sources)
         ng.externals["vcap"] = cap
         ng.t_offset = t0
-        try:
-            ng.remove_circuit()
-        except Exception:
-            pass
         net = self._netlist(state)
         try:
             ng.load_circuit(net)
@@ -189,12 +229,19 @@ class Circuit:
             uic = " uic" if self._complete else ""
             ng.exec_command(f"tran {dt:.12g} {h:.12g} 0 {dt:.12g}{uic}")
             plot = ng.plot(None, ng.last_plot)
-            t = np.asarray(plot["time"]._data, dtype=float)
-            nodes = {n: np.asarray(v._data, dtype=float) for n, v in plot.items()
+            # copies: the vectors live in ngspice's memory, freed by "destroy all" below
+            t = np.array(plot["time"]._data, dtype=float)
+            nodes = {n: np.array(v._data, dtype=float) for n, v in plot.items()
                      if n != "time" and "#" not in n}
         except Exception as e:
             raise CircuitError(f"ngspice transient failed for {self.path} at t = {t0:.6g} s: {e}; last messages: "
                                f"{' | '.join(ng.messages[-5:])}") from None
+        finally:
+            # drop the plot: ngspice keeps every plot, and the cost of each command grows with their number
+            try:
+                ng.exec_command("destroy all")
+            except Exception:
+                pass
         if t.size < 2 or not math.isclose(t[-1], h, rel_tol=1e-6):
             raise CircuitError(f"ngspice stopped early for {self.path} at t = {t0 + (t[-1] if t.size else 0):.6g} s; "
                                f"last messages: {' | '.join(ng.messages[-5:])}")

@@ -95,14 +95,18 @@ def summarise(sc, res, coupling, step):
         "mean_iterations": float(np.mean(res.array("iterations")[1:])) if res.steps else 0.0,
         "flags": flags_summary(res),
         "stopped": res.stopped or None,
+        "failed": bool(res.failure),
         "runtime_s": res.runtime_s,
     }
 
 
 def generator_energy(sc, res):
-    """Energy harvested per cycle: -(closed integral of V dQ) over the last full force cycle, with the mechanical
-    work on the tube over the same cycle; their sum is the energy-balance error (the tube is elastic, so over a
-    closed cycle the work in equals the electrical energy out)."""
+    """Energy per cycle. Harvested: -(integral of V dQ) over the last full cycle of the excitation (the closed
+    integral when the cycle closes). Energy balance at the transducer over that cycle: the mechanical work on the
+    tube plus the electrical work on it equals the change of its free energy (elastic + Q V / 2), which is zero
+    for a closed cycle; ``energy_balance_error`` is the relative mismatch, from three independent sums (the force
+    and stroke at the macro steps, the circuit's voltage and charge at ngspice's time points, the FMU's free
+    energy)."""
     f = sc.force.p.get("frequency") if sc.force is not None else None
     if f is None and sc.load is not None and sc.load.excitation is not None:
         f = sc.load.excitation.p.get("frequency")
@@ -114,23 +118,24 @@ def generator_energy(sc, res):
     if ncyc < 1:
         return {"energy_per_cycle_J": None, "energy_per_cycle_J_per_g": None, "energy_balance_error": None,
                 "cycles_completed": 0}
-    we, wm = res.array("work_el"), res.array("work_mech")
+    we, wm, psi = res.array("work_el"), res.array("work_mech"), res.array("free_energy")
     per = []
     for k in range(ncyc):
         a, b = k * period, (k + 1) * period
-        e_el = float(np.interp(b, t, we) - np.interp(a, t, we))
-        e_me = float(np.interp(b, t, wm) - np.interp(a, t, wm))
-        per.append((-e_el, e_me))
-    harvested, work = per[-1]
+        d = [float(np.interp(b, t, x) - np.interp(a, t, x)) for x in (we, wm, psi)]
+        per.append(d)
+    e_el, e_me, d_psi = per[-1]
     from ..params import TubeDesign
 
     mass_g = TubeDesign.from_set(**sc.tube).mass * 1e3 if sc.tube else TubeDesign().mass * 1e3
+    scale = max(abs(e_me), abs(e_el))
     return {
-        "energy_per_cycle_J": harvested,
-        "energy_per_cycle_J_per_g": harvested / mass_g,
-        "mechanical_work_per_cycle_J": work,
-        "energy_balance_error": abs(work - harvested) / abs(work) if work else None,
+        "energy_per_cycle_J": -e_el,
+        "energy_per_cycle_J_per_g": -e_el / mass_g,
+        "mechanical_work_per_cycle_J": e_me,
+        "free_energy_change_per_cycle_J": d_psi,
+        "energy_balance_error": abs(e_me + e_el - d_psi) / scale if scale else None,
         "cycles_completed": ncyc,
-        "energy_by_cycle_J": [p[0] for p in per],
+        "energy_by_cycle_J": [-p[0] for p in per],
         "elastomer_mass_g": mass_g,
     }

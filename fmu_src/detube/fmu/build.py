@@ -33,7 +33,7 @@ SHIPPED_PACKAGE = "_detube_" + __version__.replace(".", "_")
 UNITS = {
     "m": dict(m=1), "N": dict(kg=1, m=1, s=-2), "V": dict(kg=1, m=2, s=-3, A=-1), "C": dict(s=1, A=1),
     "F": dict(kg=-1, m=-2, s=4, A=2), "Pa": dict(kg=1, m=-1, s=-2), "V/m": dict(kg=1, m=1, s=-3, A=-1),
-    "m/N": dict(kg=-1, s=2), "kg/m3": dict(kg=1, m=-3), "kg": dict(kg=1),
+    "m/N": dict(kg=-1, s=2), "kg/m3": dict(kg=1, m=-3), "kg": dict(kg=1), "J": dict(kg=1, m=2, s=-2),
 }
 
 
@@ -54,7 +54,7 @@ def _compile_loader(dest):
     if cc is None:
         raise BuildError("no C compiler (gcc) found: it is needed to build the FMU's loader")
     soname = sysconfig.get_config_var("INSTSONAME") or "libpython3.so"
-    cmd = [cc, "-O2", "-shared", "-fPIC", "-o", str(dest), str(HERE / "wrapper.c"), "-ldl",
+    cmd = [cc, "-O2", "-shared", "-fPIC", "-Wl,-z,nodelete", "-o", str(dest), str(HERE / "wrapper.c"), "-ldl",
            f'-DDETUBE_LIBPYTHON="{libpython_path()}"', f'-DDETUBE_LIBPYTHON_SONAME="{soname}"']
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
@@ -77,7 +77,7 @@ def _model_description(xml_bytes):
         v = spec[sv.get("name")]
         index[v.name] = i
         sv.set("description", v.description)
-        typed = sv[0]
+        typed = sv[0]  # the Real/Integer/Boolean/String element
         if v.type == "Real" and v.unit:
             typed.set("unit", v.unit)
         if v.type == "Real" and v.name in ("force", "B", "L", "H", "b", "mu", "breakdown_field", "density"):

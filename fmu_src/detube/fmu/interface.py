@@ -11,7 +11,7 @@ MODEL_NAME = "DielectricTube"
 @dataclass(frozen=True)
 class Var:
     name: str
-    type: str            # Real, Integer, Boolean
+    type: str            # Real, Integer, Boolean, String
     causality: str       # parameter, input, output
     variability: str     # fixed, continuous, discrete
     unit: str = ""
@@ -53,6 +53,8 @@ OUTPUTS = [
         description="d separation / d force at the present electrical condition (voltage or charge held)"),
     Var("incremental_capacitance", "Real", "output", "continuous", "F", description="d charge / d voltage"),
     Var("elastomer_mass", "Real", "output", "continuous", "kg", description="mass of the membrane"),
+    Var("free_energy", "Real", "output", "continuous", "J",
+        description="free energy of the membrane: elastic energy + Q V / 2 (for energy balances)"),
     Var("resolution_error", "Real", "output", "continuous", "", description="estimated relative discretisation error"),
     Var("tension_lost", "Boolean", "output", "discrete", description="the requested load is past loss of tension"),
     Var("snap_through", "Boolean", "output", "discrete", description="the requested voltage is past a snap-through"),
@@ -61,6 +63,8 @@ OUTPUTS = [
         description="0 ok; 1 a limit of the model was reached (outputs hold the last valid state); "
                     "2 invalid input; 3 solver failure"),
     Var("newton_iterations", "Integer", "output", "discrete", description="Newton iterations of the last solve"),
+    Var("solver_message", "String", "output", "discrete",
+        description="why the last evaluation failed, naming the value and the limit (empty when solver_status = 0)"),
 ]
 
 VARIABLES = PARAMETERS + INPUTS + OUTPUTS

@@ -229,6 +229,8 @@ class TubeCoSim:
             "compliance": dsep_df * d.B / d.force_scale,
             "incremental_capacitance": sens["dq_dphi"] * d.charge_scale / d.voltage_scale,
             "elastomer_mass": d.mass,
+            "free_energy": st.elastic_energy * 2.0 * math.pi * d.mu * d.B ** 2 * d.H
+                           + 0.5 * held * sign * st.voltage * d.voltage_scale,
             "resolution_error": st.resolution_error,
             "newton_iterations": st.iterations,
             "solver_status": self.status,
@@ -240,6 +242,8 @@ class TubeCoSim:
         out = self.evaluate()
         if name == "solver_status":
             return self.status
+        if name == "solver_message":
+            return self.message
         return out[name]
 
     # ------------------------------------------------------------------ stepping and state

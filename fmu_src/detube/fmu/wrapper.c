@@ -12,8 +12,8 @@
  *     that calls the library's finalizePythonInterpreter after the library's static initialisers have run, so it
  *     runs before the C++ static destructors (exit handlers run last-registered first) and leaves the pointer null.
  *
- * In a host that already runs Python (FMPy), nothing is loaded and no exit handler is registered: the host's
- * interpreter is used. Every fmi2 function is forwarded unchanged. The libpython to open is DETUBE_LIBPYTHON from
+ * In a host that already runs Python (FMPy), libpython is not loaded again: the host's interpreter is used; the
+ * exit handler is registered all the same (see below). Every fmi2 function is forwarded unchanged. The libpython to open is DETUBE_LIBPYTHON from
  * the environment if set, else the one of the Python that built the FMU (compiled in), else libpython3.X.so.1.0
  * from the loader's search path.
  */
@@ -144,11 +144,13 @@ static void detube_load(void)
     p_fmi2FreeInstance = (void (*)(fmi2Component))dlsym(export_lib, "fmi2FreeInstance");
     p_fmi2Instantiate = (fmi2Component(*)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
                                           fmi2Boolean, fmi2Boolean))dlsym(export_lib, "fmi2Instantiate");
-    if (owns_python) {
-        /* registered after the export library's static initialisers ran: runs before its static destructors */
-        finalize_python = (void (*)(void))dlsym(export_lib, "finalizePythonInterpreter");
-        if (finalize_python) atexit(finalize_at_exit);
-    }
+    /* registered after the export library's static initialisers ran: runs before its static destructors. In a
+     * Python host too: there the library's unload destructor makes the same stray write into freed memory, and
+     * with several FMU copies in one process it corrupted the heap at exit (1 of 30 runs of 30 copies); there
+     * finalizePythonInterpreter only drops pythonfmu's state, the interpreter belongs to the host. This loader is
+     * linked with -z nodelete, so the handler's code is still there at exit after the host dlcloses the FMU. */
+    finalize_python = (void (*)(void))dlsym(export_lib, "finalizePythonInterpreter");
+    if (finalize_python) atexit(finalize_at_exit);
 }
 
 __attribute__((constructor)) static void detube_init(void) { detube_load(); }

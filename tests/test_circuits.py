@@ -1,0 +1,64 @@
+"""Real ngspice through PySpice: the circuit stepping the master relies on, against exact results."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+from detube.cosim.ngspice import Circuit, CircuitError
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DRIVE = os.path.join(ROOT, "circuits", "drive.cir")
+
+
+def test_rc_charging_matches_the_analytic_solution_across_restarted_steps():
+    R, C, V = 1e7 + 1e4, 2e-9, 4000.0
+    c = Circuit(DRIVE, params=dict(Rout=1e7, Rel=1e4), sources={"Vsrc": lambda t: V})
+    c.start(C)
+    tau = R * C
+    h = tau / 10
+    for k in range(1, 31):
+        r = c.step((k - 1) * h, h, C, C)
+        c.accept(r)
+        exact = V * (1 - math.exp(-k * h / tau))
+        assert r["v"] == pytest.approx(exact, rel=1e-6, abs=1e-6)
+        assert r["q"] == pytest.approx(C * exact, rel=1e-6, abs=1e-15)
+
+
+def test_charge_is_conserved_in_open_circuit_while_the_capacitance_changes():
+    c = Circuit(os.path.join(ROOT, "tests", "circuits", "open.cir"), initial={"t": 1000.0})
+    caps = [2e-9 * (1 + 0.5 * math.sin(0.7 * k)) for k in range(41)]
+    c.start(caps[0])
+    q0 = c.charge
+    for k in range(40):
+        r = c.step(k * 1e-3, 1e-3, caps[k], caps[k + 1])
+        c.accept(r)
+        assert abs(r["q"] / q0 - 1) < 1e-6
+        assert r["v"] == pytest.approx(q0 / caps[k + 1], rel=1e-6)   # the voltage follows the capacitance
+    assert abs(r["w_el"]) < 1e-6 * q0 * 1000.0                       # no current, no work
+
+
+def test_a_step_can_be_run_again_from_the_same_state():
+    c = Circuit(DRIVE, params=dict(Rout=1e7, Rel=1e4), sources={"Vsrc": lambda t: 1000.0})
+    c.start(2e-9)
+    a = c.step(0.0, 1e-3, 2e-9, 2.5e-9)
+    c.step(0.0, 1e-3, 2e-9, 1.5e-9)       # another capacitance path, not accepted
+    b = c.step(0.0, 1e-3, 2e-9, 2.5e-9)
+    assert a["q"] == b["q"] and a["state"] == b["state"]
+
+
+def test_netlist_problems_are_named(tmp_path):
+    with pytest.raises(CircuitError, match="does not exist"):
+        Circuit(tmp_path / "missing.cir")
+    with pytest.raises(CircuitError, match=r"parameter 'Rbad' is not declared"):
+        Circuit(DRIVE, params={"Rbad": 1.0})
+    with pytest.raises(CircuitError, match=r"no external source 'vx'"):
+        Circuit(DRIVE, sources={"Vx": lambda t: 0.0})
+    bad = tmp_path / "bad.cir"
+    bad.write_text(open(DRIVE).read().replace("Rel a t {Rel}", "Rel a t {Rel} bogus=("))
+    with pytest.raises(CircuitError, match=r"ngspice rejects netlist .*bad.cir"):
+        Circuit(bad, sources={"Vsrc": lambda t: 1.0})
+    # and ngspice in this process is still usable
+    c = Circuit(DRIVE, params=dict(Rout=1e7, Rel=1e4), sources={"Vsrc": lambda t: 1.0})
+    c.start(2e-9)
+    assert c.step(0.0, 1e-3, 2e-9, 2e-9)["v"] > 0
