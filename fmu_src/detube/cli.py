@@ -153,6 +153,24 @@ def cmd_run(args):
     return 1 if summary.get("failed") else 0
 
 
+def cmd_check(args):
+    from .check import run_checks
+    from .fmu.build import cached_fmu
+
+    fmu = args.fmu or cached_fmu(log=lambda m: print(m, flush=True, file=sys.stderr))
+
+    def log(row):
+        if not args.json:
+            print(f"{'PASS' if row['passed'] else 'FAIL'}  {row['case']:<46} {row['detail']}", flush=True)
+
+    rows = run_checks(fmu, log=log)
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        print(f"{sum(r['passed'] for r in rows)} passed, {sum(not r['passed'] for r in rows)} failed")
+    return 0 if all(r["passed"] for r in rows) else 1
+
+
 def cmd_bench(args):
     from . import bench
 
@@ -196,6 +214,11 @@ def build_parser():
     r.add_argument("--reference", action="store_true",
                    help="also store the result as the scenario's reference (scenarios/NAME/reference.*)")
     r.set_defaults(func=cmd_run)
+
+    k = sub.add_parser("check", help="numerical stability on stiff and extreme cases (a table of what held)")
+    k.add_argument("--json", action="store_true", help="print a list of {case, passed, detail}")
+    k.add_argument("--fmu", default=None, help="use this FMU instead of building one")
+    k.set_defaults(func=cmd_check)
 
     b = sub.add_parser("bench", help="print benchmark figures")
     b.add_argument("what", choices=["solver", "fmu"])
