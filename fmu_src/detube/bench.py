@@ -10,6 +10,7 @@ Solver benchmark, for L/B in {0.5, 6, 20} at b/B = 3, P/(2 pi mu B H) = 1, at 80
 * the paper's shooting method for several integration tolerances (cold).
 """
 import json
+import math
 import platform
 import time
 
@@ -215,6 +216,111 @@ def fmu_bench(quick=False, out=print, fmu_path=None):
     return {"fmu_ms": fmu_ms, "model_ms": model_ms, "solver_ms": solver_ms, "agreement": agree}
 
 
+def _order(hs, errs):
+    """Least-squares slope of log(error) against log(h), over the points above the error floor (1e-9)."""
+    pts = [(math.log(h), math.log(e)) for h, e in zip(hs, errs) if e > 1e-9 and math.isfinite(e)]
+    if len(pts) < 2:
+        return float("nan")
+    x, y = np.array(pts).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def cosim_bench(quick=False, out=print, outdir="out/bench-cosim"):
+    """Error against run time of the coupled scenarios, for the implicit and the explicit coupling.
+
+    actuator-step (first 40 ms): stroke and charge at the end against the monolithic reference (scipy Radau,
+    rtol 1e-10), macro steps 10 ms to 10 us (three decades). generator-cycle (two force cycles): energy of the
+    second cycle against the Richardson extrapolation of the two finest implicit runs, macro steps 100 ms to
+    0.1 ms (three decades)."""
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .cosim.monolithic import MonolithicActuator
+    from .cosim.runner import generator_energy, run_transient
+    from .fmu.build import cached_fmu
+    from .scenario import load_scenario
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "scenarios"
+    fmu = cached_fmu(log=lambda *a: None)
+    os.makedirs(outdir, exist_ok=True)
+    rows = []
+
+    sc = load_scenario(root / "actuator-step" / "scenario.toml")
+    T = 0.04
+    t0 = time.perf_counter()
+    ref = MonolithicActuator(sc).solve(T, t_eval=[T]).y[:, -1]
+    out(f"actuator-step, first {T * 1e3:g} ms; monolithic reference (Radau, rtol 1e-10) in "
+        f"{time.perf_counter() - t0:.1f} s: stroke {ref[1]:.9e} m, charge {ref[0]:.9e} C")
+    hs = [1e-2, 4e-3, 1e-3, 4e-4, 1e-4] if quick else [1e-2, 4e-3, 1e-3, 4e-4, 1e-4, 4e-5, 1e-5]
+    out(f"{'coupling':<10}{'step s':>10}{'err stroke':>12}{'err charge':>12}{'run s':>9}{'passes':>8}")
+    for coupling in ("implicit", "explicit"):
+        es = []
+        for h in hs:
+            r = run_transient(sc, fmu, step=h, duration=T, coupling=coupling)
+            ex = abs(r.array("stroke")[-1] / ref[1] - 1) if not r.stopped else float("nan")
+            eq = abs(r.array("charge")[-1] / ref[0] - 1) if not r.stopped else float("nan")
+            row = dict(scenario="actuator-step", coupling=coupling, step=h, err_stroke=ex, err_charge=eq,
+                       runtime_s=r.runtime_s, passes=float(np.mean(r.array("iterations")[1:])))
+            rows.append(row)
+            es.append(ex)
+            out(f"{coupling:<10}{h:>10.1e}{ex:>12.2e}{eq:>12.2e}{r.runtime_s:>9.2f}{row['passes']:>8.2f}")
+        out(f"  observed order ({coupling}, stroke): {_order(hs, es):.2f}")
+
+    sc = load_scenario(root / "generator-cycle" / "scenario.toml")
+    sc.duration = 2.0
+    hg = [1e-1, 3e-2, 1e-2, 3e-3] if quick else [1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4]
+    runs = {}
+    for coupling in ("implicit", "explicit"):
+        for h in hg:
+            r = run_transient(sc, fmu, step=h, coupling=coupling)
+            e = generator_energy(sc, r)["energy_per_cycle_J"] if not r.stopped else float("nan")
+            runs[coupling, h] = (e, r)
+            out(f"  (generator-cycle {coupling} h = {h:g} s: {r.steps} steps in {r.runtime_s:.1f} s)")
+    e1, e2 = runs["implicit", hg[-1]][0], runs["implicit", hg[-2]][0]
+    eref = e1 + (e1 - e2) / ((hg[-2] / hg[-1]) ** 2 - 1)
+    out(f"\ngenerator-cycle, energy of the second cycle; reference {eref:.9e} J (Richardson, implicit "
+        f"{hg[-2]:g} s and {hg[-1]:g} s)")
+    out(f"{'coupling':<10}{'step s':>10}{'energy J':>14}{'error':>10}{'run s':>9}{'passes':>8}")
+    for coupling in ("implicit", "explicit"):
+        es = []
+        for h in hg:
+            e, r = runs[coupling, h]
+            err = abs(e / eref - 1)
+            row = dict(scenario="generator-cycle", coupling=coupling, step=h, energy_J=e, err_energy=err,
+                       runtime_s=r.runtime_s, passes=float(np.mean(r.array("iterations")[1:])))
+            rows.append(row)
+            es.append(err)
+            out(f"{coupling:<10}{h:>10.1e}{e:>14.6e}{err:>10.2e}{r.runtime_s:>9.2f}{row['passes']:>8.2f}")
+        usable = [(h, x) for h, x in zip(hg[:-2] if coupling == "implicit" else hg, es)]
+        out(f"  observed order ({coupling}, energy): {_order(*zip(*usable)):.2f}")
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    for a, (scn, key, lab) in zip(ax, (("actuator-step", "err_stroke", "stroke error at 40 ms"),
+                                       ("generator-cycle", "err_energy", "energy-per-cycle error"))):
+        for coupling, style in (("implicit", "o-"), ("explicit", "s--")):
+            pts = [(r["runtime_s"], r[key]) for r in rows if r["scenario"] == scn and r["coupling"] == coupling
+                   and r[key] > 0 and math.isfinite(r[key])]
+            if pts:
+                a.loglog(*zip(*pts), style, label=coupling)
+        a.set_xlabel("run time [s]")
+        a.set_ylabel(f"relative {lab}")
+        a.set_title(scn)
+        a.grid(alpha=0.3, which="both")
+        a.legend()
+    fig.tight_layout()
+    path = os.path.join(outdir, "work-precision.png")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    out(f"\nwork-precision plot: {path}")
+    out(f"machine: {machine()}")
+    return rows
+
+
 def run(what, quick=False):
     if what == "solver":
         rows = solver_bench(quick=quick)
@@ -222,5 +328,8 @@ def run(what, quick=False):
         return 0
     if what == "fmu":
         print("\nJSON " + json.dumps(fmu_bench(quick=quick)))
+        return 0
+    if what == "cosim":
+        print("\nJSON " + json.dumps(cosim_bench(quick=quick)))
         return 0
     raise ValueError(what)
