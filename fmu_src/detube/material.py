@@ -17,6 +17,10 @@ import numpy as np
 
 from .errors import check_range
 
+#: a state whose (I - 3)/Jlim exceeds 1 - GENT_MARGIN anywhere counts as at the Gent limit (chains near full
+#: extension; the stiffening there is so steep that real membranes rupture, and the fields need ever finer grids)
+GENT_MARGIN = 0.01
+
 
 @dataclass(frozen=True)
 class GentDielectric:

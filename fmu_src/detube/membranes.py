@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .errors import SolverError
-from .material import GentDielectric
+from .material import GENT_MARGIN
 
 
 @dataclass
@@ -103,7 +103,7 @@ def _gent_l1_max(mat):
     return brentq(lambda a: a * a + 2.0 / a - 3.0 - mat.jlim, 1.0, np.sqrt(mat.jlim + 3.0) + 1.0)
 
 
-def clamped_curve(mat, prestretch, force, points=200, gent_margin=0.01):
+def clamped_curve(mat, prestretch, force, points=200, gent_margin=GENT_MARGIN):
     """Voltage-strain curve of the clamped membrane, from zero voltage to loss of tension (s2 = 0) or the Gent limit."""
     l10 = clamped_rest_stretch(mat, prestretch, force)
 
@@ -132,7 +132,7 @@ def clamped_curve(mat, prestretch, force, points=200, gent_margin=0.01):
     return FlatCurve(l1, np.full_like(l1, prestretch), phi, l1 / l10 - 1.0, reason)
 
 
-def unclamped_curve(mat, force, points=200, gent_margin=0.01, max_voltage=None):
+def unclamped_curve(mat, force, points=200, gent_margin=GENT_MARGIN, max_voltage=None):
     """Voltage-strain curve of the unclamped membrane under uniaxial tension, to the Gent limit.
 
     It has no loss of tension (s2 = 0 throughout); it ends at the Gent margin, or where the voltage would exceed
@@ -161,6 +161,3 @@ def unclamped_curve(mat, force, points=200, gent_margin=0.01, max_voltage=None):
         reason = "max_voltage"
     return FlatCurve(l1, l2, phi, l1 / l10 - 1.0, reason)
 
-
-def default_material(jlim=120.0):
-    return GentDielectric(jlim)

@@ -44,7 +44,7 @@ import numpy as np
 
 from .chebyshev import HalfGrid
 from .errors import LimitExceeded, ParameterError, SolverError, check_range
-from .material import GentDielectric
+from .material import GENT_MARGIN, GentDielectric
 from . import membranes
 
 #: ranges that the solver is validated for (tests/test_range.py); outside them it refuses with ParameterError
@@ -103,9 +103,6 @@ def rest_shape(tube, f, Z):
 
 
 MAX_NODES = 401
-#: a state whose (I - 3)/Jlim exceeds 1 - GENT_MARGIN anywhere counts as at the Gent limit (chains near full
-#: extension; the stiffening there is so steep that real membranes rupture, and the fields need ever finer grids)
-GENT_MARGIN = 0.01
 
 
 class ResolutionError(SolverError):
