@@ -162,8 +162,8 @@ class TubeCoSim:
                 raise SolverError(f"no equilibrium at voltage {V:g} V, force {f * d.force_scale:g} N")
             if hit is not None:
                 reason, at = hit
-                what = {"loss_of_tension": "loss of tension (the hoop stress at the ring falls to zero; the "
-                                           "membrane wrinkles)",
+                what = {"loss_of_tension": "loss of tension (the hoop stress falls to zero in the membrane, "
+                                           "which wrinkles there)",
                         "snap_through": "a snap-through (voltage maximum; use charge control, control = 1, to "
                                         "pass it)",
                         "breakdown": f"electrical breakdown ({d.breakdown_field:.4g} V/m)",
@@ -200,7 +200,7 @@ class TubeCoSim:
         Q = st.charge * d.charge_scale
         if np.min(st.sigma2) < 0.0:
             raise LimitExceeded(f"charge {Q:.6g} C (voltage {st.voltage * d.voltage_scale:.6g} V) is past loss of "
-                                f"tension: the hoop stress at the ring would be {st.ring_hoop_stress * d.mu:.4g} Pa",
+                                f"tension: the smallest hoop stress would be {st.min_hoop_stress * d.mu:.4g} Pa",
                                 "loss_of_tension", value=Q)
         if st.max_field >= d.breakdown_normalised:
             raise LimitExceeded(f"field {st.max_field * d.field_scale:.6g} V/m at charge {Q:.6g} C reaches the "
