@@ -237,11 +237,13 @@ class Circuit:
             raise CircuitError(f"ngspice transient failed for {self.path} at t = {t0:.6g} s: {e}; last messages: "
                                f"{' | '.join(ng.messages[-5:])}") from None
         finally:
-            # drop the plot: ngspice keeps every plot, and the cost of each command grows with their number
-            try:
-                ng.exec_command("destroy all")
-            except Exception:
-                pass
+            # drop the plot and the circuit: ngspice keeps every one, and the cost of each command grows with
+            # their number (about 4 times over 600 steps when nothing is dropped)
+            for cmd in ("destroy all", "remcirc"):
+                try:
+                    ng.exec_command(cmd)
+                except Exception:
+                    pass
         if t.size < 2 or not math.isclose(t[-1], h, rel_tol=1e-6):
             raise CircuitError(f"ngspice stopped early for {self.path} at t = {t0 + (t[-1] if t.size else 0):.6g} s; "
                                f"last messages: {' | '.join(ng.messages[-5:])}")
