@@ -225,7 +225,7 @@ def _order(hs, errs):
     return float(np.polyfit(x, y, 1)[0])
 
 
-def cosim_bench(quick=False, out=print, outdir="out/bench-cosim"):
+def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("actuator", "generator")):
     """Error against run time of the coupled scenarios, for the implicit and the explicit coupling.
 
     actuator-step (first 40 ms): stroke and charge at the end against the monolithic reference (scipy Radau,
@@ -252,13 +252,16 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim"):
 
     sc = load_scenario(root / "actuator-step" / "scenario.toml")
     T = 0.04
-    t0 = time.perf_counter()
-    ref = MonolithicActuator(sc).solve(T, t_eval=[T]).y[:, -1]
-    out(f"actuator-step, first {T * 1e3:g} ms; monolithic reference (Radau, rtol 1e-10) in "
-        f"{time.perf_counter() - t0:.1f} s: stroke {ref[1]:.9e} m, charge {ref[0]:.9e} C")
-    hs = [1e-2, 4e-3, 1e-3, 4e-4, 1e-4] if quick else [1e-2, 4e-3, 1e-3, 4e-4, 1e-4, 4e-5, 1e-5]
+    if "actuator" not in parts:
+        hs = []
+    else:
+        t0 = time.perf_counter()
+        ref = MonolithicActuator(sc).solve(T, t_eval=[T]).y[:, -1]
+        out(f"actuator-step, first {T * 1e3:g} ms; monolithic reference (Radau, rtol 1e-10) in "
+            f"{time.perf_counter() - t0:.1f} s: stroke {ref[1]:.9e} m, charge {ref[0]:.9e} C")
+        hs = [1e-2, 4e-3, 1e-3, 4e-4, 1e-4] if quick else [1e-2, 4e-3, 1e-3, 4e-4, 1e-4, 4e-5, 1e-5]
     out(f"{'coupling':<10}{'step s':>10}{'err stroke':>12}{'err charge':>12}{'run s':>9}{'passes':>8}")
-    for coupling in ("implicit", "explicit"):
+    for coupling in ("implicit", "explicit") if hs else ():
         es = []
         for h in hs:
             r = run_transient(sc, fmu, step=h, duration=T, coupling=coupling)
@@ -271,6 +274,8 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim"):
             out(f"{coupling:<10}{h:>10.1e}{ex:>12.2e}{eq:>12.2e}{r.runtime_s:>9.2f}{row['passes']:>8.2f}")
         out(f"  observed order ({coupling}, stroke): {_order(hs, es):.2f}")
 
+    if "generator" not in parts:
+        return rows
     sc = load_scenario(root / "generator-cycle" / "scenario.toml")
     sc.duration = 2.0
     hg = [1e-1, 3e-2, 1e-2, 3e-3] if quick else [1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4]
@@ -280,7 +285,7 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim"):
             r = run_transient(sc, fmu, step=h, coupling=coupling)
             e = generator_energy(sc, r)["energy_per_cycle_J"] if not r.stopped else float("nan")
             runs[coupling, h] = (e, r)
-            out(f"  (generator-cycle {coupling} h = {h:g} s: {r.steps} steps in {r.runtime_s:.1f} s)")
+            out(f"  (generator-cycle {coupling} h = {h:g} s: energy {e:.9e} J, {r.steps} steps in {r.runtime_s:.1f} s)")
     e1, e2 = runs["implicit", hg[-1]][0], runs["implicit", hg[-2]][0]
     eref = e1 + (e1 - e2) / ((hg[-2] / hg[-1]) ** 2 - 1)
     out(f"\ngenerator-cycle, energy of the second cycle; reference {eref:.9e} J (Richardson, implicit "
