@@ -154,3 +154,13 @@ def test_unresolvable_boundary_layer_is_reported_not_returned():
     # a weak force against a large hoop pre-stretch turns the meridian radial in a thin layer at the rings
     with pytest.raises(SolverError, match=r"boundary layer at the rings is too thin to resolve with 401"):
         TubeSolver(Tube(0.5, 6.0)).solve_resolved(0.0, 0.05)
+
+
+def test_a_warm_start_on_a_too_coarse_grid_reports_the_resolution_not_a_failure():
+    # the resolution error must reach the caller (who refines), not be retried as a failed Newton solve
+    from detube.tube import ResolutionError
+    coarse = TubeSolver(Tube(20.0, 3.0), nodes=15, max_resolution_error=None)
+    st = coarse.solve(0.0, 1.0)
+    strict = TubeSolver(Tube(20.0, 3.0), nodes=15)
+    with pytest.raises(ResolutionError):
+        strict.solve(0.1, 1.0, guess=strict.transfer(st))

@@ -455,11 +455,13 @@ class TubeSolver:
             try:
                 y, phi, it, lin = self.newton(y0, phi, f)
                 return self._state(y, phi, f, it, lin)
+            except ResolutionError:
+                raise  # solved, but the grid is too coarse: the caller refines (solve_resolved)
             except SolverError:
                 start = guess
         else:
             start = None
-        return self._ramp(start, phi, f, lambda s, p, ff: self.newton(s.y, p, ff))
+        return self._ramp(start, phi, f)
 
     def solve_charge(self, charge, force, guess=None):
         """Equilibrium under normalised charge q = Q/(2 pi B^2 sqrt(mu eps)) and force (charge control)."""
@@ -486,7 +488,7 @@ class TubeSolver:
                 raise SolverError(f"charge control gave a negative voltage {phi:.6g} for charge {q:.6g}", value=q)
         return self._state(y, phi, f, it, lin)
 
-    def _ramp(self, start, phi, f, step):
+    def _ramp(self, start, phi, f):
         if start is None:
             y = self._cold_rest(f)
             start = self._state(y, 0.0, f, 0, None)
@@ -498,9 +500,11 @@ class TubeSolver:
             s = start
             try:
                 for pk in np.linspace(p0, phi, n + 1)[1:]:
-                    y, pk, it, lin = step(s, pk, f)
+                    y, pk, it, lin = self.newton(s.y, pk, f)
                     s = self._state(y, pk, f, it, lin)
                 return s
+            except ResolutionError:
+                raise
             except SolverError as e:
                 n *= 4
                 if n > 512:
@@ -518,7 +522,7 @@ class TubeSolver:
                                       f"phi = {phi:.6g}; use more nodes", value=phi, limit=self.grid.n)
         return st
 
-    def refined(self, factor=1.5, state=None):
+    def refined(self, factor=1.5):
         """A solver for the same tube with about ``factor`` times as many points (same tolerances)."""
         n = int(self.grid.n * factor) | 1
         if n > MAX_NODES:
