@@ -29,6 +29,16 @@ from .tube import GENT_MARGIN, Extra, ResolutionError, TubeSolver, check_force
 TERMINAL = ("loss_of_tension", "breakdown", "gent_limit")
 
 
+def limit_margins(state, breakdown_field=None, gent_margin=GENT_MARGIN):
+    """How far a state is from each terminal limit: positive inside, zero at the limit (loss_of_tension,
+    gent_limit, and breakdown when a breakdown field is given). The one definition the tracer, ``first_limit``
+    and the FMU use."""
+    out = {"loss_of_tension": state.min_hoop_stress, "gent_limit": (1.0 - gent_margin) - state.gent_fraction}
+    if breakdown_field is not None:
+        out["breakdown"] = breakdown_field - state.max_field
+    return out
+
+
 class Arclength(Extra):
     """W-weighted projection of (y - y_pred, phi - phi_pred) on the tangent = 0."""
 
@@ -119,13 +129,8 @@ class _Tracer:
         return self.s._state(y, phi, self.f, it, lin)
 
     def indicators(self, state, t):
-        out = {
-            "loss_of_tension": state.min_hoop_stress,
-            "snap_through": t[1],
-            "gent_limit": (1.0 - self.gent_margin) - state.gent_fraction,
-        }
-        if self.bd is not None:
-            out["breakdown"] = self.bd - state.max_field
+        out = limit_margins(state, self.bd, self.gent_margin)
+        out["snap_through"] = t[1]
         for k in self.ignore:
             out.pop(k, None)
         return out
@@ -258,10 +263,8 @@ def first_limit(state, voltage, breakdown_field=None, gent_margin=GENT_MARGIN, s
     solver, f = state.solver, state.force
 
     def indicators(st):
-        out = {"loss_of_tension": st.min_hoop_stress, "gent_limit": (1.0 - gent_margin) - st.gent_fraction,
-               "snap_through": st.sensitivities()["dsep_dphi"] if st.voltage > 0 else 1.0}
-        if breakdown_field is not None:
-            out["breakdown"] = breakdown_field - st.max_field
+        out = limit_margins(st, breakdown_field, gent_margin)
+        out["snap_through"] = st.sensitivities()["dsep_dphi"] if st.voltage > 0 else 1.0
         return out
 
     def crossed(g):

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import DetubeError, LimitExceeded, ParameterError, SolverError
 from ..params import TubeDesign
-from ..continuation import first_limit
+from ..continuation import first_limit, limit_margins
 from ..tube import FORCE_RANGE, GENT_MARGIN, ResolutionError, TubeSolver, TubeState
 from .interface import INPUTS, PARAMETERS
 
@@ -173,9 +173,8 @@ class TubeCoSim:
         return state, math.copysign(state.charge * d.charge_scale, V)
 
     def _within_limits(self, st):
-        d = self.design
-        return (np.min(st.sigma2) >= 0.0 and st.max_field < d.breakdown_normalised
-                and st.gent_fraction < 1.0 - GENT_MARGIN)
+        g = limit_margins(st, self.design.breakdown_normalised)
+        return g["loss_of_tension"] >= 0.0 and g["breakdown"] > 0.0 and g["gent_limit"] > 0.0
 
     def _prev_for(self, guess):
         return self.previous if (self.previous is not None and guess is self.committed and
