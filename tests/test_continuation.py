@@ -92,3 +92,35 @@ def test_points_request_and_strain_definition():
 def test_bad_breakdown_field_is_refused():
     with pytest.raises(ParameterError, match="breakdown field = -1"):
         trace_curve(TubeSolver(Tube(2.0, 3.0)), 1.0, breakdown_field=-1.0)
+
+
+def test_stretch_dependent_breakdown_is_checked_at_every_point():
+    """With E_b = E0 A^n and n > 1 the ratio E/E_b = phi A^(1-n)/E0 is largest where the film is least thinned,
+    the middle, although the field itself is largest at the ring: a check of the largest field alone would miss it."""
+    from detube.breakdown import BreakdownStrength
+
+    bd = BreakdownStrength(0.05, 1.5)
+    c = trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, breakdown_field=bd)
+    assert c.end_reason == "breakdown"
+    st = c.end
+    gap = bd.at(st.lambda1, st.lambda2) - st.field
+    assert abs(gap.min()) < 1e-9 * bd.reference
+    assert np.argmin(gap) == gap.size - 1          # the middle (nodes run ring -> middle)
+    assert np.argmax(st.field) == 0                 # where the field is largest, the ring, holds
+    assert gap[0] > 0.1 * bd.reference
+
+
+def test_zero_exponent_is_the_constant_strength():
+    from detube.breakdown import BreakdownStrength
+
+    a = trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, breakdown_field=2.0)
+    b = trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, breakdown_field=BreakdownStrength(2.0, 0.0))
+    assert b.end_reason == a.end_reason == "breakdown"
+    assert abs(a.end.voltage - b.end.voltage) < 1e-12
+
+
+def test_cited_breakdown_law_gives_the_papers_strength_for_a_heavily_stretched_film():
+    from detube.breakdown import KOH_2011
+
+    assert 180e6 < float(KOH_2011.at(5.0, 5.0)) < 200e6   # area stretch 25: 189 MV/m vs the paper's 200 MV/m
+    assert float(KOH_2011.at(1.0, 1.0)) == 30.6e6

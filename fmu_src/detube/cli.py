@@ -56,11 +56,13 @@ def curve_summary(curve):
 
 
 def cmd_curve(args):
+    from .breakdown import BreakdownStrength
     from .continuation import trace_curve
     from .tube import Tube, TubeSolver
 
     solver = TubeSolver(Tube(args.aspect, args.prestretch, args.jlim), nodes=args.nodes)
-    curve = trace_curve(solver, args.force, breakdown_field=args.breakdown, gent_margin=args.gent_margin,
+    bd = None if args.breakdown is None else BreakdownStrength(args.breakdown, args.breakdown_exponent)
+    curve = trace_curve(solver, args.force, breakdown_field=bd, gent_margin=args.gent_margin,
                         stop_at_snap_through=args.stop_at_snap_through, points=args.points)
     out = curve_summary(curve)
     if args.json:
@@ -188,7 +190,11 @@ def build_parser():
     c.add_argument("--jlim", type=_finite, default=120.0, help="Gent constant (default 120)")
     c.add_argument("--points", type=_positive_int, default=None, help="at least this many points")
     c.add_argument("--breakdown", type=_finite, default=None,
-                   help="normalised breakdown field E_b/sqrt(mu/eps) (default: none)")
+                   help="normalised breakdown field E_b/sqrt(mu/eps) (default: none); with --breakdown-exponent "
+                        "the strength of the unstretched film")
+    c.add_argument("--breakdown-exponent", type=_finite, default=0.0,
+                   help="E_b = breakdown * (lambda1 lambda2)^n, checked at every point (default 0: constant; "
+                        "Koh et al. 2011: 0.565)")
     c.add_argument("--gent-margin", type=_finite, default=0.01,
                    help="end the curve where (I-3)/Jlim reaches 1 - margin (default 0.01)")
     c.add_argument("--stop-at-snap-through", action="store_true",

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .breakdown import as_breakdown
 from .errors import SolverError, check_range
 from .tube import GENT_MARGIN, Extra, ResolutionError, TubeSolver, check_force
 
@@ -31,11 +32,13 @@ TERMINAL = ("loss_of_tension", "breakdown", "gent_limit")
 
 def limit_margins(state, breakdown_field=None, gent_margin=GENT_MARGIN):
     """How far a state is from each terminal limit: positive inside, zero at the limit (loss_of_tension,
-    gent_limit, and breakdown when a breakdown field is given). The one definition the tracer, ``first_limit``
-    and the FMU use."""
+    gent_limit, and breakdown when a breakdown strength is given: a constant normalised field or a
+    ``BreakdownStrength``, checked against the local field at every node). The one definition the tracer,
+    ``first_limit`` and the FMU use."""
     out = {"loss_of_tension": state.min_hoop_stress, "gent_limit": (1.0 - gent_margin) - state.gent_fraction}
-    if breakdown_field is not None:
-        out["breakdown"] = breakdown_field - state.max_field
+    bd = as_breakdown(breakdown_field)
+    if bd is not None:
+        out["breakdown"] = bd.margin(state.lambda1, state.lambda2, state.field)
     return out
 
 
@@ -232,8 +235,7 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
     equations themselves, not for results).
     """
     f = check_force(force)
-    if breakdown_field is not None:
-        check_range("breakdown field", breakdown_field, lo=0.0, lo_open=True)
+    breakdown_field = as_breakdown(breakdown_field)
     check_range("gent margin", gent_margin, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     t0 = time.perf_counter()
     while True:

@@ -9,6 +9,7 @@ import os
 
 import numpy as np
 
+from .breakdown import as_breakdown
 from .continuation import trace_curve
 from .material import GentDielectric
 from . import membranes
@@ -189,7 +190,7 @@ def check_claims(results, breakdown_normalised=None):
     from .params import TubeDesign
 
     c05, c6 = results["curves"][0.5], results["curves"][6.0]
-    ebd = breakdown_normalised if breakdown_normalised is not None else TubeDesign().breakdown_normalised
+    ebd = as_breakdown(breakdown_normalised) if breakdown_normalised is not None else TubeDesign().breakdown_normalised
     f5 = results["fig5"]
     s5 = [f5[k].max_actuation_strain for k in f5]
     frac05, over05, _ = between_limits(c05, results["limits"])
@@ -226,8 +227,8 @@ def check_claims(results, breakdown_normalised=None):
                  "membrane's, so near loss of tension it passes the clamped curve"},
         {"claim": "loss of tension precedes breakdown at 200 MV/m", "paper": "yes",
          "model": f"largest field at loss of tension / breakdown strength (mu = 50 kPa, eps_r = 4.7): "
-                  + ", ".join(f"{k}: {f5[k].end.max_field / ebd:.2f}" for k in f5),
-         "holds": bool(all(f5[k].end.max_field < ebd for k in f5))},
+                  + ", ".join(f"{k}: {f5[k].end.max_field / ebd.reference:.2f}" for k in f5),
+         "holds": bool(all(f5[k].end.max_field < ebd.reference for k in f5))},
     ]
     return claims
 

@@ -9,6 +9,7 @@ solver works on, and its scales convert loads and results (MODEL.md, "Normalisat
 from dataclasses import asdict, dataclass, fields
 import math
 
+from .breakdown import BreakdownStrength
 from .errors import ParameterError, check_range
 from .tube import Tube
 
@@ -35,7 +36,12 @@ VHB4910_TUBE = {
     "mu": Parameter(50e3, "Pa", "shear modulus", "MODEL.md: 10-100 kPa, 45-60 kPa common for VHB"),
     "eps_r": Parameter(4.7, "1", "relative permittivity", "MODEL.md: about 4.7 for VHB"),
     "Jlim": Parameter(120.0, "1", "Gent limit constant", "Lu et al. 2014, after Gent 1996"),
-    "breakdown_field": Parameter(200e6, "V/m", "electrical breakdown strength", "Lu et al. 2014 assume 200 MV/m"),
+    "breakdown_field": Parameter(200e6, "V/m", "electrical breakdown strength E_ref (of the unstretched film when "
+                                 "breakdown_exponent > 0)", "Lu et al. 2014 assume 200 MV/m at any stretch"),
+    "breakdown_exponent": Parameter(0.0, "1", "exponent n of the breakdown strength in the area stretch, "
+                                    "E_b = E_ref (lambda1 lambda2)^n; 0: constant",
+                                    "0 as in Lu et al. 2014; Koh et al. 2011 fit: E_ref = 30.6 MV/m, n = 0.565 "
+                                    "(detube.breakdown)"),
     "density": Parameter(960.0, "kg/m3", "elastomer density", "MODEL.md: about 960 kg/m3 for VHB"),
 }
 
@@ -60,6 +66,7 @@ class TubeDesign:
     eps_r: float = VHB4910_TUBE["eps_r"].value
     Jlim: float = VHB4910_TUBE["Jlim"].value
     breakdown_field: float = VHB4910_TUBE["breakdown_field"].value
+    breakdown_exponent: float = VHB4910_TUBE["breakdown_exponent"].value
     density: float = VHB4910_TUBE["density"].value
 
     def __post_init__(self):
@@ -70,6 +77,7 @@ class TubeDesign:
         if self.b < self.B:
             raise ParameterError(f"ring radius b = {self.b:g} m is below the tube radius B = {self.B:g} m: "
                                  "the model needs a hoop pre-stretch b/B >= 1")
+        self.breakdown  # validates the exponent
         self.tube  # validates aspect, pre-stretch and Jlim
 
     @classmethod
@@ -122,5 +130,11 @@ class TubeDesign:
         return self.density * 2.0 * math.pi * self.B * self.L * self.H
 
     @property
+    def breakdown(self):
+        """The breakdown strength law in V/m (``detube.breakdown.BreakdownStrength``)."""
+        return BreakdownStrength(self.breakdown_field, self.breakdown_exponent)
+
+    @property
     def breakdown_normalised(self):
-        return self.breakdown_field / self.field_scale
+        """The breakdown strength law in units of sqrt(mu/eps), as the solver uses it."""
+        return self.breakdown.scaled(self.field_scale)

@@ -28,7 +28,7 @@ from .errors import DetubeError
 from . import units
 
 TUBE_UNITS = {"B": "m", "L": "m", "H": "m", "b": "m", "mu": "Pa", "eps_r": "1", "Jlim": "1",
-              "breakdown_field": "V/m", "density": "kg/m3"}
+              "breakdown_field": "V/m", "breakdown_exponent": "1", "density": "kg/m3"}
 WAVE_KEYS = {"shape": None, "value": "Y", "start": "Y", "end": "Y", "t0": "s", "t1": "s", "rise": "s",
              "offset": "Y", "amplitude": "Y", "frequency": "Hz", "phase": "1", "mean": "Y"}
 SECTIONS = {"scenario", "tube", "drive", "force", "circuit", "load", "sweep", "generator"}

@@ -166,7 +166,7 @@ class TubeCoSim:
                                            "which wrinkles there)",
                         "snap_through": "a snap-through (voltage maximum; use charge control, control = 1, to "
                                         "pass it)",
-                        "breakdown": f"electrical breakdown ({d.breakdown_field:.4g} V/m)",
+                        "breakdown": f"electrical breakdown ({d.breakdown.describe()})",
                         "gent_limit": f"the Gent limit ((I-3)/Jlim = {1 - GENT_MARGIN:g})"}[reason]
                 raise LimitExceeded(f"voltage = {V:g} V is past {what} at {at * d.voltage_scale:.6g} V "
                                     f"(force {f * d.force_scale:.6g} N)", reason, value=V, limit=at * d.voltage_scale)
@@ -201,9 +201,13 @@ class TubeCoSim:
             raise LimitExceeded(f"charge {Q:.6g} C (voltage {st.voltage * d.voltage_scale:.6g} V) is past loss of "
                                 f"tension: the smallest hoop stress would be {st.min_hoop_stress * d.mu:.4g} Pa",
                                 "loss_of_tension", value=Q)
-        if st.max_field >= d.breakdown_normalised:
-            raise LimitExceeded(f"field {st.max_field * d.field_scale:.6g} V/m at charge {Q:.6g} C reaches the "
-                                f"breakdown strength {d.breakdown_field:.6g} V/m", "breakdown", value=Q)
+        bd = d.breakdown_normalised
+        if bd.margin(st.lambda1, st.lambda2, st.field) <= 0.0:
+            i = int(np.argmin(bd.at(st.lambda1, st.lambda2) - st.field))
+            raise LimitExceeded(f"field {st.field[i] * d.field_scale:.6g} V/m at Z = {st.Z[i] * d.B:.4g} m, charge "
+                                f"{Q:.6g} C, reaches the breakdown strength there, "
+                                f"{bd.at(st.lambda1[i], st.lambda2[i]) * d.field_scale:.6g} V/m "
+                                f"({d.breakdown.describe()})", "breakdown", value=Q)
         raise LimitExceeded(f"charge {Q:.6g} C: the stretch reaches the Gent limit margin ((I-3)/Jlim = "
                             f"{st.gent_fraction:.4f} >= {1 - GENT_MARGIN:g})", "gent_limit", value=Q)
 
