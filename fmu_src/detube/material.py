@@ -91,3 +91,122 @@ class GentDielectric:
         from scipy.optimize import brentq
 
         return brentq(lambda b: b * b + 2.0 / b - 3.0 - self.jlim, 1.0, np.sqrt(self.jlim + 3.0) + 1.0, xtol=1e-14)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Tension-field theory: the relaxed membrane (Pipkin 1986, "The relaxed energy density for isotropic elastic
+# membranes", IMA J. Appl. Math. 36, 85-99), at fixed voltage.
+#
+# A membrane cannot carry compression: where a principal stress would be negative it wrinkles, the wrinkles take up
+# the excess material, and the material stretch in that direction is its "natural" one, for which that stress
+# vanishes, not the stretch of the smooth envelope. For principal envelope stretches (l1, l2):
+#
+#   taut        s1(l1, l2) >= 0 and s2(l1, l2) >= 0            material stretches (l1, l2)
+#   wrinkled-2  s2 < 0 and s1(l1, n2(l1)) > 0                   material (l1, n2), s2 = 0   (hoop wrinkles)
+#   wrinkled-1  s1 < 0 and s2(n1(l2), l2) > 0                   material (n1, l2), s1 = 0   (meridional wrinkles)
+#   slack       otherwise                                       both stresses zero
+#
+# with n2(l1) the root of s2(l1, n2) = 0 above l2 (the natural width) and n1 likewise. The relaxed enthalpy is the
+# enthalpy at the material stretches; it is never above the unrelaxed one (Wt is minimised over the natural width
+# in (l2, n2], where s2 = dWt/dl2 < 0), and its derivatives are the relaxed stresses (envelope theorem).
+# The electrical part follows the material: thickness H/(m1 m2), field phi m1 m2, charge density phi (m1 m2)^2.
+# The slack state (no tension at all) needs the zero-voltage reference, where a film under voltage has no
+# stress-free state; it is reported as slack with both material stretches at their natural values where those
+# exist.
+# ---------------------------------------------------------------------------------------------------------------
+
+TAUT, WRINKLED_HOOP, WRINKLED_MERIDIONAL, SLACK = 0, 1, 2, 3
+STATE_NAMES = {TAUT: "taut", WRINKLED_HOOP: "wrinkled", WRINKLED_MERIDIONAL: "wrinkled (meridional)",
+               SLACK: "slack"}
+
+
+def _gent_max_other(mat, a):
+    """Largest stretch the Gent law admits in one direction when the other is a: x^2 + (a^2-3-J) x + a^-2 = 0."""
+    p = a * a - 3.0 - mat.jlim
+    x = 0.5 * (-p + np.sqrt(p * p - 4.0 / (a * a)))
+    return np.sqrt(x)
+
+
+def natural_stretch(mat, fixed, start, phi, which=2, tol=1e-14):
+    """Natural stretch in direction ``which`` (1 or 2) with the other stretch ``fixed``: the root of that
+    direction's stress, searched upward from ``start`` where the stress is negative (vectorised bisection polished
+    by Newton). Stresses rise to +inf at the Gent limit, so the root is bracketed."""
+    fixed = np.asarray(fixed, float)
+    lo = np.asarray(start, float) + 0.0 * fixed
+    hi = _gent_max_other(mat, fixed) * (1.0 - 1e-13) + 0.0 * lo
+
+    def stress(x):
+        s1, s2, d11, d12, d22, _, _ = (mat.stress_jacobian(x, fixed, phi) if which == 1
+                                       else mat.stress_jacobian(fixed, x, phi))
+        return (s1, d11) if which == 1 else (s2, d22)
+
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        s, _ = stress(mid)
+        neg = s < 0.0
+        lo = np.where(neg, mid, lo)
+        hi = np.where(neg, hi, mid)
+        if np.all(hi - lo <= 1e-9 * hi):
+            break
+    x = 0.5 * (lo + hi)
+    for _ in range(4):  # Newton from inside the bracket: quadratic to machine precision
+        s, ds = stress(x)
+        x = np.clip(x - s / ds, lo, hi)
+    return x
+
+
+def material_stretches(mat, l1, l2, phi):
+    """Tension-field state of envelope stretches (l1, l2) at voltage phi: ``(m1, m2, state)`` with the material
+    stretches and the state code (TAUT, WRINKLED_HOOP, WRINKLED_MERIDIONAL, SLACK), elementwise."""
+    l1 = np.asarray(l1, float) + 0.0 * np.asarray(l2, float)
+    l2 = np.asarray(l2, float) + 0.0 * l1
+    s1, s2 = mat.stresses(l1, l2, phi)
+    m1, m2 = l1.copy(), l2.copy()
+    state = np.full(l1.shape, TAUT)
+    hoop = s2 < 0.0
+    rest = np.zeros(l1.shape, bool)
+    if np.any(hoop):
+        idx = np.flatnonzero(hoop)
+        n2 = natural_stretch(mat, l1[idx], l2[idx], phi, which=2)
+        ok = mat.stresses(l1[idx], n2, phi)[0] > 0.0
+        m2[idx[ok]] = n2[ok]
+        state[idx[ok]] = WRINKLED_HOOP
+        rest[idx[~ok]] = True
+    mer = (s1 < 0.0) & ((s2 >= 0.0) | rest)
+    lost = rest & ~mer  # hoop natural width found, but no meridional tension there either
+    state[lost] = SLACK
+    m1[lost] = m2[lost] = np.nan
+    if np.any(mer):
+        idx = np.flatnonzero(mer)
+        n1 = natural_stretch(mat, l2[idx], l1[idx], phi, which=1)
+        ok = mat.stresses(n1, l2[idx], phi)[1] > 0.0
+        m1[idx[ok]] = n1[ok]
+        state[idx[ok]] = WRINKLED_MERIDIONAL
+        state[idx[~ok]] = SLACK
+        m1[idx[~ok]] = np.nan  # no tension in any direction: the material stretches are not set by the envelope
+        m2[idx[~ok]] = np.nan
+    return m1, m2, state
+
+
+def relaxed_stresses(mat, l1, l2, phi):
+    """Relaxed nominal stresses (s1, s2)/mu of envelope stretches (l1, l2) and the state code (tension-field
+    theory): the stresses at the material stretches, with the wrinkled direction's stress zero."""
+    m1, m2, state = material_stretches(mat, l1, l2, phi)
+    s1, s2 = mat.stresses(m1, m2, phi)
+    s1 = np.where((state == WRINKLED_MERIDIONAL) | (state == SLACK), 0.0, s1)
+    s2 = np.where((state == WRINKLED_HOOP) | (state == SLACK), 0.0, s2)
+    return s1, s2, state
+
+
+def relaxed_enthalpy(mat, l1, l2, phi):
+    """Relaxed electric enthalpy Wt/mu: the enthalpy at the material stretches (never above ``enthalpy``)."""
+    m1, m2, _ = material_stretches(mat, l1, l2, phi)
+    return mat.enthalpy(m1, m2, phi)
+
+
+def uniaxial_stiffness(mat, l1, l2, phi):
+    """d s1 / d l1 along the natural width (s2 = 0 held): det(Hessian of Wt) / (d s2/d l2). Negative where the
+    wrinkled (or just-taut) film is past its local electromechanical stability at fixed voltage: its meridional
+    stress falls as it stretches."""
+    _, _, d11, d12, d22, _, _ = mat.stress_jacobian(l1, l2, phi)
+    return (d11 * d22 - d12 * d12) / d22

@@ -161,3 +161,73 @@ def unclamped_curve(mat, force, points=200, gent_margin=GENT_MARGIN, max_voltage
         reason = "max_voltage"
     return FlatCurve(l1, l2, phi, l1 / l10 - 1.0, reason)
 
+
+
+# ------------------------------------------------------------------ the clamped membrane past loss of tension
+#
+# Past loss of tension the clamped membrane wrinkles (tension-field theory, ``material.material_stretches``): its
+# envelope keeps l2 = b, its material takes the natural width m2 >= b where s2 = 0, and s1 = f. These are the
+# equations of the unclamped membrane (s1 = f, s2 = 0), so the relaxed clamped membrane IS the unclamped one for
+# as long as its hoop stretch exceeds b. With s2 = 0, phi^2 = G a2 / (l1^2 m2), and s1 = f reduces to
+#
+#     f l1 = G(l1, m2) (l1^2 - m2^2),
+#
+# so loss of tension (m2 = b) is at the axial stretch with f l1 = G(l1, b)(l1^2 - b^2); for a neo-Hookean film
+# (G = 1, Jlim -> inf) everything is explicit:
+#
+#     l1_lot = (f + sqrt(f^2 + 4 b^2)) / 2,   m2 = sqrt(l1^2 - f l1),   phi^2 = (m2 - l1^-2 m2^-3) / (l1^2 m2).
+
+
+def clamped_loss_of_tension_stretch(mat, prestretch, force):
+    """Axial stretch at which the clamped membrane loses tension: the root of f l1 = G(l1, b)(l1^2 - b^2)."""
+    lo, hi = clamped_stretch_range(mat, prestretch)
+
+    def g(a):
+        return (a * a - prestretch ** 2) / (1.0 - mat.gent_fraction(a, prestretch)) - force * a
+
+    return brentq(g, max(lo, prestretch) * (1 + 1e-14), hi * (1 - 1e-12), xtol=1e-15, rtol=1e-15)
+
+
+def neo_hookean_wrinkled_state(l1, force):
+    """Closed form of the wrinkled clamped (= unclamped) membrane of a neo-Hookean film: (m2, phi) at l1."""
+    m2 = np.sqrt(l1 * l1 - force * l1)
+    return m2, np.sqrt((m2 - l1 ** -2 * m2 ** -3) / (l1 * l1 * m2))
+
+
+def relaxed_clamped_voltage(mat, l1, prestretch, force):
+    """Voltage at which the relaxed (tension-field) clamped membrane has axial stretch l1 under force f, found
+    from the relaxed stresses alone (root in phi of relaxed s1(l1, b; phi) = f) - the general route that the
+    closed form above checks. Returns (phi, m2, state)."""
+    from .material import relaxed_stresses, material_stretches
+
+    def g(p):
+        return float(relaxed_stresses(mat, np.array([l1]), np.array([prestretch]), p)[0][0]) - force
+
+    if g(0.0) < 0:
+        raise SolverError(f"axial stretch {l1:g} is below the rest stretch of the clamped membrane")
+    hi = 0.1
+    while g(hi) > 0:
+        hi *= 1.5
+        if hi > 1e3:
+            raise SolverError(f"no voltage gives axial stretch {l1:g}")
+    phi = brentq(g, 0.0, hi, xtol=1e-15, rtol=1e-15)
+    _, m2, state = material_stretches(mat, np.array([l1]), np.array([prestretch]), phi)
+    return phi, float(m2[0]), int(state[0])
+
+
+def relaxed_clamped_curve(mat, prestretch, force, points=200, gent_margin=GENT_MARGIN):
+    """The clamped membrane's curve continued past loss of tension: taut to l1_lot, then wrinkled (the
+    unclamped state) to the Gent margin. ``FlatCurve.l2`` holds the material hoop stretch; ``lot_index`` is the
+    point of loss of tension."""
+    taut = clamped_curve(mat, prestretch, force, points=points, gent_margin=gent_margin)
+    if taut.end_reason != "loss_of_tension":
+        return taut
+    lot = taut.l1[-1]
+    flat = unclamped_curve(mat, force, points=2, gent_margin=gent_margin)
+    l1 = np.linspace(lot, flat.l1[-1], points)[1:]
+    st = [unclamped_state(mat, a, force) for a in l1]
+    l1a = np.concatenate([taut.l1, l1])
+    curve = FlatCurve(l1a, np.concatenate([taut.l2, [s[0] for s in st]]),
+                      np.concatenate([taut.voltage, [s[1] for s in st]]), l1a / taut.l1[0] - 1.0, "gent_limit")
+    curve.lot_index = taut.l1.size - 1
+    return curve
