@@ -89,3 +89,127 @@ def test_gent_clamped_membrane_past_loss_of_tension_is_the_unclamped_state_and_c
     assert just_past == pytest.approx(c.voltage[k], rel=1e-6)
     assert c.voltage[k + 1] < c.voltage[k] and c.voltage[k - 1] < c.voltage[k]
     assert uniaxial_stiffness(MAT, lot, b, c.voltage[k]) < 0
+
+
+# ------------------------------------------------------------------ the tube past loss of tension
+from detube.continuation import trace_curve  # noqa: E402
+from detube.shooting import relaxed_trajectory  # noqa: E402
+from detube.tube import Tube, TubeSolver  # noqa: E402
+from detube import wrinkling  # noqa: E402
+
+LC = wrinkling.critical_aspect(MAT, 3.0, 1.0)
+
+
+def test_critical_aspect_separates_tubes_that_become_the_uniform_cylinder():
+    """Below pi/k (linearised taut equations about the cylinder) the taut tube reaches the uniform cylinder at
+    the clamped membrane's loss of tension; above it, the ring loses tension first and at a lower voltage."""
+    assert 0.70 < LC < 0.74
+    lot_c = membranes.clamped_loss_of_tension_stretch(MAT, 3.0, 1.0)
+    phi_c = membranes.clamped_voltage(MAT, lot_c, 3.0, 1.0)
+    below = trace_curve(TubeSolver(Tube(0.97 * LC, 3.0)), 1.0)
+    above = trace_curve(TubeSolver(Tube(1.05 * LC, 3.0)), 1.0)
+    assert wrinkling.onset(below.end).cylinder
+    assert below.end.voltage == pytest.approx(phi_c, rel=1e-9)
+    o = wrinkling.onset(above.end)
+    assert not o.cylinder and o.at_ring
+    assert above.end.voltage < phi_c * (1 - 1e-4)
+
+
+def test_short_tube_continues_continuously_into_the_wrinkled_cylinder():
+    c = trace_curve(TubeSolver(Tube(0.5, 3.0)), 1.0, past_loss_of_tension=True)
+    k = c.lot_index
+    lot, first = c.states[k], c.states[k + 1]
+    assert not c.jump and c.onset.cylinder
+    assert isinstance(first, wrinkling.WrinkledCylinder)
+    for q in ("voltage", "separation", "charge", "capacitance"):
+        assert getattr(first, q) == pytest.approx(getattr(lot, q), rel=1e-9), q
+    assert c.end_reason == "gent_limit"
+    assert c.max_actuation_strain > 2 * c.strain_at_loss_of_tension
+    # the film at the cylinder's loss of tension is past its local stability: the voltage has its maximum there
+    assert c.events[1].kind == "snap_through" and c.events[1].voltage == lot.voltage
+    assert c.states[k + 2].voltage < lot.voltage
+
+
+def test_wrinkled_states_have_straight_meridians_and_the_material_at_its_natural_width():
+    c = trace_curve(TubeSolver(Tube(0.5, 3.0)), 1.0, past_loss_of_tension=True)
+    wr = c.states[c.lot_index + 1:]
+    assert len(wr) > 20
+    b = 3.0
+    for st in wr:
+        s1, s2 = MAT.stresses(st.l1, st.m2, st.voltage)
+        assert abs(s2) < 1e-11 and s1 == pytest.approx(1.0, rel=1e-11)   # uniaxial tension f, s2 = 0
+        assert st.m2 >= b * (1 - 1e-12)                                  # wrinkled: natural width above r/B
+        assert np.all(st.theta == 0.5 * np.pi) and np.all(st.r == b)     # vertical (straight) meridians
+        assert st.wrinkled_length == 0.5
+    # the relaxed tube equations, integrated from the middle with the wrinkled stretch, stay on the cylinder
+    w = wr[len(wr) // 2]
+    tr = relaxed_trajectory(Tube(0.5, 3.0), w.voltage, 1.0, b, l1_0=w.l1)
+    assert tr["reached"] and tr["states"] == [WRINKLED_HOOP]
+    assert abs(tr["r"] - b) < 1e-12 and abs(tr["theta"] - 0.5 * np.pi) < 1e-12
+
+
+def test_long_tube_has_no_relaxed_equilibrium_next_to_its_loss_of_tension():
+    """Past the long tube's loss of tension no trajectory of the relaxed equations from the middle reaches the
+    ring (they stop where the axial balance has no root near the last stretch); just before it the taut one does."""
+    t = Tube(6.0, 3.0)
+    c = trace_curve(TubeSolver(t), 1.0)
+    o = wrinkling.onset(c.end)
+    assert o.at_ring and not o.cylinder and o.uniaxial_stiffness < 0
+    phi = 1.01 * c.end.voltage
+    for r0 in np.linspace(0.9, 3.4, 12):
+        tr = relaxed_trajectory(t, phi, 1.0, r0)
+        assert not (tr["reached"] and abs(tr["r"] - 3.0) < 1e-3), r0
+    before = TubeSolver(t).solve(0.995 * c.end.voltage, 1.0)
+    tr = relaxed_trajectory(t, before.voltage, 1.0, before.centre_radius, rtol=1e-11)
+    assert tr["reached"] and abs(tr["r"] - 3.0) < 1e-4
+
+
+def test_long_tube_snaps_to_the_wrinkled_cylinder_at_the_same_voltage_and_lower_potential():
+    t = Tube(6.0, 3.0)
+    c = trace_curve(TubeSolver(t), 1.0, past_loss_of_tension=True)
+    assert c.jump and c.end_reason == "gent_limit"
+    k = c.lot_index
+    lot, dest = c.states[k], c.states[k + 1]
+    assert dest.l1 == c.jump_target.l1 and dest.voltage == pytest.approx(lot.voltage, rel=1e-12)
+    assert dest.uniaxial_stiffness > 0                    # stable under voltage control
+    assert dest.separation > 3 * lot.separation
+    # a relaxed equilibrium's potential (enthalpy - force x separation) is below the unrelaxed (taut, hoop
+    # compressed) equations' state at the same voltage, wherever both exist
+    taut = trace_curve(TubeSolver(t), 1.0, ignore=("loss_of_tension",), stop_at_snap_through=True)
+    branch = wrinkling.CylinderBranch(t, 1.0)
+    n = 0
+    for st in taut.states:
+        w = branch.stable_at_voltage(st.voltage) if st.min_hoop_stress < 0 else None
+        if w is None:
+            continue
+        p_taut = st.solver._wL @ MAT.enthalpy(st.lambda1, st.lambda2, st.voltage) - st.separation
+        p_wr = t.aspect * MAT.enthalpy(w.l1, w.m2, w.voltage) - w.separation
+        assert p_wr < p_taut
+        n += 1
+    assert n >= 5
+
+
+def test_breakdown_in_the_snap_ends_the_curve_at_loss_of_tension():
+    c = trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, past_loss_of_tension=True, breakdown_field=5.77)
+    assert c.jump and c.end_reason == "breakdown"
+    assert c.end is c.states[c.lot_index]
+    assert c.jump_target.max_field > 5.77
+
+
+def test_wrinkled_sensitivities_match_finite_differences():
+    br = wrinkling.CylinderBranch(Tube(2.0, 3.0), 1.0)
+    w = br.at_stretch(1.3 * br.l1_lot)
+    s = w.sensitivities()
+    # along the branch at fixed force: by voltage
+    a, b_ = br.at_stretch(w.l1 * (1 - 1e-6)), br.at_stretch(w.l1 * (1 + 1e-6))
+    assert s["dsep_dphi"] == pytest.approx((b_.separation - a.separation) / (b_.voltage - a.voltage), rel=1e-5)
+    assert s["dq_dphi"] == pytest.approx((b_.charge - a.charge) / (b_.voltage - a.voltage), rel=1e-5)
+    # at fixed voltage: by force (the cylinder at the same voltage under a slightly larger force)
+    h = 1e-6
+    from detube import membranes as M
+    l1 = w.l1
+    for _ in range(30):  # Newton in l1 for phi(l1; f + h) = phi
+        p0 = M.unclamped_state(MAT, l1, 1.0 + h)[1]
+        p1 = M.unclamped_state(MAT, l1 * (1 + 1e-7), 1.0 + h)[1]
+        l1 -= (p0 - w.voltage) / ((p1 - p0) / (l1 * 1e-7))
+    assert s["dsep_df"] == pytest.approx(2.0 * (l1 - w.l1) / h, rel=1e-4)

@@ -61,12 +61,29 @@ class Event:
 
 @dataclass
 class Curve:
-    """A traced voltage-strain curve. ``states`` run from zero voltage to the end state (included)."""
+    """A traced voltage-strain curve. ``states`` run from zero voltage to the end state (included).
+
+    Traced past loss of tension, ``onset`` says where and how the tube lost tension (``wrinkling.Onset``),
+    ``lot_index`` is the index of that state, ``jump`` is True when the curve had to jump (snap through) to the
+    wrinkled branch rather than continue into it, ``jump_target`` the state it jumps to (kept also when the jump
+    ends the curve: breakdown in the snap), and the states after it are ``wrinkling.WrinkledCylinder``s."""
 
     states: list
     end_reason: str
     events: list
     runtime_s: float
+    onset: object = None
+    lot_index: int = None
+    jump: bool = False
+    jump_target: object = None
+
+    @property
+    def strain_at_loss_of_tension(self):
+        """Actuation strain where the tube lost tension (None if it did not)."""
+        for e in self.events:
+            if e.kind == "loss_of_tension":
+                return self.strain(e.state)
+        return None
 
     @property
     def rest(self):
@@ -222,7 +239,7 @@ def s_of(a, b, t, wy):
 
 
 def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, stop_at_snap_through=False, points=None,
-                ds=0.01, max_steps=20000, ignore=()):
+                ds=0.01, max_steps=20000, ignore=(), past_loss_of_tension=False):
     """Trace the voltage-strain curve of ``solver``'s tube at normalised ``force`` from zero voltage to its end.
 
     The end is the first terminal event (loss of tension, breakdown at normalised ``breakdown_field``, or the Gent
@@ -233,6 +250,13 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
     stalls. ``ignore`` names events not to watch: ``ignore=("loss_of_tension",)`` follows the equations of the
     taut membrane past loss of tension, where they no longer describe the physical membrane (for studies of the
     equations themselves, not for results).
+
+    ``past_loss_of_tension`` continues the curve through loss of tension with the relaxed (wrinkled) membrane
+    (``wrinkling``): continuously into the wrinkled cylinder when the tube becomes the uniform cylinder there
+    (L/B below ``wrinkling.critical_aspect``), otherwise by a jump at the same voltage to the wrinkled cylinder
+    where the voltage rises with stretch (``Curve.jump``); then to the next limit, which ``end_reason`` names
+    (``breakdown`` or ``gent_limit``; ``snap_through`` with ``stop_at_snap_through``; ``no_relaxed_equilibrium``
+    when there is nowhere to jump to).
     """
     f = check_force(force)
     breakdown_field = as_breakdown(breakdown_field)
@@ -250,8 +274,45 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
             break
         except ResolutionError:
             solver = solver.refined()  # the fields sharpened beyond the grid: trace again on a finer one
+    if past_loss_of_tension and curve.end_reason == "loss_of_tension":
+        _continue_wrinkled(curve, f, breakdown_field, gent_margin, stop_at_snap_through)
     curve.runtime_s = time.perf_counter() - t0
     return curve
+
+
+def _continue_wrinkled(curve, f, breakdown, gent_margin, stop_at_snap_through):
+    """Extend a curve that ended at loss of tension along the wrinkled cylinder (``wrinkling``), in place."""
+    from .wrinkling import CylinderBranch, onset
+
+    lot = curve.end
+    curve.onset = onset(lot)
+    curve.lot_index = len(curve.states) - 1
+    branch = CylinderBranch(lot.tube, f, gent_margin)
+    if curve.onset.cylinder:
+        start = branch.at_stretch(branch.l1_lot)       # the same state, now wrinkled: the curve goes on
+        if start.uniaxial_stiffness < 0:               # ... with the voltage falling: a voltage maximum here
+            curve.events.append(Event("snap_through", lot.voltage, lot))
+            if stop_at_snap_through:
+                curve.end_reason = "snap_through"
+                return
+    else:
+        start = branch.stable_at_voltage(lot.voltage)  # no relaxed equilibrium nearby: the tube snaps
+        curve.jump = True
+        curve.events.append(Event("snap_through", lot.voltage, lot))
+        curve.jump_target = start
+        if start is None:
+            curve.end_reason = "no_relaxed_equilibrium"
+            return
+        if breakdown is not None and breakdown.margin(start.lambda1, start.lambda2, start.field) <= 0:
+            curve.end_reason = "breakdown"  # the film breaks down in the snap: the curve ends where it started
+            return
+        if stop_at_snap_through:
+            curve.end_reason = "snap_through"
+            return
+    states, events, reason = branch.trace(start.l1, breakdown, stop_at_snap_through and not curve.jump)
+    curve.states.extend(states)
+    curve.events.extend(Event(k, st.voltage, st) for k, st in events)
+    curve.end_reason = reason
 
 
 def first_limit(state, voltage, breakdown_field=None, gent_margin=GENT_MARGIN, substeps=16):

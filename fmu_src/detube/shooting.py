@@ -141,3 +141,99 @@ def bvp(tube, voltage, force, tol=1e-8, nodes=20, guess=None):
     end = sol.y[:, -1]
     return {"separation": 2.0 * end[3], "capacitance": 2.0 * end[4], "charge": 2.0 * phi * end[4],
             "mesh": sol.x.size, "sol": sol}
+
+
+class _NoRelaxedState(Exception):
+    pass
+
+
+def relaxed_trajectory(tube, voltage, force, r0, l1_0=None, rtol=1e-9, window=0.1):
+    """Integrate the relaxed (tension-field) tube equations from the middle, r(0) = r0, theta(0) = pi/2, to the
+    ring height Z = L/2 or until they cannot go on; an independent check of ``wrinkling``'s statements, built on
+    ``material.relaxed_stresses`` alone:
+
+        r' = l1 cos(theta),   theta' = -(s2r / s1r) sin(theta),   s1r(l1, r) sin(theta) = f
+
+    with (s1r, s2r) the relaxed stresses of envelope stretches (l1, r). l1 is followed continuously: at each
+    step it is the root of the axial balance within ``window`` (relative) of its last value. ``l1_0`` picks the
+    starting root (default: the taut one, as in ``shoot``). Returns a dict: ``reached`` (Z = L/2 was reached),
+    ``Z``, ``r``, ``theta``, ``l1`` (at the last point), ``states`` (state codes met), and ``reason`` when it
+    stopped early (``no_relaxed_state``: the balance has no root near the last l1, ``escape``).
+    """
+    from .material import WRINKLED_HOOP, material_stretches, relaxed_stresses
+
+    mat = tube.material
+    phi, f = float(voltage), float(force)
+    half = 0.5 * tube.aspect
+    last = {"l1": _axial_stretch(mat, r0, phi, f) if l1_0 is None else float(l1_0)}
+    seen = set()
+
+    def axial(r, th):
+        S = f / np.sin(th)
+        a = last["l1"]
+        t = a  # the taut root by Newton first (cheap); accepted if it is taut and near the last value
+        for _ in range(30):
+            s1, s2, d11 = mat.stress_jacobian(t, r, phi)[:3]
+            step = (s1 - S) / d11
+            t -= step
+            if not 0 < t < 10 * a:
+                break
+            if abs(step) < 1e-14 * t:
+                if mat.stresses(t, r, phi)[1] >= 0.0 and abs(t - a) <= window * a:
+                    last["l1"] = t
+                    return t
+                break
+        if "m2" in last:  # then the wrinkled root: Newton on s1(l1, m2) = S, s2(l1, m2) = 0 from the last pair
+            t, m = a, last["m2"]
+            for _ in range(30):
+                s1, s2, d11, d12, d22 = mat.stress_jacobian(t, m, phi)[:5]
+                det = d11 * d22 - d12 * d12
+                dt = ((s1 - S) * d22 - s2 * d12) / det
+                dm = (s2 * d11 - (s1 - S) * d12) / det
+                t, m = t - dt, m - dm
+                if abs(dt) < 1e-14 * t and abs(dm) < 1e-14 * m:
+                    if m >= r and abs(t - a) <= window * a:
+                        last["l1"], last["m2"] = t, m
+                        return t
+                    break
+        x = a * np.linspace(1.0 - window, 1.0 + window, 41)
+        g = relaxed_stresses(mat, x, np.full(x.size, r), phi)[0] - S
+        k = np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]
+        if k.size == 0:
+            raise _NoRelaxedState
+        i = k[np.argmin(np.abs(x[k] - a))]
+        l1 = brentq(lambda t: float(relaxed_stresses(mat, np.array([t]), np.array([r]), phi)[0][0]) - S,
+                    x[i], x[i + 1], xtol=1e-14, rtol=1e-14)
+        last["l1"] = l1
+        m1, m2, st = material_stretches(mat, np.array([l1]), np.array([r]), phi)
+        if st[0] == WRINKLED_HOOP:
+            last["m2"] = float(m2[0])
+        return l1
+
+    def rhs(Z, y):
+        r, th = y
+        l1 = axial(r, th)
+        s1, s2, st = relaxed_stresses(mat, np.array([l1]), np.array([r]), phi)
+        seen.add(int(st[0]))
+        return [l1 * np.cos(th), -(s2[0] / s1[0]) * np.sin(th)]
+
+    def escape(Z, y):
+        return min(y[0] - 0.02 * tube.prestretch, 10 * tube.prestretch - y[0], y[1] - 1e-3, np.pi - 1e-3 - y[1])
+
+    escape.terminal = True
+    Zs, ys = [0.0], [np.array([r0, 0.5 * np.pi])]
+    reason = None
+    # stepped in pieces so that a stop keeps the last good point
+    for Z0, Z1 in zip(np.linspace(0, half, 201)[:-1], np.linspace(0, half, 201)[1:]):
+        try:
+            sol = solve_ivp(rhs, (Z0, Z1), ys[-1], method="RK45", rtol=rtol, atol=rtol * 1e-2, events=escape)
+        except _NoRelaxedState:
+            reason = "no_relaxed_state"
+            break
+        Zs.append(sol.t[-1])
+        ys.append(sol.y[:, -1])
+        if sol.status == 1:
+            reason = "escape"
+            break
+    return {"reached": reason is None, "Z": Zs[-1], "r": float(ys[-1][0]), "theta": float(ys[-1][1]),
+            "l1": last["l1"], "states": sorted(seen), "reason": reason}

@@ -1,0 +1,300 @@
+"""The tube past loss of tension: tension-field theory (``material.material_stretches``) applied to the tube.
+
+What happens there, and why
+---------------------------
+Where the taut tube's hoop stress reaches zero, a relaxed (wrinkled) zone would carry meridional tension only:
+s2 = 0, so the equilibrium equations give s1 sin(theta) and s1 cos(theta) constant - straight meridians - and a
+constant meridional stretch, hence a constant natural width m2. A zone is wrinkled where the envelope's hoop
+stretch r/B is below m2. Along a straight meridian leaving a taut region (theta < pi/2, so r grows towards the
+ring) r/B rises above the m2 at which the taut side ended: the zone would be taut again. So a wrinkled zone
+cannot border a taut one across a non-vertical meridian; the only relaxed equilibria besides the taut ones are
+the **wrinkled cylinder**: the whole tube at r = b with vertical meridians, uniform l1, and the material at the
+natural width m2 >= b - the unclamped membrane's state (``membranes``), whatever the tube's length.
+
+The same fact in the taut equations: where s2 = 0 the hoop stress changes along the tube as
+ds2/dZ = (det H / H11) l1 cos(theta), H the Hessian of the enthalpy at fixed voltage. A tube losing tension at
+its ring (ds2/dZ <= 0 there) therefore has det H <= 0 at the ring - the film there is past its own
+electromechanical stability at fixed voltage (``material.uniaxial_stiffness`` < 0), which is why no wrinkled zone
+can grow from it continuously. (Continuing it would need a coexistence of a thick and a thin state of the film
+in the meridional direction, a relaxation in l1 that tension-field theory does not contain; not modelled.)
+
+Which tubes do what (b/B, f fixed): linearising the taut equations about the cylinder at the clamped membrane's
+loss of tension (l1 = l1c, phi = phi_c, s2 = 0) gives r'' = -k^2 r with k^2 = -l1c det H / (H11 f); with
+theta(0) = pi/2 and r(L/2) = b a non-uniform solution first exists at L/B = pi / k (``critical_aspect``).
+
+* L/B < pi/k: the taut tube becomes the uniform cylinder at phi_c, its hoop stress zero everywhere at once, and
+  the curve goes on, continuously, as the wrinkled cylinder (the whole tube wrinkles).
+* L/B > pi/k: the ring loses tension first, at a lower voltage, where det H < 0; no relaxed equilibrium
+  continues the curve. Under voltage control the tube jumps (snaps through) to the wrinkled cylinder at the same
+  voltage on a part of that branch where the voltage rises with the stretch, and goes on along it.
+
+Along the wrinkled cylinder the end is the next limit: breakdown (against the material stretches: thickness,
+field and charge follow the material, not the wrinkled envelope), or the Gent margin.
+"""
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .errors import SolverError
+from .material import GENT_MARGIN, uniaxial_stiffness
+from . import membranes
+
+
+class WrinkledCylinder:
+    """One relaxed equilibrium: the whole tube a wrinkled cylinder of radius b (normalised as ``TubeState``).
+
+    ``lambda1`` and ``lambda2`` are the material stretches (one value each: the state is uniform); the envelope
+    hoop stretch is b/B. Provides the quantities of ``TubeState`` that results, limits and the FMU use."""
+
+    wrinkled = True
+    state_name = "wrinkled"
+    iterations = 0
+    resolution_error = 0.0  # closed form up to one scalar root found to 1e-15
+
+    def __init__(self, tube, voltage, force, l1, m2):
+        self.tube, self.voltage, self.force = tube, float(voltage), float(force)
+        self.l1, self.m2 = float(l1), float(m2)
+        self.mat = tube.material
+
+    # fields, uniform along the tube
+    @property
+    def lambda1(self):
+        return np.array([self.l1])
+
+    @property
+    def lambda2(self):
+        return np.array([self.m2])
+
+    @property
+    def Z(self):
+        return np.array([0.5 * self.tube.aspect])
+
+    @property
+    def theta(self):
+        return np.array([0.5 * np.pi])
+
+    @property
+    def r(self):
+        return np.array([self.tube.prestretch])
+
+    @property
+    def field(self):
+        return np.array([self.voltage * self.l1 * self.m2])
+
+    @property
+    def sigma2(self):
+        return np.array([0.0])
+
+    @property
+    def sigma1(self):
+        return np.array([self.force * self.l1])  # s1 = f on a vertical meridian, sigma1 = s1 l1
+
+    # scalars
+    @property
+    def separation(self):
+        return self.tube.aspect * self.l1
+
+    @property
+    def capacitance(self):
+        return self.tube.aspect * (self.l1 * self.m2) ** 2
+
+    @property
+    def charge(self):
+        return self.voltage * self.capacitance
+
+    @property
+    def max_field(self):
+        return float(self.field[0])
+
+    min_hoop_stress = 0.0
+    ring_hoop_stress = 0.0
+
+    @property
+    def wrinkled_length(self):
+        """Length (reference Z, units of B) of the wrinkled part: all of it."""
+        return self.tube.aspect
+
+    @property
+    def gent_fraction(self):
+        return float(self.mat.gent_fraction(self.l1, self.m2))
+
+    @property
+    def elastic_energy(self):
+        return float(self.tube.aspect * self.mat.energy(self.l1, self.m2))
+
+    @property
+    def field_ratio(self):
+        return 1.0
+
+    @property
+    def centre_radius(self):
+        return self.tube.prestretch
+
+    @property
+    def uniaxial_stiffness(self):
+        return float(uniaxial_stiffness(self.mat, self.l1, self.m2, self.voltage))
+
+    def sensitivities(self):
+        """d separation and d charge by d voltage and d force (implicit differentiation of s1 = f, s2 = 0)."""
+        s1, s2, d11, d12, d22, p1, p2 = self.mat.stress_jacobian(self.l1, self.m2, self.voltage)
+        J = np.array([[d11, d12], [d12, d22]])
+        dphi = np.linalg.solve(J, [-p1, -p2])
+        df = np.linalg.solve(J, [1.0, 0.0])
+        L, a = self.tube.aspect, self.l1 * self.m2
+
+        def dq(d):
+            return self.voltage * L * 2.0 * a * (self.m2 * d[0] + self.l1 * d[1])
+
+        return {"dsep_dphi": float(L * dphi[0]), "dsep_df": float(L * df[0]),
+                "dq_dphi": float(self.capacitance + dq(dphi)), "dq_df": float(dq(df))}
+
+
+def critical_aspect(mat, prestretch, force):
+    """L/B below which the taut tube reaches the uniform cylinder at the clamped membrane's loss of tension and
+    continues continuously into the wrinkled cylinder: pi / k, k^2 = -l1c det H / (H11 f) (module docstring).
+    None when det H >= 0 there (no such bifurcation)."""
+    l1c = membranes.clamped_loss_of_tension_stretch(mat, prestretch, force)
+    phic = membranes.clamped_voltage(mat, l1c, prestretch, force)
+    _, _, d11, d12, d22, _, _ = mat.stress_jacobian(l1c, prestretch, phic)
+    det = d11 * d22 - d12 * d12
+    if det >= 0:
+        return None
+    return math.pi / math.sqrt(-l1c * det / (d11 * force))
+
+
+@dataclass
+class Onset:
+    """Where and how a taut curve lost tension."""
+
+    voltage: float
+    Z: float                 # reference height of the point where sigma2 = 0 (units of B; L/2 is the ring)
+    at_ring: bool
+    cylinder: bool           # the whole tube is the uniform cylinder with zero hoop stress
+    uniaxial_stiffness: float  # d s1/d l1 along s2 = 0 there; < 0: the film is past its local stability
+
+    def as_dict(self):
+        return dict(self.__dict__)
+
+
+def onset(state, tol=1e-7):
+    """Classify the loss of tension of a taut ``TubeState`` (one with min sigma2 = 0)."""
+    i = int(np.argmin(state.sigma2))
+    b = state.tube.prestretch
+    cyl = bool(np.max(np.abs(state.theta - 0.5 * np.pi)) < tol and np.max(np.abs(state.r - b)) < tol * b)
+    k = float(uniaxial_stiffness(state.solver.mat, state.lambda1[i], state.lambda2[i], state.voltage))
+    return Onset(state.voltage, float(state.Z[i]), i == 0, cyl, k)
+
+
+class CylinderBranch:
+    """The wrinkled cylinders of one tube at force f, parametrised by the axial stretch l1 from the clamped
+    membrane's loss of tension (m2 = b) to the Gent margin. Voltage as a function of l1 along it rises, falls
+    past a maximum where det H = 0, and rises again as the Gent law stiffens."""
+
+    SAMPLES = 600
+
+    def __init__(self, tube, force, gent_margin=GENT_MARGIN):
+        self.tube, self.force, self.gent_margin = tube, float(force), gent_margin
+        self.mat = tube.material
+        b = tube.prestretch
+        self.l1_lot = membranes.clamped_loss_of_tension_stretch(self.mat, b, self.force)
+
+        def gent_gap(a):
+            st = membranes.unclamped_state(self.mat, a, self.force)
+            return -1.0 if st is None else (1.0 - gent_margin) - self.mat.gent_fraction(a, st[0])
+
+        hi = self.l1_lot
+        while gent_gap(hi * 1.05) > 0:
+            hi *= 1.05
+        self.l1_end = brentq(gent_gap, hi, hi * 1.05, xtol=1e-14, rtol=1e-15)
+        self.l1 = np.geomspace(self.l1_lot, self.l1_end, self.SAMPLES)
+        st = [membranes.unclamped_state(self.mat, a, self.force) for a in self.l1]
+        self.m2 = np.array([s[0] for s in st])
+        self.phi = np.array([s[1] for s in st])
+
+    def at_stretch(self, l1):
+        if not self.l1_lot * (1 - 1e-12) <= l1 <= self.l1_end * (1 + 1e-12):
+            raise SolverError(f"axial stretch {l1:.6g} is off the wrinkled branch [{self.l1_lot:.6g}, "
+                              f"{self.l1_end:.6g}]")
+        st = membranes.unclamped_state(self.mat, l1, self.force)
+        if st is None:
+            raise SolverError(f"no wrinkled cylinder at axial stretch {l1:.6g}")
+        return WrinkledCylinder(self.tube, st[1], self.force, l1, st[0])
+
+    def rising(self, l1):
+        """True where the voltage rises with the stretch (stable under voltage control)."""
+        return self.at_stretch(l1).uniaxial_stiffness > 0
+
+    def _root(self, values, target, accept):
+        """Smallest l1 on the branch where ``values`` (sampled) crosses ``target`` and ``accept(l1)`` holds."""
+        g = values - target
+        for i in np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]:
+            lo, hi = self.l1[i], self.l1[i + 1]
+            fn = {"phi": lambda a: self.at_stretch(a).voltage, "q": lambda a: self.at_stretch(a).charge}[self._kind]
+            a = brentq(lambda x: fn(x) - target, lo, hi, xtol=1e-15, rtol=1e-14)
+            if accept(a):
+                return self.at_stretch(a)
+        return None
+
+    def stable_at_voltage(self, phi):
+        """The wrinkled cylinder at voltage phi where the voltage rises with the stretch (smallest such l1), or
+        None: where a voltage-controlled tube goes when it snaps past loss of tension."""
+        self._kind = "phi"
+        return self._root(self.phi, phi, self.rising)
+
+    def at_charge(self, q):
+        """The wrinkled cylinder holding normalised charge q (smallest l1), or None."""
+        self._kind = "q"
+        qs = self.phi * self.tube.aspect * (self.l1 * self.m2) ** 2
+        return self._root(qs, q, lambda a: True)
+
+    @property
+    def voltage_minimum(self):
+        """Smallest voltage on the rising part after the maximum: below it no stable wrinkled cylinder exists."""
+        k = np.array([uniaxial_stiffness(self.mat, a, m, p) for a, m, p in zip(self.l1, self.m2, self.phi)])
+        falling = np.nonzero(k < 0)[0]
+        if falling.size == 0:
+            return None
+        return float(np.min(self.phi[falling[0]:]))
+
+    def trace(self, l1_start, breakdown=None, stop_at_snap_through=False, points=80):
+        """Follow the branch from ``l1_start`` to its end. Returns ``(states, events, end_reason)`` with events
+        as (kind, state): ``snap_through`` at a voltage maximum (det H = 0 with the voltage falling after it),
+        ``breakdown`` (the local field against ``breakdown``, a ``BreakdownStrength`` in normalised units), and
+        the end ``gent_limit``; each located by Brent's method in l1 to 1e-14."""
+        lo = max(l1_start, self.l1_lot)
+        grid = np.concatenate(([lo], self.l1[(self.l1 > lo) & (self.l1 < self.l1_end)], [self.l1_end]))
+        if grid.size > points:  # keep the events' resolution, thin the stored states
+            keep = np.unique(np.linspace(0, grid.size - 1, points).round().astype(int))
+        else:
+            keep = np.arange(grid.size)
+
+        def ind(a):
+            st = self.at_stretch(a)
+            out = {"snap_through": st.uniaxial_stiffness}
+            if breakdown is not None:
+                out["breakdown"] = breakdown.margin(st.lambda1, st.lambda2, st.field)
+            return out
+
+        states, events = [], []
+        g0 = ind(grid[0])
+        states.append(self.at_stretch(grid[0]))
+        for j in range(1, grid.size):
+            a0, a1 = grid[j - 1], grid[j]
+            g1 = ind(a1)
+            hits = []
+            for kind in g1:
+                if g0[kind] > 0 >= g1[kind] or (kind == "breakdown" and g0[kind] <= 0):
+                    a = a0 if g0[kind] <= 0 else brentq(lambda x: ind(x)[kind], a0, a1, xtol=1e-14, rtol=1e-15)
+                    hits.append((a, kind))
+            for a, kind in sorted(hits):
+                st = self.at_stretch(a)
+                states.append(st)
+                events.append((kind, st))
+                if kind == "breakdown" or (kind == "snap_through" and stop_at_snap_through):
+                    return states, events, kind
+            if j in keep:
+                states.append(self.at_stretch(a1))
+            g0 = g1
+        return states, events, "gent_limit"
