@@ -50,3 +50,22 @@ def test_bad_arguments_give_one_line_and_status_2(args, needle):
     assert p.returncode == 2
     assert needle in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_curve_past_loss_of_tension_names_the_limit_that_ended_it():
+    p = detube("curve", "--aspect", "0.5", "--prestretch", "3", "--force", "1", "--past-loss-of-tension",
+               "--breakdown", "5.77", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["end_reason"] == "breakdown"
+    lot = d["loss_of_tension"]
+    assert lot["whole_tube"] and not lot["jump"] and lot["wrinkle_boundary_Z"] == 0.0
+    states = [q["state"] for q in d["points"]]
+    k = states.index("wrinkled")
+    assert set(states[:k]) == {"taut"} and set(states[k:]) == {"wrinkled"}
+    assert d["points"][k - 1]["strain"] == pytest.approx(lot["strain"])
+    assert d["end_strain"] > lot["strain"]
+    p = detube("curve", "--aspect", "6", "--prestretch", "3", "--force", "1", "--past-loss-of-tension")
+    assert p.returncode == 0, p.stderr
+    assert "wrinkles at Z/B = 3; the curve jumps at that voltage" in p.stdout
+    assert "(gent_limit)" in p.stdout

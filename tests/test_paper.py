@@ -52,3 +52,28 @@ def test_statements_not_reproduced_are_reported_with_the_models_number(figdir):
     assert "clamped" in c["note"]
     md = open(figdir / "claims.md").read()
     assert "| max actuation strain at loss of tension, L/B = 0.5 | about 316% | 238.1% | no |" in md
+
+
+def test_fig5_is_continued_past_loss_of_tension_with_a_table(figdir):
+    png = figdir / "fig5-continued.png"
+    assert png.stat().st_size > 10_000
+    table = json.load(open(figdir / "past_lot.json"))
+    rows = {r["aspect"]: r for r in table["rows"]}
+    assert 0.70 < table["critical_aspect"] < 0.74
+    # the taut part is Fig. 5's curve: the same strain at loss of tension
+    fig5 = list(csv.DictReader(open(figdir / "fig5.csv")))
+    for a in (0.5, 6.0):
+        taut = max(float(r[f"L/B={a:g}_strain"]) for r in fig5 if r[f"L/B={a:g}_strain"])
+        assert rows[a]["lot_strain"] == pytest.approx(taut, rel=1e-6)
+    assert rows[0.5]["onset"] == "whole tube" and rows[0.5]["continuation"] == "continuous"
+    for a in (1.0, 2.0, 4.0, 6.0):
+        assert rows[a]["onset"] == "ring" and rows[a]["continuation"] == "jump"
+        assert rows[a]["end[none]"]["reason"] == "gent_limit"
+        assert rows[a]["end[none]"]["strain"] > 10 * rows[a]["lot_strain"] or a == 1.0
+        # at 200 MV/m the long tubes break down in the snap past loss of tension
+        assert rows[a]["end[200 MV/m]"]["reason"] == "breakdown in the snap"
+        assert rows[a]["end[200 MV/m]"]["strain"] == pytest.approx(rows[a]["lot_strain"], rel=1e-9)
+    md = open(figdir / "past_lot.md").read()
+    assert md.count("\n| ") == 1 + len(rows)
+    rows_csv = list(csv.reader(open(figdir / "fig5-continued.csv")))
+    assert len(rows_csv) > 50

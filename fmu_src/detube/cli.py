@@ -39,18 +39,32 @@ def _positive_int(text):
 def curve_summary(curve):
     """The JSON object of ``detube curve --json`` (the command-line contract)."""
     pts = curve.arrays()
+    taut = [st for st in curve.states if not getattr(st, "wrinkled", False)]
+    lot = None
+    if curve.onset is not None:
+        o = curve.onset
+        lot = {"voltage": o.voltage, "strain": curve.strain_at_loss_of_tension,
+               # the taut/wrinkled boundary: wrinkled where |Z| >= this (L/2: at the ring; 0: the whole tube)
+               "wrinkle_boundary_Z": 0.0 if o.cylinder else o.Z, "whole_tube": o.cylinder,
+               "uniaxial_stiffness": o.uniaxial_stiffness, "jump": curve.jump,
+               "jump_strain": None if curve.jump_target is None else curve.strain(curve.jump_target)}
+    elif curve.end_reason == "loss_of_tension":
+        lot = {"voltage": curve.end.voltage, "strain": curve.strain(curve.end)}
     return {
         "rest_separation": curve.rest_separation,
         "max_actuation_strain": curve.max_actuation_strain,
         "end_voltage": curve.end.voltage,
         "end_reason": curve.end_reason,
+        "end_strain": curve.strain(curve.end),
         "field_ratio": curve.end.field_ratio,
         "snap_through_voltage": curve.snap_through_voltage,
+        "loss_of_tension": lot,
         "runtime_s": curve.runtime_s,
-        "nodes": curve.end.solver.grid.n,
+        "nodes": taut[-1].solver.grid.n,
         "points": [
-            {"voltage": float(v), "strain": float(s), "charge": float(q), "separation": float(l)}
-            for v, s, q, l in zip(pts["voltage"], pts["strain"], pts["charge"], pts["separation"])
+            {"voltage": float(v), "strain": float(s), "charge": float(q), "separation": float(l),
+             "state": "wrinkled" if getattr(st, "wrinkled", False) else "taut"}
+            for v, s, q, l, st in zip(pts["voltage"], pts["strain"], pts["charge"], pts["separation"], curve.states)
         ],
     }
 
@@ -63,7 +77,8 @@ def cmd_curve(args):
     solver = TubeSolver(Tube(args.aspect, args.prestretch, args.jlim), nodes=args.nodes)
     bd = None if args.breakdown is None else BreakdownStrength(args.breakdown, args.breakdown_exponent)
     curve = trace_curve(solver, args.force, breakdown_field=bd, gent_margin=args.gent_margin,
-                        stop_at_snap_through=args.stop_at_snap_through, points=args.points)
+                        stop_at_snap_through=args.stop_at_snap_through, points=args.points,
+                        past_loss_of_tension=args.past_loss_of_tension)
     out = curve_summary(curve)
     if args.json:
         print(json.dumps(out))
@@ -76,6 +91,14 @@ def cmd_curve(args):
         print(f"end voltage Phi/(H sqrt(mu/eps))  {out['end_voltage']:.10g}  ({out['end_reason']})")
         print(f"field ratio ring/middle      {out['field_ratio']:.6g}")
         print(f"snap-through voltage         {'none' if snap is None else f'{snap:.10g}'}")
+        lot = out["loss_of_tension"]
+        if lot is not None and "whole_tube" in lot:
+            where = "the whole tube at once" if lot["whole_tube"] else f"at Z/B = {lot['wrinkle_boundary_Z']:.6g}"
+            how = (f"jumps at that voltage to strain {lot['jump_strain']:.6g}" if lot["jump"] and lot["jump_strain"]
+                   is not None else "continues into the wrinkled cylinder" if not lot["jump"] else "has no wrinkled "
+                   "equilibrium to go to")
+            print(f"loss of tension              strain {lot['strain']:.8g}, wrinkles {where}; the curve {how}")
+            print(f"end strain                   {out['end_strain']:.8g} ({out['end_reason']})")
         print(f"{len(out['points'])} points in {out['runtime_s'] * 1e3:.1f} ms")
     return 0
 
@@ -199,6 +222,9 @@ def build_parser():
                    help="end the curve where (I-3)/Jlim reaches 1 - margin (default 0.01)")
     c.add_argument("--stop-at-snap-through", action="store_true",
                    help="end at the first voltage maximum (voltage control) instead of passing it")
+    c.add_argument("--past-loss-of-tension", action="store_true",
+                   help="continue through loss of tension with the wrinkled (tension-field) membrane to the next "
+                        "limit, which end_reason names")
     c.add_argument("--nodes", type=_positive_int, default=None, help="Chebyshev intervals (odd; default by L/B)")
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.set_defaults(func=cmd_curve)

@@ -166,6 +166,8 @@ def figures(outdir, log=print):
     results["fig7"] = family(7, runs7, f"Fig. 7: L/B = {SIDE_ASPECT:g}, P/(2 pi mu B H) = 1")
     log("fig7: pre-stretches")
 
+    results["continued"] = continued_curves(outdir, plt, log=log)
+
     claims = check_claims(results)
     with open(os.path.join(outdir, "claims.json"), "w") as fh:
         json.dump(claims, fh, indent=2)
@@ -173,6 +175,82 @@ def figures(outdir, log=print):
         fh.write(claims_markdown(claims))
     log(claims_markdown(claims))
     return results, claims
+
+
+def continued_curves(outdir, plt, aspects=FIG5_ASPECTS, log=print):
+    """Fig. 5 continued past loss of tension (``wrinkling``), and the table of actuation at loss of tension against
+    actuation at the true end of the curve, with what ended it (``past_lot.json``, ``past_lot.md``).
+
+    Three breakdown strengths for the end: none (the curve ends at the Gent margin), the paper's 200 MV/m, and
+    the stretch-dependent fit of Koh et al. 2011 (``breakdown.KOH_2011``), both for the default design's film
+    (mu = 50 kPa, eps_r = 4.7). A traced curve passes voltage maxima (as under charge control); the column
+    "voltage control" gives where a voltage-controlled tube goes at loss of tension instead."""
+    from .breakdown import KOH_2011, PAPER_200MV
+    from .params import TubeDesign
+    from .wrinkling import CylinderBranch, critical_aspect
+
+    scale = TubeDesign().field_scale
+    laws = {"none": None, "200 MV/m": PAPER_200MV.scaled(scale), "Koh 2011": KOH_2011.scaled(scale)}
+    fig, ax = plt.subplots(figsize=(7.2, 4.8))
+    cols, rows = {}, []
+    for a in aspects:
+        runs = {k: trace_curve(TubeSolver(Tube(a, BASE["prestretch"], BASE["jlim"])), BASE["force"], points=60,
+                               past_loss_of_tension=True, breakdown_field=bd) for k, bd in laws.items()}
+        c = runs["none"]
+        arr = c.arrays()
+        k = c.lot_index
+        line, = ax.plot(arr["strain"][:k + 1], arr["voltage"][:k + 1], label=f"L/B={a:g}")
+        ax.plot(arr["strain"][k + 1:], arr["voltage"][k + 1:], "--", color=line.get_color())
+        if c.jump:
+            ax.plot([arr["strain"][k], arr["strain"][k + 1]], [arr["voltage"][k]] * 2, ":", color=line.get_color())
+        ax.plot(arr["strain"][k], arr["voltage"][k], "o", color=line.get_color(), ms=4)
+        cols[f"L/B={a:g}_strain"], cols[f"L/B={a:g}_voltage"] = arr["strain"], arr["voltage"]
+        cols[f"L/B={a:g}_wrinkled"] = np.array([float(getattr(st, "wrinkled", False)) for st in c.states])
+        branch = CylinderBranch(c.rest.tube, BASE["force"])
+        vc = branch.stable_at_voltage(c.onset.voltage)
+        row = {"aspect": a, "lot_strain": c.strain_at_loss_of_tension, "lot_voltage": c.onset.voltage,
+               "onset": "whole tube" if c.onset.cylinder else "ring" if c.onset.at_ring else f"Z/B={c.onset.Z:.3g}",
+               "continuation": "jump" if c.jump else "continuous",
+               "voltage_control_jump_strain": None if vc is None else c.strain(vc),
+               "voltage_control_jump_field_MV_m": None if vc is None else vc.max_field * scale / 1e6}
+        for name, run in runs.items():
+            in_snap = run.jump and run.end is run.states[run.lot_index]
+            row[f"end[{name}]"] = {"strain": run.strain(run.end), "max_strain": run.max_actuation_strain,
+                                   "reason": run.end_reason + (" in the snap" if in_snap else "")}
+        rows.append(row)
+    ax.set_xlabel("actuation strain  l / L_pre - 1")
+    ax.set_ylabel("voltage  Phi / (H sqrt(mu/eps))")
+    ax.set_title("Fig. 5 continued past loss of tension (o): wrinkled (dashed), jumps (dotted)", fontsize=9)
+    ax.set_xlim(left=0)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(outdir, "fig5-continued.png"), dpi=110)
+    plt.close(fig)
+    _write_csv(os.path.join(outdir, "fig5-continued.csv"), cols)
+    lc = critical_aspect(GentDielectric(BASE["jlim"]), BASE["prestretch"], BASE["force"])
+    with open(os.path.join(outdir, "past_lot.json"), "w") as fh:
+        json.dump({"critical_aspect": lc, "rows": rows}, fh, indent=2)
+    with open(os.path.join(outdir, "past_lot.md"), "w") as fh:
+        fh.write(past_lot_markdown(rows, lc))
+    log("fig5-continued: curves past loss of tension, table past_lot.md")
+    return rows
+
+
+def past_lot_markdown(rows, lc):
+    def end(r, k):
+        e = r[f"end[{k}]"]
+        return f"{100 * e['strain']:.0f}% ({e['reason']})"
+
+    out = [f"b/B = 3, P/(2 pi mu B H) = 1, Jlim = 120; critical L/B = {lc:.4f}. Strains l/L_pre - 1.", "",
+           "| L/B | at loss of tension | onset | continuation | voltage control: jumps to (field) "
+           "| end, no breakdown | end, 200 MV/m | end, Koh 2011 |",
+           "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        vc = ("none" if r["voltage_control_jump_strain"] is None else
+              f"{100 * r['voltage_control_jump_strain']:.0f}% ({r['voltage_control_jump_field_MV_m']:.0f} MV/m)")
+        out.append(f"| {r['aspect']:g} | {100 * r['lot_strain']:.1f}% (phi = {r['lot_voltage']:.4f}) | {r['onset']} "
+                   f"| {r['continuation']} | {vc} | {end(r, 'none')} | {end(r, '200 MV/m')} | {end(r, 'Koh 2011')} |")
+    return "\n".join(out) + "\n"
 
 
 def between_limits(c, limits):
