@@ -144,7 +144,7 @@ def test_charge_control_gives_the_voltage_control_state(fmu):
     ({"force": 0.0}, "force = 0 N is out of range: the membrane carries no compression, it must be > 0 N"),
     ({"force": -1.0}, "force = -1 N is out of range"),
     ({"force": 100.0}, "force = 100 N is out of range: it must lie in"),
-    ({"voltage": 6000.0}, f"voltage = 6000 V is past loss of tension"),
+    ({"voltage": 6000.0}, f"past loss of tension at {LOT_V:.6g} V the tube wrinkles and snaps"),
 ])
 def test_bad_input_is_discarded_with_a_message_and_the_next_step_works(fmu, inputs, needle):
     t = Tube(fmu)
@@ -160,13 +160,57 @@ def test_bad_input_is_discarded_with_a_message_and_the_next_step_works(fmu, inpu
     t.close()
 
 
-def test_voltage_past_loss_of_tension_names_where_it_lies(fmu):
+def test_voltage_past_loss_of_tension_snaps_and_breaks_down_at_200_MV_per_m(fmu):
+    """The default film (200 MV/m) wrinkles past loss of tension and snaps to a wrinkled cylinder whose field is
+    far past its breakdown strength: the step fails, naming both."""
     t = Tube(fmu)
     t.step(voltage=4000.0)
     assert t.step(voltage=5200.0) == 2
-    assert t.get("tension_lost") is True
+    assert t.get("breakdown") is True and t.get("tension_lost") is False
     msg = [m for m in t.messages if "loss of tension" in m][-1]
-    assert f"at {LOT_V:.6g} V" in msg
+    assert f"at {LOT_V:.6g} V" in msg and "breakdown strength" in msg and "all along the tube" in msg
+    t.close()
+
+
+def test_wrinkled_tube_under_voltage_control_snaps_and_snaps_back_with_hysteresis(fmu):
+    p = dict(breakdown_field=2e9)
+    t = Tube(fmu, params=p)
+    assert t.step(voltage=0.99 * LOT_V) == 0 and t.get("wrinkled") is False and t.get("wrinkled_length") == 0.0
+    taut = t.get("stroke")
+    assert t.step(voltage=1.01 * LOT_V) == 0
+    assert t.get("wrinkled") is True and t.get("wrinkled_length") == pytest.approx(TubeDesign().L)
+    assert t.get("stroke") > 5 * taut                              # the snap
+    assert t.get("ring_hoop_stress") == 0.0
+    # the wrinkled state is the tension-field cylinder of wrinkling.CylinderBranch at that voltage
+    from detube.wrinkling import CylinderBranch
+    d = TubeDesign(**p)
+    w = CylinderBranch(d.tube, 1.0).stable_at_voltage(1.01 * LOT_V / d.voltage_scale)
+    assert t.get("separation") == pytest.approx(w.separation * d.B, rel=1e-9)
+    assert t.get("charge") == pytest.approx(w.charge * d.charge_scale, rel=1e-9)
+    # back down: still wrinkled below the voltage of loss of tension (hysteresis), taut again further down
+    assert t.step(voltage=0.9 * LOT_V) == 0 and t.get("wrinkled") is True
+    assert t.step(voltage=0.8 * LOT_V) == 0 and t.get("wrinkled") is False
+    t2 = Tube(fmu, params=p)
+    assert t2.step(voltage=0.8 * LOT_V) == 0
+    assert t.get("stroke") == pytest.approx(t2.get("stroke"), rel=1e-9)   # the same taut state as on the way up
+    t.close()
+    t2.close()
+
+
+def test_wrinkled_state_is_saved_and_restored_bit_identically(fmu):
+    t = Tube(fmu, params=dict(breakdown_field=2e9))
+    t.step(voltage=1.05 * LOT_V)
+    assert t.get("wrinkled") is True
+    s = t.s.getFMUstate()
+    t.step(voltage=1.2 * LOT_V)
+    first = t.get("stroke")
+    t.s.setFMUstate(s)
+    assert t.get("wrinkled") is True
+    t.step(voltage=1.2 * LOT_V)
+    assert t.get("stroke") == first
+    t.s.setFMUstate(s)
+    t.step(voltage=0.5 * LOT_V)                       # back to taut from the restored wrinkled state
+    assert t.get("wrinkled") is False and t.get("solver_status") == 0
     t.close()
 
 

@@ -143,22 +143,39 @@ def tiny_force(fmu):
 
 
 def ramp_through_loss_of_tension(fmu):
-    """A voltage ramp past loss of tension in the FMU: Discard, the flag, the location, and the next step works."""
+    """A voltage ramp past loss of tension in the FMU. With the default film (200 MV/m) the tube wrinkles and snaps
+    to a wrinkled cylinder past its breakdown strength: Discard, the breakdown flag, the message names the loss of
+    tension and where it lies, and the next step works. With a strong film (10 GV/m) the ramp goes on wrinkled to
+    the Gent margin, and comes back taut."""
     from .cosim.fmu_driver import FmuTube
 
+    def ramp(t):
+        status, v, wrinkled = 0, 0.0, False
+        while status == 0 and v < 40000:
+            v += 250.0
+            status = t.step(voltage=v)
+            wrinkled = wrinkled or (status == 0 and t.get("wrinkled"))
+        return status, v, wrinkled
+
     t = FmuTube(fmu)
-    status = 0
-    v = 0.0
-    while status == 0 and v < 8000:
-        v += 250.0
-        status = t.step(voltage=v)
+    status, v, _ = ramp(t)
     msg = t.get("solver_message")
-    flag = t.get("tension_lost")
+    flag = t.get("breakdown")
     back = t.step(voltage=4000.0)
     t.close()
-    ok = status == 2 and flag and "past loss of tension" in msg and "at 5059.54 V" in msg and back == 0
-    where = msg[msg.index(" at 5059"):][:40] if " at 5059" in msg else ""
-    return ok, f"refused at {v:g} V, past loss of tension{where}; next valid step status {back}"
+    ok = status == 2 and flag and "past loss of tension at 5059.54 V" in msg and back == 0
+    s = FmuTube(fmu, params=dict(breakdown_field=1e10))
+    status2, v2, wrinkled = ramp(s)
+    msg2 = s.get("solver_message")
+    gent = "Gent limit" in msg2
+    back2 = s.step(voltage=4000.0)
+    taut_again = back2 == 0 and not s.get("wrinkled")
+    s.close()
+    ok = ok and status2 == 2 and wrinkled and gent and taut_again
+    return ok, (f"200 MV/m: refused at {v:g} V ({'breakdown' if flag else 'no flag'}, loss of tension at 5059.54 V "
+                f"{'named' if '5059.54' in msg else 'not named'}), next step status {back}; 10 GV/m: wrinkled "
+                f"{'yes' if wrinkled else 'no'}, refused at {v2:g} V ({'Gent limit' if gent else msg2[:60]}), "
+                f"taut again at 4 kV: {'yes' if taut_again else 'no'}")
 
 
 def ramp_through_snap_through(fmu):

@@ -78,12 +78,20 @@ def unclamped_state(mat, l1, force):
     lo = l1 ** -0.5
     if not _gent_ok(mat, l1, lo) or g(lo) < 0:
         return None
-    hi = lo
-    while g(hi) > 0:
-        hi *= 1.05
-        if not _gent_ok(mat, l1, hi):
+    # g(l2 = l1) = -f when that is admissible: the root lies below l1. Else g rises to +inf at the Gent limit
+    # and the first root is found by sampling (a coarse step would jump over it into the inadmissible range).
+    from .material import _gent_max_other
+
+    top = min(l1, float(_gent_max_other(mat, l1)) * (1.0 - 1e-12))
+    if g(top) >= 0:
+        x = np.geomspace(lo, top, 400)
+        gx = np.array([g(v) for v in x])
+        k = np.nonzero(gx < 0)[0]
+        if k.size == 0:
             return None
-    l2 = lo if hi == lo else brentq(g, hi / 1.05, hi, xtol=1e-15, rtol=1e-15)
+        top = x[k[0]]
+        lo = x[k[0] - 1]
+    l2 = brentq(g, lo, top, xtol=1e-15, rtol=1e-15)
     G = 1.0 / (1.0 - mat.gent_fraction(l1, l2))
     p2 = G * (l2 - 1.0 / (l1 ** 2 * l2 ** 3)) / (l1 ** 2 * l2)
     return l2, float(np.sqrt(max(p2, 0.0)))

@@ -298,3 +298,33 @@ class CylinderBranch:
                 states.append(self.at_stretch(a1))
             g0 = g1
         return states, events, "gent_limit"
+
+
+def solve_cylinder(tube, force, guess, voltage=None, charge=None, tol=1e-13, max_iter=30):
+    """The wrinkled cylinder at normalised ``voltage`` or ``charge`` and ``force``, by Newton's method from the
+    wrinkled state ``guess`` (a warm step along the branch: a few microseconds). Unknowns (l1, m2[, phi]),
+    equations s1 = f, s2 = 0 [, phi L (l1 m2)^2 = q]. Raises SolverError if it does not converge or leaves the
+    branch (m2 < b: the tube is taut there)."""
+    mat, L, b = tube.material, tube.aspect, tube.prestretch
+    f = float(force)
+    l1, m2, phi = guess.l1, guess.m2, guess.voltage if voltage is None else float(voltage)
+    for _ in range(max_iter):
+        s1, s2, d11, d12, d22, p1, p2 = mat.stress_jacobian(l1, m2, phi)
+        if charge is None:
+            F = np.array([s1 - f, s2])
+            J = np.array([[d11, d12], [d12, d22]])
+        else:
+            a = l1 * m2
+            F = np.array([s1 - f, s2, phi * L * a * a - charge])
+            J = np.array([[d11, d12, p1], [d12, d22, p2], [2 * phi * L * a * m2, 2 * phi * L * a * l1, L * a * a]])
+        d = np.linalg.solve(J, -F)
+        l1, m2 = l1 + d[0], m2 + d[1]
+        if charge is not None:
+            phi += d[2]
+        if not (l1 > 0 and m2 > 0 and phi >= 0 and mat.gent_fraction(l1, m2) < 1):
+            raise SolverError("the wrinkled cylinder left the admissible range in Newton's method")
+        if np.max(np.abs(d[:2]) / np.array([l1, m2])) < tol:
+            if m2 < b * (1 - 1e-12):
+                raise SolverError(f"natural width {m2:.6g} < b/B = {b:g}: the tube is taut there")
+            return WrinkledCylinder(tube, phi, f, l1, m2)
+    raise SolverError("Newton's method on the wrinkled cylinder did not converge")

@@ -7,6 +7,14 @@ The committed state is the FMU state that get/set FMU state saves and restores: 
 loads, the charge held in open circuit and the flags, so a master that rolls back and iterates gets bit-identical
 results.
 
+Past loss of tension the tube wrinkles (``wrinkling``): the FMU goes on with the relaxed (tension-field)
+membrane, a wrinkled cylinder of radius b, and says so with the outputs ``wrinkled`` and ``wrinkled_length``.
+Under voltage control it jumps there at the voltage of loss of tension (a snap-through: the stroke jumps), and
+stays on the wrinkled branch while the voltage falls until the branch ends at its voltage minimum, where it
+snaps back to the taut tube - a hysteresis that the committed state (part of the FMU state) carries. Under charge
+control it follows the wrinkled branch at the requested charge. Where no relaxed equilibrium exists the step
+fails with a message that says so.
+
 Generator mode: with ``open_circuit`` true the charge is the one committed when the circuit opened, and the voltage
 follows from the tube (charge control); ``control = 1`` makes ``charge_in`` the electrical input instead of
 ``voltage``. The model is even in the voltage: a negative voltage (or charge) gives the same deformation with the
@@ -20,6 +28,7 @@ from ..errors import DetubeError, LimitExceeded, ParameterError, SolverError
 from ..params import TubeDesign
 from ..continuation import first_limit, limit_margins
 from ..tube import FORCE_RANGE, GENT_MARGIN, ResolutionError, TubeSolver, TubeState
+from ..wrinkling import CylinderBranch, WrinkledCylinder, solve_cylinder
 from .interface import INPUTS, PARAMETERS
 
 OK, LIMIT, INVALID, FAILURE = 0, 1, 2, 3
@@ -42,6 +51,9 @@ class TubeCoSim:
         self._pending = None      # (state, held charge) solved for the present inputs, not yet committed
         self.committed = None     # TubeState at the last communication point
         self._last = None         # the last state solved since (a warm start)
+        self.last_taut = None     # the last committed taut state (the way back from the wrinkled branch)
+        self._branches = {}
+        self._wrinkle_from = None       # force -> CylinderBranch (the wrinkled branch, searched once per force)
         self.committed_inputs = None
         self.previous = None      # the one before (for extrapolated warm starts)
         self.held_charge = 0.0    # C, the charge of the committed state (kept exactly in open circuit)
@@ -64,6 +76,7 @@ class TubeCoSim:
         rest, self.solver = self.solver.solve_resolved(0.0, f)
         self.rest_separation = rest.separation * self.design.B
         self.committed = rest
+        self.last_taut = rest
         self.held_charge = 0.0
         self._cache_key = None
         # the start inputs (a voltage or charge may be set already)
@@ -134,16 +147,44 @@ class TubeCoSim:
         # between its passes), else from the committed one; both are part of the FMU state, so a rollback
         # repeats the same sequence bit for bit
         base = self._last if self._last is not None else self.committed
+        self._wrinkle_from = None
         open_c = bool(self.inputs["open_circuit"])
         if open_c or int(self.params["control"]) == 1:
             Q = self.held_charge if open_c else _finite("charge_in", self.inputs["charge_in"], "C")
             q = abs(Q) / d.charge_scale
-            state = self._with_refinement(lambda s, g: s.solve_charge(q, f, guess=g), base)
+            if isinstance(base, WrinkledCylinder):
+                try:
+                    return solve_cylinder(d.tube, f, base, charge=q), Q
+                except SolverError:
+                    base = self.last_taut  # off the wrinkled branch: back to the taut tube
+            try:
+                state = self._with_refinement(lambda s, g: s.solve_charge(q, f, guess=g), base)
+            except ResolutionError:
+                raise
+            except SolverError:
+                state = None
+            if state is None or state.min_hoop_stress < 0.0:
+                w = self._branch(f).at_charge(q)
+                if w is None:
+                    if state is None:
+                        raise SolverError(f"no equilibrium at charge {Q:g} C, force {f * d.force_scale:g} N")
+                    raise LimitExceeded(f"charge {Q:.6g} C is past loss of tension and no wrinkled equilibrium "
+                                        "holds that charge (the film at the ring is past its local stability)",
+                                        "loss_of_tension", value=Q)
+                return w, Q
             if state.voltage < 0:
                 raise SolverError(f"charge control gave a negative voltage at charge {Q:g} C")
             return state, Q
         V = _finite("voltage", self.inputs["voltage"], "V")
         phi = abs(V) / d.voltage_scale
+        if isinstance(base, WrinkledCylinder):
+            try:
+                w = solve_cylinder(d.tube, f, base, voltage=phi)
+                if w.uniaxial_stiffness > 0:
+                    return w, math.copysign(w.charge * d.charge_scale, V)
+            except SolverError:
+                pass
+            base = self.last_taut  # below the wrinkled branch's voltage minimum: the tube snaps back, taut
         try:
             state = self._with_refinement(lambda s, g: s.solve(phi, f, guess=g, previous=self._prev_for(g)), base)
         except ResolutionError:
@@ -160,10 +201,15 @@ class TubeCoSim:
             hit = first_limit(start, phi, breakdown_field=d.breakdown_normalised)
             if hit is None and state is None:
                 raise SolverError(f"no equilibrium at voltage {V:g} V, force {f * d.force_scale:g} N")
+            if hit is not None and hit[0] == "loss_of_tension":
+                w = self._branch(f).stable_at_voltage(phi)  # the tube wrinkles and snaps to the wrinkled cylinder
+                self._wrinkle_from = hit[1] * d.voltage_scale
+                if w is not None:
+                    return w, math.copysign(w.charge * d.charge_scale, V)
             if hit is not None:
                 reason, at = hit
-                what = {"loss_of_tension": "loss of tension (the hoop stress falls to zero in the membrane, "
-                                           "which wrinkles there)",
+                what = {"loss_of_tension": "loss of tension (the hoop stress falls to zero in the membrane, which "
+                                           "wrinkles there), with no wrinkled equilibrium at this voltage",
                         "snap_through": "a snap-through (voltage maximum; use charge control, control = 1, to "
                                         "pass it)",
                         "breakdown": f"electrical breakdown ({d.breakdown.describe()})",
@@ -172,12 +218,19 @@ class TubeCoSim:
                                     f"(force {f * d.force_scale:.6g} N)", reason, value=V, limit=at * d.voltage_scale)
         return state, math.copysign(state.charge * d.charge_scale, V)
 
+    def _branch(self, f):
+        if f not in self._branches:
+            if len(self._branches) > 8:
+                self._branches.clear()
+            self._branches[f] = CylinderBranch(self.design.tube, f)
+        return self._branches[f]
+
     def _within_limits(self, st):
         g = limit_margins(st, self.design.breakdown_normalised)
         return g["loss_of_tension"] >= 0.0 and g["breakdown"] > 0.0 and g["gent_limit"] > 0.0
 
     def _prev_for(self, guess):
-        return self.previous if (self.previous is not None and guess is self.committed and
+        return self.previous if (isinstance(self.previous, TubeState) and guess is self.committed and
                                  self.previous.solver is guess.solver) else None
 
     def _with_refinement(self, solve, base):
@@ -197,18 +250,25 @@ class TubeCoSim:
         if self._within_limits(st):
             return
         Q = st.charge * d.charge_scale
-        if np.min(st.sigma2) < 0.0:
+        if st.min_hoop_stress < 0.0:
             raise LimitExceeded(f"charge {Q:.6g} C (voltage {st.voltage * d.voltage_scale:.6g} V) is past loss of "
                                 f"tension: the smallest hoop stress would be {st.min_hoop_stress * d.mu:.4g} Pa",
                                 "loss_of_tension", value=Q)
         bd = d.breakdown_normalised
+        snap = ""
+        if isinstance(st, WrinkledCylinder) and not isinstance(self.committed, WrinkledCylinder):
+            at = "" if self._wrinkle_from is None else f" at {self._wrinkle_from:.6g} V"
+            snap = (f"past loss of tension{at} the tube wrinkles and snaps to a wrinkled cylinder (stroke "
+                    f"{(st.separation * d.B - self.rest_separation) * 1e3:.4g} mm, voltage "
+                    f"{st.voltage * d.voltage_scale:.6g} V); there ")
         if bd.margin(st.lambda1, st.lambda2, st.field) <= 0.0:
             i = int(np.argmin(bd.at(st.lambda1, st.lambda2) - st.field))
-            raise LimitExceeded(f"field {st.field[i] * d.field_scale:.6g} V/m at Z = {st.Z[i] * d.B:.4g} m, charge "
+            where = "all along the tube" if isinstance(st, WrinkledCylinder) else f"at Z = {st.Z[i] * d.B:.4g} m"
+            raise LimitExceeded(f"{snap}field {st.field[i] * d.field_scale:.6g} V/m {where}, charge "
                                 f"{Q:.6g} C, reaches the breakdown strength there, "
                                 f"{bd.at(st.lambda1[i], st.lambda2[i]) * d.field_scale:.6g} V/m "
                                 f"({d.breakdown.describe()})", "breakdown", value=Q)
-        raise LimitExceeded(f"charge {Q:.6g} C: the stretch reaches the Gent limit margin ((I-3)/Jlim = "
+        raise LimitExceeded(f"{snap}charge {Q:.6g} C: the stretch reaches the Gent limit margin ((I-3)/Jlim = "
                             f"{st.gent_fraction:.4f} >= {1 - GENT_MARGIN:g})", "gent_limit", value=Q)
 
     def _make_outputs(self, st, held):
@@ -235,6 +295,8 @@ class TubeCoSim:
             "free_energy": st.elastic_energy * 2.0 * math.pi * d.mu * d.B ** 2 * d.H
                            + 0.5 * held * sign * st.voltage * d.voltage_scale,
             "resolution_error": st.resolution_error,
+            "wrinkled": bool(getattr(st, "wrinkled", False)),
+            "wrinkled_length": getattr(st, "wrinkled_length", 0.0) * d.B if getattr(st, "wrinkled", False) else 0.0,
             "newton_iterations": st.iterations,
             "solver_status": self.status,
         }
@@ -259,6 +321,8 @@ class TubeCoSim:
         state, held = self._pending
         if state is not self.committed:
             self.previous, self.committed = self.committed, state
+        if not isinstance(state, WrinkledCylinder):
+            self.last_taut = state
         self.held_charge = held
         self._last = None
         self.committed_inputs = dict(self.inputs)
@@ -269,11 +333,13 @@ class TubeCoSim:
         def pack(st):
             if st is None:
                 return None
+            if isinstance(st, WrinkledCylinder):
+                return {"wrinkled": [st.l1, st.m2], "voltage": st.voltage, "force": st.force}
             return {"y": st.y.tolist(), "voltage": st.voltage, "force": st.force, "n": st.solver.grid.n}
 
         return {"inputs": dict(self.inputs), "params": dict(self.params), "committed": pack(self.committed),
                 "committed_inputs": dict(self.committed_inputs) if self.committed_inputs else None,
-                "previous": pack(self.previous), "held_charge": self.held_charge,
+                "previous": pack(self.previous), "last_taut": pack(self.last_taut), "held_charge": self.held_charge,
                 "rest_separation": self.rest_separation, "nodes_now": self.solver.grid.n if self.design else None,
                 # the solver's convergence estimate decides when Newton stops: part of the state for exact replays
                 "kappa": self.solver._kappa if self.design else None}
@@ -287,11 +353,14 @@ class TubeCoSim:
         def unpack(p):
             if p is None:
                 return None
+            if "wrinkled" in p:
+                return WrinkledCylinder(self.design.tube, p["voltage"], p["force"], *p["wrinkled"])
             solver = self._solver_for(p["n"])
             return TubeState(solver, np.array(p["y"], dtype=float), p["voltage"], p["force"], 0, None)
 
         self.committed = unpack(s["committed"])
         self.previous = unpack(s["previous"])
+        self.last_taut = unpack(s.get("last_taut")) or self.committed
         self.held_charge = s["held_charge"]
         self.committed_inputs = dict(s["committed_inputs"]) if s.get("committed_inputs") else None
         self.rest_separation = s["rest_separation"]
