@@ -253,3 +253,38 @@ def test_many_fmu_copies_in_a_python_host_exit_cleanly(fmu, tmp_path):
     for _ in range(6):
         p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
         assert p.returncode == 0 and "done" in p.stdout, p.stderr[-500:]
+
+
+def test_charge_control_continues_a_short_tube_continuously_into_the_wrinkled_state(fmu):
+    from detube.continuation import trace_curve
+    from detube.tube import TubeSolver
+    p = dict(L=0.005, breakdown_field=1e10, control=1)      # L/B = 0.5: below the critical aspect 0.72
+    d = TubeDesign(**{k: v for k, v in p.items() if k != "control"})
+    end = trace_curve(TubeSolver(d.tube), 1.0).end
+    q_lot = end.charge * d.charge_scale
+    t = Tube(fmu, params=p)
+    assert t.step(charge_in=0.999 * q_lot) == 0 and t.get("wrinkled") is False
+    before = t.get("stroke")
+    assert t.step(charge_in=1.001 * q_lot) == 0 and t.get("wrinkled") is True
+    assert t.get("wrinkled_length") == pytest.approx(0.005)
+    after = t.get("stroke")
+    assert after > before and (after - before) < 0.02 * before   # continuous: no jump
+    assert t.step(charge_in=2 * q_lot) == 0 and t.get("stroke") > after
+    t.close()
+
+
+def test_charge_control_past_a_long_tubes_loss_of_tension_names_the_gap(fmu):
+    from detube.continuation import trace_curve
+    from detube.tube import TubeSolver
+    d = TubeDesign(breakdown_field=1e10)
+    end = trace_curve(TubeSolver(d.tube), 1.0).end
+    q_lot = end.charge * d.charge_scale
+    t = Tube(fmu, params=dict(breakdown_field=1e10, control=1))
+    assert t.step(charge_in=0.99 * q_lot) == 0
+    assert t.step(charge_in=1.01 * q_lot) == 2 and t.get("tension_lost") is True
+    msg = t.get("solver_message")
+    assert "no wrinkled equilibrium holds that charge: wrinkled states hold" in msg
+    q0 = float(msg.split("wrinkled states hold ")[1].split(" C")[0])
+    assert q0 > 2 * q_lot                                          # a gap with no equilibrium
+    assert t.step(charge_in=1.1 * q0) == 0 and t.get("wrinkled") is True
+    t.close()

@@ -164,13 +164,17 @@ class TubeCoSim:
             except SolverError:
                 state = None
             if state is None or state.min_hoop_stress < 0.0:
-                w = self._branch(f).at_charge(q)
+                br = self._branch(f)
+                w = br.at_charge(q)
                 if w is None:
                     if state is None:
                         raise SolverError(f"no equilibrium at charge {Q:g} C, force {f * d.force_scale:g} N")
+                    q0 = br.at_stretch(br.l1_lot).charge * d.charge_scale
                     raise LimitExceeded(f"charge {Q:.6g} C is past loss of tension and no wrinkled equilibrium "
-                                        "holds that charge (the film at the ring is past its local stability)",
-                                        "loss_of_tension", value=Q)
+                                        f"holds that charge: wrinkled states hold {q0:.6g} C or more; in between "
+                                        "the quasi-static model has none (the film at the ring is past its local "
+                                        "stability, and the tube would snap)", "loss_of_tension", value=Q,
+                                        limit=q0)
                 return w, Q
             if state.voltage < 0:
                 raise SolverError(f"charge control gave a negative voltage at charge {Q:g} C")
