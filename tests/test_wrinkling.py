@@ -213,3 +213,18 @@ def test_wrinkled_sensitivities_match_finite_differences():
         p1 = M.unclamped_state(MAT, l1 * (1 + 1e-7), 1.0 + h)[1]
         l1 -= (p0 - w.voltage) / ((p1 - p0) / (l1 * 1e-7))
     assert s["dsep_df"] == pytest.approx(2.0 * (l1 - w.l1) / h, rel=1e-4)
+
+
+def test_continued_curve_converges_geometrically_with_the_number_of_points():
+    """The taut part is smooth in Z (no interior wrinkle boundary: see ``wrinkling``), so the location of loss of
+    tension, and with it the jump to the (closed-form) wrinkled branch, converge geometrically in the points."""
+    def run(n):
+        c = trace_curve(TubeSolver(Tube(6.0, 3.0), nodes=n, max_resolution_error=None), 1.0,
+                        past_loss_of_tension=True)
+        return np.array([c.onset.voltage, c.strain_at_loss_of_tension, c.strain(c.jump_target)])
+
+    ref = run(101)
+    e = {n: np.max(np.abs(run(n) / ref - 1)) for n in (13, 21, 31)}
+    # measured: 3e-4, 1e-5, 7e-9 - about a quarter decade per point; an algebraic order would need p ~ 8
+    assert e[13] > e[21] > e[31]
+    assert e[31] < 1e-3 * e[13] and e[31] < 1e-7
