@@ -228,3 +228,14 @@ def test_continued_curve_converges_geometrically_with_the_number_of_points():
     # measured: 3e-4, 1e-5, 7e-9 - about a quarter decade per point; an algebraic order would need p ~ 8
     assert e[13] > e[21] > e[31]
     assert e[31] < 1e-3 * e[13] and e[31] < 1e-7
+
+
+def test_interior_loss_of_tension_with_nowhere_to_go_says_so():
+    """b/B = 6: the tube loses tension inside (not at the ring), below the voltage of every stable wrinkled
+    cylinder: the curve ends there with no_relaxed_equilibrium, not with an invented state."""
+    c = trace_curve(TubeSolver(Tube(6.0, 6.0)), 1.0, past_loss_of_tension=True)
+    assert c.end_reason == "no_relaxed_equilibrium" and not c.jump and c.jump_target is None
+    assert not c.onset.at_ring and 0 < c.onset.Z < 3.0
+    assert wrinkling.critical_aspect(MAT, 6.0, 1.0) is None
+    assert c.snap_through_voltage is None
+    assert all(not getattr(st, "wrinkled", False) for st in c.states)

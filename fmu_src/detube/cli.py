@@ -94,9 +94,9 @@ def cmd_curve(args):
         lot = out["loss_of_tension"]
         if lot is not None and "whole_tube" in lot:
             where = "the whole tube at once" if lot["whole_tube"] else f"at Z/B = {lot['wrinkle_boundary_Z']:.6g}"
-            how = (f"jumps at that voltage to strain {lot['jump_strain']:.6g}" if lot["jump"] and lot["jump_strain"]
-                   is not None else "continues into the wrinkled cylinder" if not lot["jump"] else "has no wrinkled "
-                   "equilibrium to go to")
+            how = (f"jumps at that voltage to strain {lot['jump_strain']:.6g}" if lot["jump"] else
+                   "has no wrinkled equilibrium to go to" if out["end_reason"] == "no_relaxed_equilibrium" else
+                   "continues into the wrinkled cylinder")
             print(f"loss of tension              strain {lot['strain']:.8g}, wrinkles {where}; the curve {how}")
             print(f"end strain                   {out['end_strain']:.8g} ({out['end_reason']})")
         print(f"{len(out['points'])} points in {out['runtime_s'] * 1e3:.1f} ms")

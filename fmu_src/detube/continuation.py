@@ -297,12 +297,12 @@ def _continue_wrinkled(curve, f, breakdown, gent_margin, stop_at_snap_through):
                 return
     else:
         start = branch.stable_at_voltage(lot.voltage)  # no relaxed equilibrium nearby: the tube snaps
-        curve.jump = True
-        curve.events.append(Event("snap_through", lot.voltage, lot))
         curve.jump_target = start
         if start is None:
             curve.end_reason = "no_relaxed_equilibrium"
             return
+        curve.jump = True
+        curve.events.append(Event("snap_through", lot.voltage, lot))
         if breakdown is not None and breakdown.margin(start.lambda1, start.lambda2, start.field) <= 0:
             curve.end_reason = "breakdown"  # the film breaks down in the snap: the curve ends where it started
             return
