@@ -77,3 +77,9 @@ def test_fig5_is_continued_past_loss_of_tension_with_a_table(figdir):
     assert md.count("\n| ") == 1 + len(rows)
     rows_csv = list(csv.reader(open(figdir / "fig5-continued.csv")))
     assert len(rows_csv) > 50
+
+
+def test_readme_quotes_the_table_past_loss_of_tension_as_measured(figdir):
+    readme = open(os.path.join(os.path.dirname(__file__), "..", "README.md")).read()
+    quoted = readme.split("<!-- past-lot-table -->")[1].split("<!-- /past-lot-table -->")[0].strip()
+    assert quoted == open(figdir / "past_lot.md").read().strip()

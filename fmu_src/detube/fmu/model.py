@@ -270,8 +270,9 @@ class TubeCoSim:
             where = "all along the tube" if isinstance(st, WrinkledCylinder) else f"at Z = {st.Z[i] * d.B:.4g} m"
             raise LimitExceeded(f"{snap}field {st.field[i] * d.field_scale:.6g} V/m {where}, charge "
                                 f"{Q:.6g} C, reaches the breakdown strength there, "
-                                f"{bd.at(st.lambda1[i], st.lambda2[i]) * d.field_scale:.6g} V/m "
-                                f"({d.breakdown.describe()})", "breakdown", value=Q)
+                                f"{bd.at(st.lambda1[i], st.lambda2[i]) * d.field_scale:.6g} V/m"
+                                + (f" ({d.breakdown.describe()})" if d.breakdown_exponent else ""),
+                                "breakdown", value=Q)
         raise LimitExceeded(f"{snap}charge {Q:.6g} C: the stretch reaches the Gent limit margin ((I-3)/Jlim = "
                             f"{st.gent_fraction:.4f} >= {1 - GENT_MARGIN:g})", "gent_limit", value=Q)
 
