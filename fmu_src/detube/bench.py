@@ -186,6 +186,24 @@ def fmu_bench(quick=False, out=print, fmu_path=None):
             ts.append(time.perf_counter() - t0)
         s.terminate()
         s.freeInstance()
+        # the wrinkled state: a film strong enough (10 GV/m) to go past loss of tension, ramp 1.01 -> 1.5 times it
+        w = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="bench-wrinkled")
+        w.instantiate()
+        w.setupExperiment(startTime=0.0)
+        w.setReal([vr["breakdown_field"]], [1e10])
+        w.enterInitializationMode()
+        w.exitInitializationMode()
+        tw, wrinkled = [], True
+        for i, v in enumerate(np.linspace(1.01 * lot, 1.5 * lot, n)):
+            t0 = time.perf_counter()
+            w.setReal([vr["voltage"]], [v])
+            w.doStep(i * 1e-3, 1e-3)
+            w.getReal(outs)
+            tw.append(time.perf_counter() - t0)
+            wrinkled = wrinkled and bool(w.getBoolean([vr["wrinkled"]])[0])
+        w.terminate()
+        w.freeInstance()
     m = TubeCoSim()
     m.initialize()
     tm, direct = [], None
@@ -209,11 +227,15 @@ def fmu_bench(quick=False, out=print, fmu_path=None):
     for label, x in (("FMU step through FMPy (set, doStep, get)", ts), ("same step without FMI (TubeCoSim)", tm),
                      ("bare warm solver call", tsol)):
         out(f"{label:<44}{1e3 * np.median(x):>10.3f}{1e3 * np.percentile(x, 95):>9.3f}")
+    label = "FMU step, wrinkled (1.01-1.5 x loss of tension)"
+    out(f"{label:<44}{1e3 * np.median(tw[1:]):>10.3f}{1e3 * np.percentile(tw[1:], 95):>9.3f}"
+        f"   first (the jump) {1e3 * tw[0]:.1f} ms; wrinkled throughout: {wrinkled}")
     agree = max(abs(a / b - 1) for a, b in zip(last, direct))
     out(f"FMU and direct outputs at the last step agree to {agree:.1e} (relative)")
     out("target: one warm FMU step <= 1 ms median")
     out(f"machine: {machine()}")
-    return {"fmu_ms": fmu_ms, "model_ms": model_ms, "solver_ms": solver_ms, "agreement": agree}
+    return {"fmu_ms": fmu_ms, "model_ms": model_ms, "solver_ms": solver_ms, "agreement": agree,
+            "fmu_wrinkled_ms": 1e3 * float(np.median(tw[1:])), "jump_ms": 1e3 * tw[0], "wrinkled": wrinkled}
 
 
 def _order(hs, errs):
