@@ -226,13 +226,13 @@ class CylinderBranch:
         """True where the voltage rises with the stretch (stable under voltage control)."""
         return self.at_stretch(l1).uniaxial_stiffness > 0
 
-    def _root(self, values, target, accept):
-        """Smallest l1 on the branch where ``values`` (sampled) crosses ``target`` and ``accept(l1)`` holds."""
+    def _root(self, values, target, of_state, accept):
+        """Smallest l1 on the branch where ``of_state(state)`` crosses ``target`` (``values`` are its samples on
+        ``self.l1``) and ``accept(l1)`` holds; None if there is none."""
         g = values - target
         for i in np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]:
-            lo, hi = self.l1[i], self.l1[i + 1]
-            fn = {"phi": lambda a: self.at_stretch(a).voltage, "q": lambda a: self.at_stretch(a).charge}[self._kind]
-            a = brentq(lambda x: fn(x) - target, lo, hi, xtol=1e-15, rtol=1e-14)
+            a = brentq(lambda x: of_state(self.at_stretch(x)) - target, self.l1[i], self.l1[i + 1],
+                       xtol=1e-15, rtol=1e-14)
             if accept(a):
                 return self.at_stretch(a)
         return None
@@ -240,14 +240,12 @@ class CylinderBranch:
     def stable_at_voltage(self, phi):
         """The wrinkled cylinder at voltage phi where the voltage rises with the stretch (smallest such l1), or
         None: where a voltage-controlled tube goes when it snaps past loss of tension."""
-        self._kind = "phi"
-        return self._root(self.phi, phi, self.rising)
+        return self._root(self.phi, phi, lambda st: st.voltage, self.rising)
 
     def at_charge(self, q):
         """The wrinkled cylinder holding normalised charge q (smallest l1), or None."""
-        self._kind = "q"
         qs = self.phi * self.tube.aspect * (self.l1 * self.m2) ** 2
-        return self._root(qs, q, lambda a: True)
+        return self._root(qs, q, lambda st: st.charge, lambda a: True)
 
     @property
     def voltage_minimum(self):
