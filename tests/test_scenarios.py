@@ -1,6 +1,7 @@
 """Coupled scenarios: real ngspice, the real FMU through fmpy; against references, physics and the monolithic
 solution."""
 import json
+import math
 import os
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from detube.scenario import ScenarioError, load_scenario
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCEN = os.path.join(ROOT, "scenarios")
-NAMES = ["actuator-step", "sine-drive", "generator-cycle", "buoy-roll", "force-sweep"]
+NAMES = ["actuator-step", "sine-drive", "generator-cycle", "buoy-roll", "force-sweep", "wrinkle-hysteresis"]
 
 
 def scenario(name):
@@ -165,3 +166,25 @@ def test_broken_scenario_from_the_command_line_gives_status_2(tmp_path):
     f.write_text(BAD[1][0])
     p = subprocess.run([sys.executable, "-m", "detube", "run", str(f)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "did you mean 'step'" in p.stderr
+
+
+def test_wrinkle_hysteresis_snaps_up_at_loss_of_tension_and_back_at_the_branch_minimum(runs):
+    from detube.params import TubeDesign
+    from detube.wrinkling import CylinderBranch
+
+    sc, res, summary, d = runs["wrinkle-hysteresis"]
+    ev = summary["wrinkling"]
+    assert [e["to"] for e in ev] == ["wrinkled", "taut"] * 2
+    design = TubeDesign(breakdown_field=1e10)
+    v_min = CylinderBranch(design.tube, 1.0).voltage_minimum * design.voltage_scale
+    lot, dv = 5059.54, 2 * math.pi * 1.1e3 * 5e-3          # the voltage moves at most dv per step
+    for e in ev:
+        if e["to"] == "wrinkled":
+            assert lot <= e["voltage_V"] <= lot + dv
+            assert e["stroke_m"] > 0.1
+        else:
+            assert v_min - dv <= e["voltage_V"] <= v_min
+            assert e["stroke_m"] < 0.01
+    w = res.array("wrinkled_length")
+    assert set(np.unique(w)) == {0.0, design.L}
+    assert (d / "loop.png").stat().st_size > 10_000

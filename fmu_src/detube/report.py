@@ -74,6 +74,19 @@ def write(outdir, results, summary):
             fig.tight_layout()
             fig.savefig(os.path.join(outdir, "loop.png"), dpi=90)
             plt.close(fig)
+    if summary.get("wrinkling") and results is not None:
+        c = results.columns
+        fig, a = plt.subplots(figsize=(5.5, 4.5))
+        a.plot(np.asarray(c["voltage"]) * 1e-3, np.asarray(c["stroke"]) * 1e3, ".-", ms=2, lw=0.6)
+        for e in summary["wrinkling"]:
+            a.annotate(e["to"], (e["voltage_V"] * 1e-3, e["stroke_m"] * 1e3), fontsize=8)
+        a.set_xlabel("voltage [kV]")
+        a.set_ylabel("stroke [mm]")
+        a.set_title("stroke against voltage (wrinkled past loss of tension)", fontsize=9)
+        a.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(os.path.join(outdir, "loop.png"), dpi=90)
+        plt.close(fig)
     if summary.get("sweep"):
         rows = summary["sweep"]
         write_csv(os.path.join(outdir, "response.csv"), {k: [r[k] for r in rows] for k in rows[0]})

@@ -32,7 +32,7 @@ from ..errors import DetubeError
 from .fmu_driver import FmuTube
 
 OUTPUTS = ["stroke", "charge", "capacitance", "terminal_voltage", "separation", "compliance", "max_field",
-           "ring_hoop_stress", "incremental_capacitance", "free_energy"]
+           "ring_hoop_stress", "incremental_capacitance", "free_energy", "wrinkled_length"]
 FLAGS = ["tension_lost", "snap_through", "breakdown"]
 
 
@@ -175,7 +175,8 @@ class Master:
         s = dict(t=0.0, P=self.load.tension if self.load is not None else self.force(0.0), x=out["stroke"], v=0.0,
                  Q=out["charge"], V=out["terminal_voltage"], C=out["capacitance"], compliance=out["compliance"])
         cols = {k: [] for k in ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity",
-                                "separation", "max_field", "ring_hoop_stress", "free_energy", "iterations",
+                                "separation", "max_field", "ring_hoop_stress", "free_energy", "wrinkled_length",
+                                "iterations",
                                 "residual", "work_mech", "work_el")}
         if self.circuit is not None:
             for node in self.circuit.cap_nodes:
@@ -195,6 +196,7 @@ class Master:
             cols["max_field"].append(o["max_field"])
             cols["ring_hoop_stress"].append(o["ring_hoop_stress"])
             cols["free_energy"].append(o["free_energy"])
+            cols["wrinkled_length"].append(o["wrinkled_length"])
             cols["iterations"].append(iters)
             cols["residual"].append(resid)
             cols["work_mech"].append(w_mech)

@@ -94,10 +94,21 @@ def summarise(sc, res, coupling, step):
         "max_coupling_residual": res.max_residual,
         "mean_iterations": float(np.mean(res.array("iterations")[1:])) if res.steps else 0.0,
         "flags": flags_summary(res),
+        "wrinkling": wrinkling_summary(res),
         "stopped": res.stopped or None,
         "failed": bool(res.failure),
         "runtime_s": res.runtime_s,
     }
+
+
+def wrinkling_summary(res):
+    """Where the tube wrinkled and where it became taut again: a list of {time_s, voltage_V, stroke_m, to}."""
+    if "wrinkled_length" not in res.columns or not res.columns["wrinkled_length"]:
+        return []
+    w = res.array("wrinkled_length") > 0
+    t, v, x = res.array("time"), res.array("voltage"), res.array("stroke")
+    return [{"time_s": float(t[i]), "voltage_V": float(v[i]), "stroke_m": float(x[i]),
+             "to": "wrinkled" if w[i] else "taut"} for i in np.nonzero(w[1:] != w[:-1])[0] + 1]
 
 
 def generator_energy(sc, res):
