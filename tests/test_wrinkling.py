@@ -239,3 +239,22 @@ def test_interior_loss_of_tension_with_nowhere_to_go_says_so():
     assert wrinkling.critical_aspect(MAT, 6.0, 1.0) is None
     assert c.snap_through_voltage is None
     assert all(not getattr(st, "wrinkled", False) for st in c.states)
+
+
+def test_interior_loss_of_tension_is_located_between_points_and_is_a_tangency():
+    """b/B = 6 loses tension inside the tube, in a narrow dip of sigma2 between two points. Located on the
+    interpolating polynomials, the voltage and place agree across grids, and the film there is exactly at its
+    local stability limit (uniaxial stiffness 0), as ds2/dZ = (det H / H11) l1 cos(theta) requires at a
+    tangency."""
+    runs = {n: trace_curve(TubeSolver(Tube(6.0, 6.0), nodes=n), 1.0) for n in (None, 61, 101)}
+    ref = runs[101].end
+    for n, c in runs.items():
+        st = c.end
+        Z, s = st.hoop_stress_minimum
+        assert abs(s) < 1e-10
+        assert st.voltage == pytest.approx(ref.voltage, rel=1e-7)
+        assert Z == pytest.approx(ref.hoop_stress_minimum[0], abs=1e-5)
+        o = wrinkling.onset(st)
+        assert not o.at_ring and abs(o.uniaxial_stiffness) < 1e-4
+    # on the finest grid the smallest nodal value is well above the true minimum: nodes alone would find it late
+    assert np.min(ref.sigma2) > 1e-3

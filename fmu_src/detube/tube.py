@@ -634,9 +634,52 @@ class TubeState:
 
     @property
     def min_hoop_stress(self):
-        """The smallest true hoop stress along the tube (nodal): loss of tension where it reaches zero. For the
-        paper's cases it sits at the ring; with a large pre-stretch it can sit inside the tube."""
-        return float(np.min(self.sigma2))
+        """The smallest true hoop stress along the tube: loss of tension where it reaches zero. For the paper's
+        cases it sits at the ring; with a large pre-stretch it can sit inside the tube, between points."""
+        return self.hoop_stress_minimum[1]
+
+    @cached_property
+    def hoop_stress_minimum(self):
+        """(Z, sigma2) of the smallest true hoop stress along the tube, from the interpolating polynomials of r and
+        lambda1, not only at the points: an interior minimum can be a narrow dip between two points (b/B = 6: a dip
+        to -0.021 mu next to a point whose value is 0). At each local minimum of the nodal values the slope of
+        sigma2 (Chebyshev derivative at that point) says on which side the polynomial goes lower; Brent's method
+        finds the minimum in that interval, Z to about 1e-12 of L/2, wherever the slope could take it to zero or
+        below the smallest nodal value. Elsewhere - sigma2 clearly positive, far from loss of tension - the
+        smallest nodal value stands (within a slope times an interval of the true one), which keeps the common
+        case at the cost of one slope per local minimum."""
+        from scipy.optimize import minimize_scalar
+
+        g, mat, phi = self.solver.grid, self.solver.mat, self.voltage
+        sig = self.sigma2
+        x, m = g.x, g.m
+        _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(self.lambda1, self.r, phi)  # nominal s2 and its slopes
+
+        def at(xs):
+            xs = np.atleast_1d(xs)
+            return mat.true_stresses(g.interpolate(self.lambda1, xs, +1), g.interpolate(self.r, xs, +1), phi)[1]
+
+        best = (float(x[int(np.argmin(sig))]), float(np.min(sig)))
+        left = np.concatenate(([np.inf], sig[:-1]))
+        right = np.concatenate((sig[1:], [sig[-1]]))
+        for i in np.nonzero((sig <= left) & (sig <= right))[0]:
+            # d sigma2/dx with sigma2 = s2 r: (d12 r l1' + (d22 r + s2) r') with ' = d/dx
+            dl1 = g.D_even[i] @ self.lambda1
+            dr = g.D_even[i] @ self.r
+            slope = d12[i] * self.r[i] * dl1 + (d22[i] * self.r[i] + s2n[i]) * dr
+            if slope > 0:      # lower towards the middle (smaller x)
+                lo, hi = (x[i + 1] if i + 1 < m else 0.0), x[i]
+            elif slope < 0 and i > 0:
+                lo, hi = x[i], x[i - 1]
+            else:
+                continue
+            if sig[i] - abs(slope) * (hi - lo) >= min(best[1], 0.0):
+                continue  # even falling at this slope across the interval it stays positive (or above the best)
+            res = minimize_scalar(lambda t: float(at(t)[0]), bounds=(lo, hi), method="bounded",
+                                  options={"xatol": 1e-12})
+            if res.fun < best[1]:
+                best = (float(res.x), float(res.fun))
+        return 0.5 * self.tube.aspect * best[0], best[1]
 
     @property
     def max_field(self):
@@ -698,6 +741,6 @@ class TubeState:
     def limits(self):
         """Which limits this state is past: a dict of booleans."""
         return {
-            "tension_lost": bool(np.min(self.sigma2) < 0.0),
+            "tension_lost": bool(self.min_hoop_stress < 0.0),
             "gent_limit": bool(self.gent_fraction >= 1.0),
         }

@@ -180,11 +180,14 @@ class Onset:
 
 def onset(state, tol=1e-7):
     """Classify the loss of tension of a taut ``TubeState`` (one with min sigma2 = 0)."""
-    i = int(np.argmin(state.sigma2))
+    Z, _ = state.hoop_stress_minimum
+    g = state.solver.grid
+    xi = np.array([2.0 * Z / state.tube.aspect])
+    l1, l2 = g.interpolate(state.lambda1, xi, +1)[0], g.interpolate(state.r, xi, +1)[0]
     b = state.tube.prestretch
     cyl = bool(np.max(np.abs(state.theta - 0.5 * np.pi)) < tol and np.max(np.abs(state.r - b)) < tol * b)
-    k = float(uniaxial_stiffness(state.solver.mat, state.lambda1[i], state.lambda2[i], state.voltage))
-    return Onset(state.voltage, float(state.Z[i]), i == 0, cyl, k)
+    k = float(uniaxial_stiffness(state.solver.mat, l1, l2, state.voltage))
+    return Onset(state.voltage, float(Z), bool(Z == 0.5 * state.tube.aspect), cyl, k)
 
 
 class CylinderBranch:
