@@ -288,3 +288,20 @@ def test_charge_control_past_a_long_tubes_loss_of_tension_names_the_gap(fmu):
     assert q0 > 2 * q_lot                                          # a gap with no equilibrium
     assert t.step(charge_in=1.1 * q0) == 0 and t.get("wrinkled") is True
     t.close()
+
+
+def test_stretch_dependent_breakdown_strength_in_the_fmu(fmu):
+    from detube.continuation import trace_curve
+    from detube.tube import TubeSolver
+    p = dict(breakdown_field=10e6, breakdown_exponent=0.565)
+    d = TubeDesign(**p)
+    c = trace_curve(TubeSolver(d.tube), 1.0, breakdown_field=d.breakdown_normalised)
+    assert c.end_reason == "breakdown"
+    v_bd = c.end.voltage * d.voltage_scale
+    const = trace_curve(TubeSolver(d.tube), 1.0, breakdown_field=10e6 / d.field_scale)
+    assert const.end.voltage * d.voltage_scale < 0.5 * v_bd      # the thinned film is much stronger
+    t = Tube(fmu, params=p)
+    assert t.step(voltage=0.99 * v_bd) == 0 and t.get("breakdown") is False
+    assert t.step(voltage=1.01 * v_bd) == 2 and t.get("breakdown") is True
+    assert any("(lambda1 lambda2)^0.565" in m and f"at {v_bd:.6g} V" in m for m in t.messages), t.messages
+    t.close()
