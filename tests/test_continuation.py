@@ -103,9 +103,10 @@ def test_stretch_dependent_breakdown_is_checked_at_every_point():
     c = trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, breakdown_field=bd)
     assert c.end_reason == "breakdown"
     st = c.end
+    Z, E, Eb = st.weakest_point(bd)
+    assert Z == 0.0 and abs(Eb - E) < 1e-9 * bd.reference   # the middle, Z = 0 (not a point of the grid)
     gap = bd.at(st.lambda1, st.lambda2) - st.field
-    assert abs(gap.min()) < 1e-9 * bd.reference
-    assert np.argmin(gap) == gap.size - 1          # the middle (nodes run ring -> middle)
+    assert np.all(gap > 0) and np.argmin(gap) == gap.size - 1  # at the points the nearest to it is weakest
     assert np.argmax(st.field) == 0                 # where the field is largest, the ring, holds
     assert gap[0] > 0.1 * bd.reference
 

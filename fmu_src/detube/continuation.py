@@ -38,7 +38,7 @@ def limit_margins(state, breakdown_field=None, gent_margin=GENT_MARGIN):
     out = {"loss_of_tension": state.min_hoop_stress, "gent_limit": (1.0 - gent_margin) - state.gent_fraction}
     bd = as_breakdown(breakdown_field)
     if bd is not None:
-        out["breakdown"] = bd.margin(state.lambda1, state.lambda2, state.field)
+        out["breakdown"] = state.breakdown_margin(bd)
     return out
 
 
@@ -303,7 +303,7 @@ def _continue_wrinkled(curve, f, breakdown, gent_margin, stop_at_snap_through):
             return
         curve.jump = True
         curve.events.append(Event("snap_through", lot.voltage, lot))
-        if breakdown is not None and breakdown.margin(start.lambda1, start.lambda2, start.field) <= 0:
+        if breakdown is not None and start.breakdown_margin(breakdown) <= 0:
             curve.end_reason = "breakdown"  # the film breaks down in the snap: the curve ends where it started
             return
         if stop_at_snap_through:

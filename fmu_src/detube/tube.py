@@ -681,6 +681,22 @@ class TubeState:
                 best = (float(res.x), float(res.fun))
         return 0.5 * self.tube.aspect * best[0], best[1]
 
+    def weakest_point(self, strength):
+        """(Z, E, E_b) where E_b - E is smallest along the tube for a ``breakdown.BreakdownStrength``: over the
+        points and the middle, Z = 0, which is not a point (odd number of intervals) and where a strength rising
+        with the thinning faster than the field (exponent > 1) is weakest."""
+        g = self.solver.grid
+        l1 = np.append(self.lambda1, g.at_centre(self.lambda1))
+        l2 = np.append(self.lambda2, g.at_centre(self.r))
+        E, Eb = self.solver.mat.field(l1, l2, self.voltage), strength.at(l1, l2)
+        i = int(np.argmin(Eb - E))
+        return (float(self.Z[i]) if i < self.Z.size else 0.0), float(E[i]), float(Eb[i])
+
+    def breakdown_margin(self, strength):
+        """min (E_b - E) along the tube (``weakest_point``): zero at breakdown."""
+        _, E, Eb = self.weakest_point(strength)
+        return Eb - E
+
     @property
     def max_field(self):
         return float(np.max(self.field))

@@ -108,6 +108,15 @@ class WrinkledCylinder:
     def max_field(self):
         return float(self.field[0])
 
+    def weakest_point(self, strength):
+        """(Z, E, E_b): the state is uniform, so every point is the weakest; Z = L/2 is reported."""
+        return 0.5 * self.tube.aspect, self.max_field, float(strength.at(self.l1, self.m2))
+
+    def breakdown_margin(self, strength):
+        """E_b - E for a ``breakdown.BreakdownStrength`` (uniform along the tube)."""
+        _, E, Eb = self.weakest_point(strength)
+        return Eb - E
+
     min_hoop_stress = 0.0
     ring_hoop_stress = 0.0
 
@@ -275,7 +284,7 @@ class CylinderBranch:
             st = self.at_stretch(a)
             out = {"snap_through": st.uniaxial_stiffness}
             if breakdown is not None:
-                out["breakdown"] = breakdown.margin(st.lambda1, st.lambda2, st.field)
+                out["breakdown"] = st.breakdown_margin(breakdown)
             return out
 
         states, events = [], []

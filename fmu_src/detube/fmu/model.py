@@ -265,12 +265,12 @@ class TubeCoSim:
             snap = (f"past loss of tension{at} the tube wrinkles and snaps to a wrinkled cylinder (stroke "
                     f"{(st.separation * d.B - self.rest_separation) * 1e3:.4g} mm, voltage "
                     f"{st.voltage * d.voltage_scale:.6g} V); there ")
-        if bd.margin(st.lambda1, st.lambda2, st.field) <= 0.0:
-            i = int(np.argmin(bd.at(st.lambda1, st.lambda2) - st.field))
-            where = "all along the tube" if isinstance(st, WrinkledCylinder) else f"at Z = {st.Z[i] * d.B:.4g} m"
-            raise LimitExceeded(f"{snap}field {st.field[i] * d.field_scale:.6g} V/m {where}, charge "
+        if st.breakdown_margin(bd) <= 0.0:
+            Z, E, Eb = st.weakest_point(bd)
+            where = "all along the tube" if isinstance(st, WrinkledCylinder) else f"at Z = {Z * d.B:.4g} m"
+            raise LimitExceeded(f"{snap}field {E * d.field_scale:.6g} V/m {where}, charge "
                                 f"{Q:.6g} C, reaches the breakdown strength there, "
-                                f"{bd.at(st.lambda1[i], st.lambda2[i]) * d.field_scale:.6g} V/m"
+                                f"{Eb * d.field_scale:.6g} V/m"
                                 + (f" ({d.breakdown.describe()})" if d.breakdown_exponent else ""),
                                 "breakdown", value=Q)
         raise LimitExceeded(f"{snap}charge {Q:.6g} C: the stretch reaches the Gent limit margin ((I-3)/Jlim = "
