@@ -1,6 +1,7 @@
 """Electrical breakdown strength: constant, or rising with the local stretch of the film.
 
-Breakdown is checked against the local true field at every node along the tube, not only at the ring:
+Breakdown is checked against the local true field at every point along the tube and at its middle, not only
+at the ring:
 
     E(Z) <= E_b(lambda1(Z) lambda2(Z)),     E_b(A) = E_ref * A^n,      A = lambda1 lambda2 = H / h
 

@@ -192,6 +192,7 @@ def continued_curves(outdir, plt, aspects=FIG5_ASPECTS, log=print):
     scale = TubeDesign().field_scale
     laws = {"none": None, "200 MV/m": PAPER_200MV.scaled(scale), "Koh 2011": KOH_2011.scaled(scale)}
     fig, ax = plt.subplots(figsize=(7.2, 4.8))
+    inset = ax.inset_axes([0.42, 0.45, 0.3, 0.42])  # the taut curves, which the wrinkled ones dwarf
     cols, rows = {}, []
     for a in aspects:
         runs = {k: trace_curve(TubeSolver(Tube(a, BASE["prestretch"], BASE["jlim"])), BASE["force"], points=60,
@@ -204,6 +205,8 @@ def continued_curves(outdir, plt, aspects=FIG5_ASPECTS, log=print):
         if c.jump:
             ax.plot([arr["strain"][k], arr["strain"][k + 1]], [arr["voltage"][k]] * 2, ":", color=line.get_color())
         ax.plot(arr["strain"][k], arr["voltage"][k], "o", color=line.get_color(), ms=4)
+        inset.plot(arr["strain"][:k + 1], arr["voltage"][:k + 1], color=line.get_color())
+        inset.plot(arr["strain"][k], arr["voltage"][k], "o", color=line.get_color(), ms=3)
         cols[f"L/B={a:g}_strain"], cols[f"L/B={a:g}_voltage"] = arr["strain"], arr["voltage"]
         cols[f"L/B={a:g}_wrinkled"] = np.array([float(getattr(st, "wrinkled", False)) for st in c.states])
         branch = CylinderBranch(c.rest.tube, BASE["force"])
@@ -218,6 +221,10 @@ def continued_curves(outdir, plt, aspects=FIG5_ASPECTS, log=print):
             row[f"end[{name}]"] = {"strain": run.strain(run.end), "max_strain": run.max_actuation_strain,
                                    "reason": run.end_reason + (" in the snap" if in_snap else "")}
         rows.append(row)
+    inset.set_xlim(0, 2.6)
+    inset.set_ylim(0, 0.34)
+    inset.tick_params(labelsize=7)
+    inset.set_title("taut, to loss of tension", fontsize=7)
     ax.set_xlabel("actuation strain  l / L_pre - 1")
     ax.set_ylabel("voltage  Phi / (H sqrt(mu/eps))")
     ax.set_title("Fig. 5 continued past loss of tension (o): wrinkled (dashed), jumps (dotted)", fontsize=9)
