@@ -305,3 +305,17 @@ def test_stretch_dependent_breakdown_strength_in_the_fmu(fmu):
     assert t.step(voltage=1.01 * v_bd) == 2 and t.get("breakdown") is True
     assert any("(lambda1 lambda2)^0.565" in m and f"at {v_bd:.6g} V" in m for m in t.messages), t.messages
     t.close()
+
+
+def test_wrinkled_tube_follows_the_force_with_its_compliance(fmu):
+    F0 = TubeDesign().force_scale
+    t = Tube(fmu, params=dict(breakdown_field=1e10))
+    assert t.step(voltage=1.1 * LOT_V, force=F0) == 0 and t.get("wrinkled") is True
+    x0, c0 = t.get("stroke"), t.get("compliance")
+    assert c0 > 0
+    dF = 1e-4 * F0
+    assert t.step(voltage=1.1 * LOT_V, force=F0 + dF) == 0 and t.get("wrinkled") is True
+    assert (t.get("stroke") - x0) / dF == pytest.approx(c0, rel=1e-3)
+    assert t.step(voltage=1.1 * LOT_V, force=1.3 * F0) == 0 and t.get("wrinkled") is True
+    assert t.get("solver_status") == 0
+    t.close()

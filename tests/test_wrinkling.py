@@ -148,20 +148,23 @@ def test_wrinkled_states_have_straight_meridians_and_the_material_at_its_natural
     assert abs(tr["r"] - b) < 1e-12 and abs(tr["theta"] - 0.5 * np.pi) < 1e-12
 
 
-def test_long_tube_has_no_relaxed_equilibrium_next_to_its_loss_of_tension():
+@pytest.mark.parametrize("aspect,b,f", [(6.0, 3.0, 1.0), (2.0, 3.0, 1.0), (6.0, 2.0, 2.0)])
+def test_long_tube_has_no_relaxed_equilibrium_next_to_its_loss_of_tension(aspect, b, f):
     """Past the long tube's loss of tension no trajectory of the relaxed equations from the middle reaches the
     ring (they stop where the axial balance has no root near the last stretch); just before it the taut one does."""
-    t = Tube(6.0, 3.0)
-    c = trace_curve(TubeSolver(t), 1.0)
+    t = Tube(aspect, b)
+    c = trace_curve(TubeSolver(t), f)
     o = wrinkling.onset(c.end)
     assert o.at_ring and not o.cylinder and o.uniaxial_stiffness < 0
     phi = 1.01 * c.end.voltage
-    for r0 in np.linspace(0.9, 3.4, 12):
-        tr = relaxed_trajectory(t, phi, 1.0, r0)
-        assert not (tr["reached"] and abs(tr["r"] - 3.0) < 1e-3), r0
-    before = TubeSolver(t).solve(0.995 * c.end.voltage, 1.0)
-    tr = relaxed_trajectory(t, before.voltage, 1.0, before.centre_radius, rtol=1e-11)
-    assert tr["reached"] and abs(tr["r"] - 3.0) < 1e-4
+    # from 0.45 b: below, trajectories miss the ring by far (b/B = 2, f = 2: a wrinkled cylinder of radius r0,
+    # or taut ending below 0.9 b); the slow wrinkled ones are left out
+    for r0 in np.linspace(0.45 * b, 1.15 * b, 12):
+        tr = relaxed_trajectory(t, phi, f, r0)
+        assert not (tr["reached"] and abs(tr["r"] - b) < 1e-3 * b), r0
+    before = TubeSolver(t).solve(0.995 * c.end.voltage, f)
+    tr = relaxed_trajectory(t, before.voltage, f, before.centre_radius, rtol=1e-11)
+    assert tr["reached"] and abs(tr["r"] - b) < 1e-4 * b
 
 
 def test_long_tube_snaps_to_the_wrinkled_cylinder_at_the_same_voltage_and_lower_potential():
