@@ -319,3 +319,16 @@ def test_wrinkled_tube_follows_the_force_with_its_compliance(fmu):
     assert t.step(voltage=1.1 * LOT_V, force=1.3 * F0) == 0 and t.get("wrinkled") is True
     assert t.get("solver_status") == 0
     t.close()
+
+
+def test_open_circuit_in_the_wrinkled_state_holds_the_charge_exactly(fmu):
+    F0 = TubeDesign().force_scale
+    t = Tube(fmu, params=dict(breakdown_field=1e10))
+    assert t.step(voltage=1.1 * LOT_V, force=F0) == 0 and t.get("wrinkled") is True
+    q0, v0 = t.get("charge"), t.get("terminal_voltage")
+    assert t.step(open_circuit=True, force=F0) == 0
+    assert t.get("charge") == q0 and t.get("terminal_voltage") == pytest.approx(v0, rel=1e-9)
+    assert t.step(open_circuit=True, force=1.2 * F0) == 0 and t.get("wrinkled") is True
+    assert t.get("charge") == q0                       # held exactly while the force stretches the tube
+    assert t.get("terminal_voltage") != pytest.approx(v0, rel=1e-6)
+    t.close()
