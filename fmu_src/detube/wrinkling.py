@@ -196,7 +196,7 @@ def onset(state, tol=1e-7):
     b = state.tube.prestretch
     cyl = bool(np.max(np.abs(state.theta - 0.5 * np.pi)) < tol and np.max(np.abs(state.r - b)) < tol * b)
     k = float(uniaxial_stiffness(state.solver.mat, l1, l2, state.voltage))
-    return Onset(state.voltage, float(Z), bool(Z == 0.5 * state.tube.aspect), cyl, k)
+    return Onset(state.voltage, float(Z), bool(abs(Z - 0.5 * state.tube.aspect) <= 1e-12 * state.tube.aspect), cyl, k)
 
 
 class CylinderBranch:
