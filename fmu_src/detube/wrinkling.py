@@ -28,6 +28,11 @@ theta(0) = pi/2 and r(L/2) = b a non-uniform solution first exists at L/B = pi /
   continues the curve. Under voltage control the tube jumps (snaps through) to the wrinkled cylinder at the same
   voltage on a part of that branch where the voltage rises with the stretch, and goes on along it.
 
+Stability of a wrinkled cylinder at fixed voltage and force: against uniform stretching it is the uniaxial
+stiffness ds1/dl1 along s2 = 0 (``uniaxial_stiffness``), which must be positive; against a radial perturbation dr(Z)
+(zero at the rings) the relaxed energy has no hoop stiffness, but the meridian is a string under tension: the
+second variation is int s1 (dr')^2 / (2 l1) dZ > 0 with s1 = f. So "stable" here means uniaxial stiffness > 0.
+
 Along the wrinkled cylinder the end is the next limit: breakdown (against the material stretches: thickness,
 field and charge follow the material, not the wrinkled envelope), or the Gent margin.
 """
