@@ -332,3 +332,18 @@ def test_open_circuit_in_the_wrinkled_state_holds_the_charge_exactly(fmu):
     assert t.get("charge") == q0                       # held exactly while the force stretches the tube
     assert t.get("terminal_voltage") != pytest.approx(v0, rel=1e-6)
     t.close()
+
+
+def test_a_force_jump_near_loss_of_tension_is_a_named_limit_not_a_failure(fmu):
+    """At 5046 V under the default force the tube is taut just below loss of tension (5059.54 V); raised to 3.04 N
+    at the same voltage it is past its loss of tension for that force (4808.74 V): the FMU follows the new force's
+    curve there, names it, and (strong film) goes on wrinkled."""
+    t = Tube(fmu)
+    assert t.step(voltage=5046.0) == 0
+    assert t.step(voltage=5046.0, force=3.0411) == 2 and t.get("solver_status") == 1
+    assert "past loss of tension at 4808.74 V" in t.get("solver_message")
+    t.close()
+    s = Tube(fmu, params=dict(breakdown_field=1e10))
+    assert s.step(voltage=5046.0) == 0
+    assert s.step(voltage=5046.0, force=3.0411) == 0 and s.get("wrinkled") is True
+    s.close()

@@ -23,3 +23,41 @@ def test_check_command_prints_the_table_as_json(fmu):
     assert [r["case"] for r in rows] == [c[0] for c in CASES]
     assert all(set(r) == {"case", "passed", "detail"} for r in rows)
     assert p.returncode == (0 if all(r["passed"] for r in rows) else 1)
+
+
+def test_random_input_sequences_give_results_or_named_limits_never_failures():
+    """Seeded random sequences of voltages (through loss of tension, NaN, far past the Gent limit), forces (jumps,
+    negative) and open-circuit switches, in both control modes and with weak and strong films: every evaluation
+    returns (no exception), OK states have finite outputs, and nothing ends as a solver failure (status 3)."""
+    import math
+
+    import numpy as np
+
+    from detube.fmu.model import TubeCoSim
+    from detube.params import TubeDesign
+
+    rng = np.random.default_rng(7)
+    F0 = TubeDesign().force_scale
+    seen = set()
+    for trial, (bd, control) in enumerate([(2e8, 0), (1e10, 0), (1e10, 1)]):
+        m = TubeCoSim()
+        m.params["breakdown_field"], m.params["control"] = bd, control
+        m.initialize()
+        for k in range(45):
+            if control:
+                m.inputs["charge_in"] = float(rng.choice([rng.uniform(0, 2e-5), rng.uniform(5e-5, 3e-3), math.nan]))
+            else:
+                m.inputs["voltage"] = float(rng.choice([rng.uniform(0, 5000), rng.uniform(5000, 9000),
+                                                        rng.uniform(3000, 6000), math.nan, 3e4]))
+            if rng.random() < 0.3:
+                m.inputs["force"] = float(rng.choice([F0, F0 * rng.uniform(0.5, 2.0), -1.0]))
+            m.inputs["open_circuit"] = bool(rng.random() < 0.15)
+            out = m.evaluate()
+            m.commit()
+            seen.add(m.status)
+            assert m.status in (0, 1, 2), (trial, k, m.inputs, m.message)
+            if m.status == 0:
+                assert all(math.isfinite(v) for v in out.values() if isinstance(v, float)), out
+            else:
+                assert m.message
+    assert seen == {0, 1, 2}

@@ -489,25 +489,32 @@ class TubeSolver:
         return self._state(y, phi, f, it, lin)
 
     def _ramp(self, start, phi, f):
+        """Continue from ``start`` (or the rest state under f) to (phi, f) along the straight load path in
+        (voltage, force), in ever more steps; a warm start that cannot be continued is retried once from the
+        rest state under f (a large force change near a limit can block the straight path)."""
+        warm = start is not None
         if start is None:
             y = self._cold_rest(f)
             start = self._state(y, 0.0, f, 0, None)
             if phi == 0.0:
                 return self.solve(0.0, f, guess=start)
-        p0 = start.voltage
+        p0, f0 = start.voltage, start.force
         n = 8
         while True:
             s = start
             try:
-                for pk in np.linspace(p0, phi, n + 1)[1:]:
-                    y, pk, it, lin = self.newton(s.y, pk, f)
-                    s = self._state(y, pk, f, it, lin)
+                for a in np.linspace(0.0, 1.0, n + 1)[1:]:
+                    pk, fk = p0 + (phi - p0) * a, f0 + (f - f0) * a
+                    y, pk, it, lin = self.newton(s.y, pk, fk)
+                    s = self._state(y, pk, fk, it, lin)
                 return s
             except ResolutionError:
                 raise
             except SolverError as e:
                 n *= 4
                 if n > 512:
+                    if warm and f0 != f:
+                        return self._ramp(None, phi, f)
                     raise SolverError(f"no equilibrium found at voltage {phi:.6g} (force {f:.6g}): {e}. "
                                       "The voltage may lie past a snap-through; trace the curve with "
                                       "`detube curve` or use charge control.", value=phi) from None

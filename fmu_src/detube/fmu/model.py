@@ -201,19 +201,37 @@ class TubeCoSim:
             # name the first limit on the way from the committed state, and where it lies
             start = self.solver.transfer(base)
             if abs(start.force - f) > 1e-14 * f:
-                start = self._with_refinement(lambda s, g: s.solve(start.voltage, f, guess=g), base)
+                try:
+                    start = self._with_refinement(lambda s, g: s.solve(start.voltage, f, guess=g), base)
+                except ResolutionError:
+                    raise
+                except SolverError:
+                    # no taut state at the old voltage under the new force (it lies past a limit there):
+                    # follow the new force's curve from its rest state instead
+                    start = self._with_refinement(lambda s, g: s.solve(0.0, f), None)
             hit = first_limit(start, phi, breakdown_field=d.breakdown_normalised)
             if hit is None and state is None:
                 raise SolverError(f"no equilibrium at voltage {V:g} V, force {f * d.force_scale:g} N")
             if hit is not None and hit[0] == "loss_of_tension":
-                w = self._branch(f).stable_at_voltage(phi)  # the tube wrinkles and snaps to the wrinkled cylinder
-                self._wrinkle_from = hit[1] * d.voltage_scale
+                br = self._branch(f)
+                w = br.stable_at_voltage(phi)  # the tube wrinkles and snaps to the wrinkled cylinder
+                self._wrinkle_from = at_V = hit[1] * d.voltage_scale
                 if w is not None:
                     return w, math.copysign(w.charge * d.charge_scale, V)
+                where = f"voltage = {V:g} V is past loss of tension at {at_V:.6g} V (force {f * d.force_scale:.6g} N)"
+                if phi > br.phi[-1]:
+                    raise LimitExceeded(f"{where}: the tube wrinkles, and the wrinkled tube reaches the Gent limit "
+                                        f"margin ((I-3)/Jlim = {1 - GENT_MARGIN:g}) at "
+                                        f"{br.phi[-1] * d.voltage_scale:.6g} V", "gent_limit", value=V,
+                                        limit=br.phi[-1] * d.voltage_scale)
+                vmin = br.voltage_minimum
+                need = "" if vmin is None else f" (stable wrinkled states need {vmin * d.voltage_scale:.6g} V or more)"
+                raise LimitExceeded(f"{where}, and no wrinkled equilibrium exists at this voltage{need}",
+                                    "loss_of_tension", value=V, limit=at_V)
             if hit is not None:
                 reason, at = hit
                 what = {"loss_of_tension": "loss of tension (the hoop stress falls to zero in the membrane, which "
-                                           "wrinkles there), with no wrinkled equilibrium at this voltage",
+                                           "wrinkles there)",
                         "snap_through": "a snap-through (voltage maximum; use charge control, control = 1, to "
                                         "pass it)",
                         "breakdown": f"electrical breakdown ({d.breakdown.describe()})",
