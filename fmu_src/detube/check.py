@@ -178,6 +178,28 @@ def ramp_through_loss_of_tension(fmu):
                 f"taut again at 4 kV: {'yes' if taut_again else 'no'}")
 
 
+def force_jump_past_loss_of_tension(fmu):
+    """Just below loss of tension (5046 V, default force), the force jumps to 3.04 N, whose loss of tension lies
+    lower (4808.74 V): the FMU must name that limit (default film: breakdown in the snap) or, with a strong film,
+    go on wrinkled - not fail."""
+    from .cosim.fmu_driver import FmuTube
+
+    t = FmuTube(fmu)
+    t.step(voltage=5046.0)
+    status = t.step(voltage=5046.0, force=3.0411)
+    msg = t.get("solver_message")
+    code = t.get("solver_status")
+    t.close()
+    s = FmuTube(fmu, params=dict(breakdown_field=1e10))
+    s.step(voltage=5046.0)
+    status2 = s.step(voltage=5046.0, force=3.0411)
+    wrinkled = status2 == 0 and s.get("wrinkled")
+    s.close()
+    ok = status == 2 and code == 1 and "past loss of tension at 4808.74 V" in msg and wrinkled
+    return ok, (f"200 MV/m: status {status}, solver_status {code} ({msg[:60]}...); 10 GV/m: "
+                f"{'wrinkled' if wrinkled else f'status {status2}'}")
+
+
 def ramp_through_snap_through(fmu):
     """A voltage ramp towards the voltage maximum of the taut equations (L/B = 2, b/B = 6): the membrane loses
     tension first (inside the tube), which is what the FMU must report; the equations' maximum lies beyond."""
@@ -234,6 +256,7 @@ CASES = [
     ("small Jlim = 10", small_jlim),
     ("tiny force f = 0.05", tiny_force),
     ("voltage ramp through loss of tension", ramp_through_loss_of_tension),
+    ("force jump past loss of tension", force_jump_past_loss_of_tension),
     ("voltage ramp towards a snap-through", ramp_through_snap_through),
     ("sudden release in open circuit", sudden_release_open_circuit),
 ]
