@@ -348,6 +348,38 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("actuat
     return rows
 
 
+def wrinkling_bench(quick=False, out=print):
+    """Curves continued past loss of tension (b/B = 3, f = 1): error of the loss of tension (voltage, strain) and of
+    the end of the curve (strain at the Gent margin) against a 101-interval reference, and the run time of the
+    whole continued curve, per number of intervals."""
+    rows = []
+    nodes = (13, 21, 31) if quick else (13, 21, 31, 41, 61)
+    out(f"{'L/B':>5}{'intervals':>10}{'err phi_lot':>13}{'err strain_lot':>16}{'err end strain':>16}{'run ms':>9}")
+    for a in (0.5, 6.0):
+        def run_curve(n):
+            t0 = time.perf_counter()
+            c = trace_curve(TubeSolver(Tube(a, 3.0), nodes=n, max_resolution_error=None), 1.0,
+                            past_loss_of_tension=True)
+            return c, time.perf_counter() - t0
+
+        ref, _ = run_curve(101)
+        for n in nodes:
+            c, dt = _median_time_curve(run_curve, n, 1 if quick else 3)
+            row = dict(aspect=a, nodes=n, err_phi=_rel(c.onset.voltage, ref.onset.voltage),
+                       err_strain_lot=_rel(c.strain_at_loss_of_tension, ref.strain_at_loss_of_tension),
+                       err_end=_rel(c.strain(c.end), ref.strain(ref.end)), ms=1e3 * dt)
+            rows.append(row)
+            out(f"{a:>5g}{n:>10d}{row['err_phi']:>13.1e}{row['err_strain_lot']:>16.1e}{row['err_end']:>16.1e}"
+                f"{row['ms']:>9.1f}")
+    out(f"machine: {machine()}")
+    return rows
+
+
+def _median_time_curve(run_curve, n, repeat):
+    runs = [run_curve(n) for _ in range(repeat)]
+    return runs[0][0], float(np.median([r[1] for r in runs]))
+
+
 def run(what, quick=False):
     if what == "solver":
         rows = solver_bench(quick=quick)
@@ -358,5 +390,8 @@ def run(what, quick=False):
         return 0
     if what == "cosim":
         print("\nJSON " + json.dumps(cosim_bench(quick=quick)))
+        return 0
+    if what == "wrinkling":
+        print("\nJSON " + json.dumps(wrinkling_bench(quick=quick)))
         return 0
     raise ValueError(what)
