@@ -660,7 +660,6 @@ class TubeState:
         g, mat, phi = self.solver.grid, self.solver.mat, self.voltage
         sig = self.sigma2
         x, m = g.x, g.m
-        _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(self.lambda1, self.r, phi)  # nominal s2 and its slopes
 
         def at(xs):
             xs = np.atleast_1d(xs)
@@ -669,11 +668,12 @@ class TubeState:
         best = (float(x[int(np.argmin(sig))]), float(np.min(sig)))
         left = np.concatenate(([np.inf], sig[:-1]))
         right = np.concatenate((sig[1:], [sig[-1]]))
-        for i in np.nonzero((sig <= left) & (sig <= right))[0]:
-            # d sigma2/dx with sigma2 = s2 r: (d12 r l1' + (d22 r + s2) r') with ' = d/dx
-            dl1 = g.D_even[i] @ self.lambda1
-            dr = g.D_even[i] @ self.r
-            slope = d12[i] * self.r[i] * dl1 + (d22[i] * self.r[i] + s2n[i]) * dr
+        mins = np.nonzero((sig <= left) & (sig <= right))[0]
+        # d sigma2/dx at the local minima, sigma2 = s2 r: d12 r l1' + (d22 r + s2) r'  (' = d/dx; nominal s2)
+        r = self.r[mins]
+        _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(self.lambda1[mins], r, phi)
+        slopes = d12 * r * (g.D_even[mins] @ self.lambda1) + (d22 * r + s2n) * (g.D_even[mins] @ self.r)
+        for i, slope in zip(mins, slopes):
             if slope > 0:      # lower towards the middle (smaller x)
                 lo, hi = (x[i + 1] if i + 1 < m else 0.0), x[i]
             elif slope < 0 and i > 0:
