@@ -86,6 +86,15 @@ class GentDielectric:
         """True electric field E / sqrt(mu/eps) = phi l1 l2 (thickness h = H / (l1 l2))."""
         return phi * l1 * l2
 
+    def gent_max_stretch(self, other):
+        """Largest stretch the Gent law admits in one direction when the other is ``other`` (elementwise; NaN
+        where none is): with u = l^2, I - 3 < Jlim reads u^2 - K u + other^-2 < 0, K = Jlim + 3 - other^2, whose
+        larger root is the bound (the smaller one is other^-2 / that root)."""
+        other = np.asarray(other, dtype=float)
+        K = self.jlim + 3.0 - other * other
+        with np.errstate(invalid="ignore"):
+            return np.sqrt(0.5 * (K + np.sqrt(K * K - 4.0 / (other * other))))
+
     def max_prestretch(self):
         """Largest hoop stretch the Gent law admits at all: b^2 + 2/b - 3 = Jlim (I minimised over l1)."""
         from scipy.optimize import brentq
@@ -120,20 +129,13 @@ STATE_NAMES = {TAUT: "taut", WRINKLED_HOOP: "wrinkled", WRINKLED_MERIDIONAL: "wr
                SLACK: "slack"}
 
 
-def _gent_max_other(mat, a):
-    """Largest stretch the Gent law admits in one direction when the other is a: x^2 + (a^2-3-J) x + a^-2 = 0."""
-    p = a * a - 3.0 - mat.jlim
-    x = 0.5 * (-p + np.sqrt(p * p - 4.0 / (a * a)))
-    return np.sqrt(x)
-
-
 def natural_stretch(mat, fixed, start, phi, which=2, tol=1e-14):
     """Natural stretch in direction ``which`` (1 or 2) with the other stretch ``fixed``: the root of that
     direction's stress, searched upward from ``start`` where the stress is negative (vectorised bisection polished
     by Newton). Stresses rise to +inf at the Gent limit, so the root is bracketed."""
     fixed = np.asarray(fixed, float)
     lo = np.asarray(start, float) + 0.0 * fixed
-    hi = _gent_max_other(mat, fixed) * (1.0 - 1e-13) + 0.0 * lo
+    hi = mat.gent_max_stretch(fixed) * (1.0 - 1e-13) + 0.0 * lo
 
     def stress(x):
         s1, s2, d11, d12, d22, _, _ = (mat.stress_jacobian(x, fixed, phi) if which == 1

@@ -43,17 +43,13 @@ def clamped_voltage(mat, l1, prestretch, force):
 
 
 def clamped_stretch_range(mat, prestretch):
-    """Open interval of axial stretches l1 that the Gent law admits at l2 = prestretch.
-
-    With u = l1^2, I - 3 < Jlim reads u^2 - K u + b^-2 < 0 with K = Jlim + 3 - b^2.
-    """
+    """Open interval of axial stretches l1 that the Gent law admits at l2 = prestretch
+    (``GentDielectric.gent_max_stretch``; the lower end is b^-2 / u_hi with u = l1^2, free of cancellation)."""
     K = mat.jlim + 3.0 - prestretch ** 2
-    disc = K * K - 4.0 / prestretch ** 2
-    if disc <= 0:
+    if K * K - 4.0 / prestretch ** 2 <= 0:
         raise SolverError(f"pre-stretch {prestretch:g} is at or past the Gent limit (Jlim = {mat.jlim:g})")
-    sq = np.sqrt(disc)
-    u_hi = (K + sq) / 2.0
-    return np.sqrt(1.0 / (prestretch ** 2 * u_hi)), np.sqrt(u_hi)  # u_lo u_hi = b^-2, free of cancellation
+    hi = float(mat.gent_max_stretch(prestretch))
+    return np.sqrt(1.0 / (prestretch ** 2 * hi * hi)), hi
 
 
 def clamped_rest_stretch(mat, prestretch, force):
@@ -80,9 +76,7 @@ def unclamped_state(mat, l1, force):
         return None
     # g(l2 = l1) = -f when that is admissible: the root lies below l1. Else g rises to +inf at the Gent limit
     # and the first root is found by sampling (a coarse step would jump over it into the inadmissible range).
-    from .material import _gent_max_other
-
-    top = min(l1, float(_gent_max_other(mat, l1)) * (1.0 - 1e-12))
+    top = min(l1, float(mat.gent_max_stretch(l1)) * (1.0 - 1e-12))
     if g(top) >= 0:
         x = np.geomspace(lo, top, 400)
         gx = np.array([g(v) for v in x])
