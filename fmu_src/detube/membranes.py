@@ -134,6 +134,17 @@ def clamped_curve(mat, prestretch, force, points=200, gent_margin=GENT_MARGIN):
     return FlatCurve(l1, np.full_like(l1, prestretch), phi, l1 / l10 - 1.0, reason)
 
 
+def unclamped_gent_end(mat, force, gent_margin=GENT_MARGIN):
+    """Axial stretch at which the unclamped membrane under force f reaches the Gent margin, (I - 3)/Jlim =
+    1 - gent_margin: the end of its curve (and of the wrinkled tube's branch, which is the same state)."""
+    def gent_gap(a):
+        st = unclamped_state(mat, a, force)
+        return 1.0 if st is None else mat.gent_fraction(a, st[0]) - (1.0 - gent_margin)
+
+    return brentq(gent_gap, unclamped_rest_stretch(mat, force), _gent_l1_max(mat) * (1 - 1e-12),
+                  xtol=1e-14, rtol=1e-15)
+
+
 def unclamped_curve(mat, force, points=200, gent_margin=GENT_MARGIN, max_voltage=None):
     """Voltage-strain curve of the unclamped membrane under uniaxial tension, to the Gent limit.
 
@@ -141,16 +152,11 @@ def unclamped_curve(mat, force, points=200, gent_margin=GENT_MARGIN, max_voltage
     ``max_voltage`` if given.
     """
     l10 = unclamped_rest_stretch(mat, force)
-    l1_max = _gent_l1_max(mat)
 
     def state(a):
         return unclamped_state(mat, a, force)
 
-    def gent_gap(a):
-        st = state(a)
-        return 1.0 if st is None else mat.gent_fraction(a, st[0]) - (1.0 - gent_margin)
-
-    end = brentq(gent_gap, l10, l1_max * (1 - 1e-12), xtol=1e-13)
+    end = unclamped_gent_end(mat, force, gent_margin)
     l1 = np.linspace(l10, end, points)
     st = [state(a) for a in l1]
     l2 = np.array([s[0] for s in st])

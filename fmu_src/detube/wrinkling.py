@@ -216,15 +216,7 @@ class CylinderBranch:
         self.mat = tube.material
         b = tube.prestretch
         self.l1_lot = membranes.clamped_loss_of_tension_stretch(self.mat, b, self.force)
-
-        def gent_gap(a):
-            st = membranes.unclamped_state(self.mat, a, self.force)
-            return -1.0 if st is None else (1.0 - gent_margin) - self.mat.gent_fraction(a, st[0])
-
-        hi = self.l1_lot
-        while gent_gap(hi * 1.05) > 0:
-            hi *= 1.05
-        self.l1_end = brentq(gent_gap, hi, hi * 1.05, xtol=1e-14, rtol=1e-15)
+        self.l1_end = membranes.unclamped_gent_end(self.mat, self.force, gent_margin)
         self.l1 = np.geomspace(self.l1_lot, self.l1_end, self.SAMPLES)
         st = [membranes.unclamped_state(self.mat, a, self.force) for a in self.l1]
         self.m2 = np.array([s[0] for s in st])
@@ -279,38 +271,39 @@ class CylinderBranch:
         ``breakdown`` (the local field against ``breakdown``, a ``BreakdownStrength`` in normalised units), and
         the end ``gent_limit``; each located by Brent's method in l1 to 1e-14."""
         lo = max(l1_start, self.l1_lot)
-        grid = np.concatenate(([lo], self.l1[(self.l1 > lo) & (self.l1 < self.l1_end)], [self.l1_end]))
-        if grid.size > points:  # keep the events' resolution, thin the stored states
-            keep = np.unique(np.linspace(0, grid.size - 1, points).round().astype(int))
+        # the sampled states past lo serve as the grid (computed once, in __init__)
+        grid = [self.at_stretch(lo)] + [WrinkledCylinder(self.tube, self.phi[i], self.force, self.l1[i], self.m2[i])
+                                        for i in np.nonzero(self.l1 > lo)[0]]
+        if len(grid) > points:  # keep the events' resolution, thin the stored states
+            keep = set(np.unique(np.linspace(0, len(grid) - 1, points).round().astype(int)).tolist())
         else:
-            keep = np.arange(grid.size)
+            keep = set(range(len(grid)))
 
-        def ind(a):
-            st = self.at_stretch(a)
+        def ind(st):
             out = {"snap_through": st.uniaxial_stiffness}
             if breakdown is not None:
                 out["breakdown"] = st.breakdown_margin(breakdown)
             return out
 
-        states, events = [], []
+        states, events = [grid[0]], []
         g0 = ind(grid[0])
-        states.append(self.at_stretch(grid[0]))
-        for j in range(1, grid.size):
-            a0, a1 = grid[j - 1], grid[j]
-            g1 = ind(a1)
+        for j in range(1, len(grid)):
+            s0, s1 = grid[j - 1], grid[j]
+            g1 = ind(s1)
             hits = []
             for kind in g1:
                 if g0[kind] > 0 >= g1[kind] or (kind == "breakdown" and g0[kind] <= 0):
-                    a = a0 if g0[kind] <= 0 else brentq(lambda x: ind(x)[kind], a0, a1, xtol=1e-14, rtol=1e-15)
+                    a = s0.l1 if g0[kind] <= 0 else brentq(lambda x: ind(self.at_stretch(x))[kind], s0.l1, s1.l1,
+                                                            xtol=1e-14, rtol=1e-15)
                     hits.append((a, kind))
             for a, kind in sorted(hits):
-                st = self.at_stretch(a)
+                st = s0 if a == s0.l1 else self.at_stretch(a)
                 states.append(st)
                 events.append((kind, st))
                 if kind == "breakdown" or (kind == "snap_through" and stop_at_snap_through):
                     return states, events, kind
             if j in keep:
-                states.append(self.at_stretch(a1))
+                states.append(s1)
             g0 = g1
         return states, events, "gent_limit"
 
