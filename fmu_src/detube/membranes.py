@@ -141,7 +141,8 @@ def unclamped_gent_end(mat, force, gent_margin=GENT_MARGIN):
         st = unclamped_state(mat, a, force)
         return 1.0 if st is None else mat.gent_fraction(a, st[0]) - (1.0 - gent_margin)
 
-    return brentq(gent_gap, unclamped_rest_stretch(mat, force), _gent_l1_max(mat) * (1 - 1e-12),
+    # just above the rest stretch: at it the voltage is zero and round-off can leave no state at all
+    return brentq(gent_gap, unclamped_rest_stretch(mat, force) * (1 + 1e-9), _gent_l1_max(mat) * (1 - 1e-12),
                   xtol=1e-14, rtol=1e-15)
 
 
