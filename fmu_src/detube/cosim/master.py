@@ -34,6 +34,12 @@ from .fmu_driver import FmuTube
 OUTPUTS = ["stroke", "charge", "capacitance", "terminal_voltage", "separation", "compliance", "max_field",
            "ring_hoop_stress", "incremental_capacitance", "free_energy", "wrinkled_length"]
 FLAGS = ["tension_lost", "snap_through", "breakdown"]
+#: the time series a run records, in this order; each from the master's state, the FMU's outputs, or the run
+COLUMNS = ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity", "separation", "max_field",
+           "ring_hoop_stress", "free_energy", "wrinkled_length", "iterations", "residual", "work_mech", "work_el")
+_FROM_STATE = {"time": "t", "force": "P", "stroke": "x", "velocity": "v"}
+_FROM_OUTPUT = {"voltage": "terminal_voltage", **{k: k for k in ("charge", "capacitance", "separation", "max_field",
+                                                               "ring_hoop_stress", "free_energy", "wrinkled_length")}}
 
 
 class CosimError(DetubeError):
@@ -174,10 +180,7 @@ class Master:
             out = new
         s = dict(t=0.0, P=self.load.tension if self.load is not None else self.force(0.0), x=out["stroke"], v=0.0,
                  Q=out["charge"], V=out["terminal_voltage"], C=out["capacitance"], compliance=out["compliance"])
-        cols = {k: [] for k in ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity",
-                                "separation", "max_field", "ring_hoop_stress", "free_energy", "wrinkled_length",
-                                "iterations",
-                                "residual", "work_mech", "work_el")}
+        cols = {k: [] for k in COLUMNS}
         if self.circuit is not None:
             for node in self.circuit.cap_nodes:
                 cols[f"v({node})"] = []
@@ -185,22 +188,10 @@ class Master:
         w_mech = w_el = 0.0
 
         def record(st, o, iters, resid):
-            cols["time"].append(st["t"])
-            cols["voltage"].append(o["terminal_voltage"])
-            cols["charge"].append(o["charge"])
-            cols["capacitance"].append(o["capacitance"])
-            cols["force"].append(st["P"])
-            cols["stroke"].append(st["x"])
-            cols["velocity"].append(st["v"])
-            cols["separation"].append(o["separation"])
-            cols["max_field"].append(o["max_field"])
-            cols["ring_hoop_stress"].append(o["ring_hoop_stress"])
-            cols["free_energy"].append(o["free_energy"])
-            cols["wrinkled_length"].append(o["wrinkled_length"])
-            cols["iterations"].append(iters)
-            cols["residual"].append(resid)
-            cols["work_mech"].append(w_mech)
-            cols["work_el"].append(w_el)
+            run = {"iterations": iters, "residual": resid, "work_mech": w_mech, "work_el": w_el}
+            for k in COLUMNS:
+                cols[k].append(st[_FROM_STATE[k]] if k in _FROM_STATE else o[_FROM_OUTPUT[k]] if k in _FROM_OUTPUT
+                               else run[k])
             if self.circuit is not None:
                 for node in self.circuit.cap_nodes:
                     cols[f"v({node})"].append(self.circuit.state[node])
