@@ -357,14 +357,13 @@ def wrinkling_bench(quick=False, out=print):
     out(f"{'L/B':>5}{'intervals':>10}{'err phi_lot':>13}{'err strain_lot':>16}{'err end strain':>16}{'run ms':>9}")
     for a in (0.5, 6.0):
         def run_curve(n):
-            t0 = time.perf_counter()
-            c = trace_curve(TubeSolver(Tube(a, 3.0), nodes=n, max_resolution_error=None), 1.0,
-                            past_loss_of_tension=True)
-            return c, time.perf_counter() - t0
+            return trace_curve(TubeSolver(Tube(a, 3.0), nodes=n, max_resolution_error=None), 1.0,
+                               past_loss_of_tension=True)
 
-        ref, _ = run_curve(101)
+        ref = run_curve(101)
         for n in nodes:
-            c, dt = _median_time_curve(run_curve, n, 1 if quick else 3)
+            c = run_curve(n)
+            dt = _median_time(lambda: run_curve(n), 1 if quick else 3)
             row = dict(aspect=a, nodes=n, err_phi=_rel(c.onset.voltage, ref.onset.voltage),
                        err_strain_lot=_rel(c.strain_at_loss_of_tension, ref.strain_at_loss_of_tension),
                        err_end=_rel(c.strain(c.end), ref.strain(ref.end)), ms=1e3 * dt)
@@ -373,11 +372,6 @@ def wrinkling_bench(quick=False, out=print):
                 f"{row['ms']:>9.1f}")
     out(f"machine: {machine()}")
     return rows
-
-
-def _median_time_curve(run_curve, n, repeat):
-    runs = [run_curve(n) for _ in range(repeat)]
-    return runs[0][0], float(np.median([r[1] for r in runs]))
 
 
 def run(what, quick=False):
