@@ -261,3 +261,19 @@ def test_interior_loss_of_tension_is_located_between_points_and_is_a_tangency():
         assert not o.at_ring and abs(o.uniaxial_stiffness) < 1e-4
     # on the finest grid the smallest nodal value is well above the true minimum: nodes alone would find it late
     assert np.min(ref.sigma2) > 1e-3
+
+
+def test_bad_inputs_to_the_new_pieces_name_the_value_and_the_limit():
+    from detube.breakdown import BreakdownStrength
+    from detube.errors import ParameterError, SolverError
+    from detube.params import TubeDesign
+
+    with pytest.raises(ParameterError, match="breakdown exponent .* = 3 is out of range"):
+        BreakdownStrength(1.0, 3.0)
+    with pytest.raises(ParameterError, match="breakdown exponent .* = -2.5 is out of range"):
+        TubeDesign(breakdown_exponent=-2.5)
+    br = wrinkling.CylinderBranch(Tube(2.0, 3.0), 1.0)
+    with pytest.raises(SolverError, match=r"axial stretch 2 is off the wrinkled branch \[3.4552"):
+        br.at_stretch(2.0)
+    with pytest.raises(SolverError, match="axial stretch 1.01 is below the rest stretch of the clamped membrane, 1.03916"):
+        membranes.relaxed_clamped_voltage(MAT, 1.01, 3.0, 1.0)   # rest stretch 1.039

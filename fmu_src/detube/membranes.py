@@ -213,12 +213,13 @@ def relaxed_clamped_voltage(mat, l1, prestretch, force):
         return float(relaxed_stresses(mat, np.array([l1]), np.array([prestretch]), p)[0][0]) - force
 
     if g(0.0) < 0:
-        raise SolverError(f"axial stretch {l1:g} is below the rest stretch of the clamped membrane")
+        raise SolverError(f"axial stretch {l1:g} is below the rest stretch of the clamped membrane, "
+                          f"{clamped_rest_stretch(mat, prestretch, force):.6g}", value=l1)
     hi = 0.1
     while g(hi) > 0:
         hi *= 1.5
         if hi > 1e3:
-            raise SolverError(f"no voltage gives axial stretch {l1:g}")
+            raise SolverError(f"no voltage up to {hi / 1.5:.4g} gives axial stretch {l1:g}", value=l1)
     phi = brentq(g, 0.0, hi, xtol=1e-15, rtol=1e-15)
     _, m2, state = material_stretches(mat, np.array([l1]), np.array([prestretch]), phi)
     return phi, float(m2[0]), int(state[0])
