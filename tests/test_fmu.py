@@ -37,7 +37,11 @@ def test_model_description_has_units_descriptions_and_structure(fmu):
     outs = root.find("ModelStructure/Outputs")
     for u in outs:
         assert set(u.get("dependencies").split()) == inputs   # direct feedthrough, declared
-    assert len(root.find("ModelStructure/InitialUnknowns")) == len(outs)
+    init = [u.get("index") for u in root.find("ModelStructure/InitialUnknowns")]
+    mass = str(names.index("elastomer_mass") + 1)
+    assert sorted(init, key=int) == init and set(init) == {u.get("index") for u in outs} | {mass}
+    assert svs["elastomer_mass"].get("causality") == "calculatedParameter"
+    assert not any(n.startswith("_") for n in names)   # the loader's hidden channel is not in the interface
     cs = root.find("CoSimulation")
     assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
     assert {n for n in zipfile.ZipFile(fmu).namelist() if n.startswith("binaries/")} == {

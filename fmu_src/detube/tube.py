@@ -738,8 +738,8 @@ class TubeState:
     def sensitivities(self):
         """Derivatives of separation and charge with respect to voltage and force at fixed other load.
 
-        Returns a dict with ``dsep_dphi``, ``dsep_df``, ``dq_dphi``, ``dq_df`` (normalised), from the Jacobian of
-        the converged Newton iteration (implicit differentiation).
+        Returns a dict with ``dsep_dphi``, ``dsep_df``, ``dq_dphi``, ``dq_df``, ``dcap_dphi``, ``dcap_df``
+        (normalised), from the Jacobian of the converged Newton iteration (implicit differentiation).
         """
         cached = self.__dict__.get("_sensitivities")
         if cached is not None:
@@ -756,6 +756,8 @@ class TubeState:
             "dsep_df": float(dsep[1]),
             "dq_dphi": float(cap + self.voltage * dcap[0]),
             "dq_df": float(self.voltage * dcap[1]),
+            "dcap_dphi": float(dcap[0]),
+            "dcap_df": float(dcap[1]),
         }
         self.__dict__["_sensitivities"] = out
         return dict(out)

@@ -158,11 +158,12 @@ class WrinkledCylinder:
         df = np.linalg.solve(J, [1.0, 0.0])
         L, a = self.tube.aspect, self.l1 * self.m2
 
-        def dq(d):
-            return self.voltage * L * 2.0 * a * (self.m2 * d[0] + self.l1 * d[1])
+        def dcap(d):
+            return L * 2.0 * a * (self.m2 * d[0] + self.l1 * d[1])
 
         return {"dsep_dphi": float(L * dphi[0]), "dsep_df": float(L * df[0]),
-                "dq_dphi": float(self.capacitance + dq(dphi)), "dq_df": float(dq(df))}
+                "dq_dphi": float(self.capacitance + self.voltage * dcap(dphi)),
+                "dq_df": float(self.voltage * dcap(df)), "dcap_dphi": float(dcap(dphi)), "dcap_df": float(dcap(df))}
 
 
 def critical_aspect(mat, prestretch, force):

@@ -31,6 +31,12 @@ PARAMETERS = [Var(k, "Real", "parameter", "fixed", p.unit if p.unit != "1" else 
         "Chebyshev intervals of the solver; 0 chooses by L/B and refines as needed"),
 ]
 
+#: depends on the parameters only (FMI 2.0 calculatedParameter: readable in Initialization Mode)
+CALCULATED = [
+    Var("elastomer_mass", "Real", "calculatedParameter", "fixed", "kg",
+        description="mass of the membrane, density * 2 pi B L H"),
+]
+
 INPUTS = [
     Var("voltage", "Real", "input", "continuous", "V", 0.0, "voltage across the membrane (control = 0)"),
     Var("force", "Real", "input", "continuous", "N", DEFAULT_FORCE, "axial force pulling the rings apart (> 0)"),
@@ -52,7 +58,6 @@ OUTPUTS = [
     Var("compliance", "Real", "output", "continuous", "m/N",
         description="d separation / d force at the present electrical condition (voltage or charge held)"),
     Var("incremental_capacitance", "Real", "output", "continuous", "F", description="d charge / d voltage"),
-    Var("elastomer_mass", "Real", "output", "continuous", "kg", description="mass of the membrane"),
     Var("free_energy", "Real", "output", "continuous", "J",
         description="free energy of the membrane: elastic energy + Q V / 2 (for energy balances)"),
     Var("resolution_error", "Real", "output", "continuous", "", description="estimated relative discretisation error"),
@@ -72,4 +77,17 @@ OUTPUTS = [
         description="why the last evaluation failed, naming the value and the limit (empty when solver_status = 0)"),
 ]
 
-VARIABLES = PARAMETERS + INPUTS + OUTPUTS
+VARIABLES = PARAMETERS + CALCULATED + INPUTS + OUTPUTS
+
+#: fmi2GetDirectionalDerivative: these outputs with respect to these inputs (the FMU's loader asks the model for
+#: this Jacobian through the hidden variables below)
+DERIVATIVE_OUTPUTS = ("stroke", "separation", "actuation_strain", "charge", "capacitance", "terminal_voltage")
+DERIVATIVE_INPUTS = ("voltage", "force", "charge_in")
+
+#: Variables the slave registers after VARIABLES (their value references follow) for the C loader only; the build
+#: leaves them out of modelDescription.xml. ``_call_status``: the fmi2Status of the slave's last call (0 OK,
+#: 2 Discard, 3 Error), which pythonfmu cannot return itself (it reports every Python exception as fmi2Fatal);
+#: ``_jacobian_<i>``: the Jacobian above, row-major.
+HIDDEN = [Var("_call_status", "Integer", "output", "discrete")] + [
+    Var(f"_jacobian_{k}", "Real", "output", "continuous")
+    for k in range(len(DERIVATIVE_OUTPUTS) * len(DERIVATIVE_INPUTS))]

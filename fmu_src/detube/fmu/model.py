@@ -7,35 +7,93 @@ The committed state is the FMU state that get/set FMU state saves and restores: 
 loads, the charge held in open circuit and the flags, so a master that rolls back and iterates gets bit-identical
 results.
 
-Past loss of tension the tube wrinkles (``wrinkling``): the FMU goes on with the relaxed (tension-field)
-membrane, a wrinkled cylinder of radius b, and says so with the outputs ``wrinkled`` and ``wrinkled_length``.
-Under voltage control it jumps there at the voltage of loss of tension (a snap-through: the stroke jumps), and
-stays on the wrinkled branch while the voltage falls until the branch ends at its voltage minimum, where it
-snaps back to the taut tube - a hysteresis that the committed state (part of the FMU state) carries. Under charge
-control it follows the wrinkled branch at the requested charge. Where no relaxed equilibrium exists the step
-fails with a message that says so.
+States and transitions (all decided in ``TubeCoSim._solve``; docs/MODEL.md has the physics):
 
-Generator mode: with ``open_circuit`` true the charge is the one committed when the circuit opened, and the voltage
-follows from the tube (charge control); ``control = 1`` makes ``charge_in`` the electrical input instead of
-``voltage``. The model is even in the voltage: a negative voltage (or charge) gives the same deformation with the
-charge (or voltage) of the same sign.
+    electrical port    voltage (control = 0) | charge (control = 1) | held charge (open_circuit: the charge
+                       committed when the circuit opened; the voltage follows)
+    membrane           taut (``TubeState``) | wrinkled (``WrinkledCylinder``: past loss of tension, the relaxed
+                       membrane of tension-field theory, the whole tube a cylinder of radius b)
+    status             OK | LIMIT (a load past a limit: the step is refused, the outputs hold the last valid
+                       state) | INVALID (NaN, non-positive force, ...) | FAILURE (no equilibrium found)
+
+    taut    -> taut      the load stays below the first limit of the curve at that force
+    taut    -> wrinkled  voltage past loss of tension: the tube snaps to the wrinkled cylinder at that voltage
+                         (a jump of the stroke); charge past it: the wrinkled cylinder holding that charge, where
+                         one exists (short tubes pass continuously; long ones have a gap of charges, refused)
+    wrinkled -> wrinkled while the wrinkled branch holds the load (voltage control: on its rising part)
+    wrinkled -> taut     below the wrinkled branch's voltage minimum (or charge): back to the taut tube,
+                         continued from the last taut state (a hysteresis the committed state carries)
+    any     -> refused   breakdown, the Gent margin, a snap-through under voltage control, a gap of charges
+
+Bounded step time: each force's taut curve from rest to its first limit is traced once (``ForceCurve``, about
+25 ms for the default tube) and kept, so a step knows the limit before it solves: a load past it is refused (or
+sent to the wrinkled branch) without a solve, and a load below it starts Newton from the nearest state on that
+curve. A step tries first one warm Newton solve from the last state (no ramp, no escalating substeps): the common
+case costs one solve.
+
+Both membrane states provide the ``MembraneState`` quantities (``wrinkled``, ``wrinkled_length``, ``voltage``,
+``charge``, ``separation``, ``sensitivities()``, ...). The model is even in the voltage: a negative voltage (or
+charge) gives the same deformation with the charge (or voltage) of the same sign.
 """
 import math
 
 import numpy as np
 
+from ..continuation import limit_margins, trace_curve
 from ..errors import DetubeError, LimitExceeded, ParameterError, SolverError
 from ..params import TubeDesign
-from ..continuation import first_limit, limit_margins
-from ..tube import FORCE_RANGE, GENT_MARGIN, ResolutionError, TubeSolver, TubeState
+from ..tube import FORCE_RANGE, GENT_MARGIN, ChargeEquation, ResolutionError, TubeSolver, TubeState
 from ..wrinkling import CylinderBranch, WrinkledCylinder, solve_cylinder
-from .interface import INPUTS, PARAMETERS
+from .interface import DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, INPUTS, PARAMETERS
 
 OK, LIMIT, INVALID, FAILURE = 0, 1, 2, 3
+_FLAG = {"loss_of_tension": "tension_lost", "snap_through": "snap_through", "breakdown": "breakdown"}
+_CACHE = 8  # forces whose curve and wrinkled branch are kept
 
 
 class InputError(DetubeError):
     pass
+
+
+def check_nodes(nodes):
+    """The solver grid parameter: 0 (automatic) or an odd number of Chebyshev intervals >= 5."""
+    n = int(nodes)
+    if n < 0 or (n and (n % 2 == 0 or n < 5)):
+        raise ParameterError(f"nodes = {n} is out of range: it must be 0 (automatic) or an odd number >= 5")
+    return n
+
+
+def is_wrinkled(state):
+    return bool(getattr(state, "wrinkled", False))
+
+
+class ForceCurve:
+    """The taut curve at one normalised force, from rest to its first limit (``trace_curve``), traced on a solver of
+    its own (so that the FMU's solver, whose convergence estimate is FMU state, is not touched).
+
+    ``voltage_limit`` and ``voltage_reason``: where a voltage-controlled tube stops (the first event: a voltage
+    maximum or a terminal limit); ``charge_limit``/``charge_reason``: where a charge-controlled one stops (the end).
+    ``guess_at_voltage``/``guess_at_charge`` give the state on the curve nearest below a load (a warm start)."""
+
+    def __init__(self, solver, force, breakdown):
+        c = trace_curve(solver, force, breakdown_field=breakdown)
+        self.states = c.states
+        first = c.events[0] if c.events else None
+        self.voltage_reason = first.kind if first else c.end_reason
+        self.voltage_limit = first.voltage if first else c.end.voltage
+        self.charge_reason, self.charge_limit = c.end_reason, c.end.charge
+        self.voltages = np.array([s.voltage for s in self.states])
+        self.charges = np.array([s.charge for s in self.states])
+        rising = np.nonzero(np.diff(self.voltages) < 0)[0]
+        self._stable = int(rising[0]) + 1 if rising.size else len(self.states)
+
+    def guess_at_voltage(self, phi):
+        i = int(np.searchsorted(self.voltages[:self._stable], phi)) - 1
+        return self.states[max(i, 0)]
+
+    def guess_at_charge(self, q):
+        i = int(np.searchsorted(self.charges, q)) - 1
+        return self.states[max(i, 0)]
 
 
 class TubeCoSim:
@@ -43,46 +101,72 @@ class TubeCoSim:
         self.params = {v.name: v.start for v in PARAMETERS}
         self.inputs = {v.name: v.start for v in INPUTS}
         self.design = None
+        self.solver = None
+        self._initialised_for = None
         self.status, self.message = OK, ""
         self.flags = {"tension_lost": False, "snap_through": False, "breakdown": False}
         self._solvers = {}
+        self._curves, self._branches = {}, {}   # force -> ForceCurve, CylinderBranch (derived, not FMU state)
         self._cache_key = None
-        self._outputs = None
         self._pending = None      # (state, held charge) solved for the present inputs, not yet committed
-        self.committed = None     # TubeState at the last communication point
+        self._shown = None        # (state, held charge) that the outputs show (the pending one or the committed)
+        self._values = {}         # outputs computed for _shown
+        self.committed = None     # the membrane state at the last communication point
         self._last = None         # the last state solved since (a warm start)
         self.last_taut = None     # the last committed taut state (the way back from the wrinkled branch)
-        self._branches = {}
-        self._wrinkle_from = None       # force -> CylinderBranch (the wrinkled branch, searched once per force)
+        self._wrinkle_from = None
         self.committed_inputs = None
         self.previous = None      # the one before (for extrapolated warm starts)
         self.held_charge = 0.0    # C, the charge of the committed state (kept exactly in open circuit)
         self.rest_separation = None
 
     # ------------------------------------------------------------------ set-up
+    def _snapshot(self):
+        return tuple(sorted(self.params.items())), self.inputs["force"]
+
     def initialize(self):
-        """Validate the parameters, solve the rest state under the start force, and commit it."""
-        p = {k: float(v) for k, v in self.params.items() if k not in ("control", "nodes")}
-        self.design = TubeDesign(**p)
-        control = int(self.params["control"])
-        if control not in (0, 1):
-            raise ParameterError(f"control = {control} is out of range: it must be 0 (voltage) or 1 (charge)")
-        nodes = int(self.params["nodes"])
-        if nodes < 0 or (nodes and (nodes % 2 == 0 or nodes < 5)):
-            raise ParameterError(f"nodes = {nodes} must be 0 (automatic) or an odd number >= 5")
-        tube = self.design.tube
-        self.solver = TubeSolver(tube, nodes=nodes or None)
-        f = self._normal_force(self.inputs["force"])
-        rest, self.solver = self.solver.solve_resolved(0.0, f)
-        self.rest_separation = rest.separation * self.design.B
-        self.committed = rest
-        self.last_taut = rest
+        """Validate the parameters, solve the rest state under the start force, and commit it (with the start
+        inputs). Returns the status; raises ParameterError/InputError for a bad parameter or start force.
+        Called again with unchanged parameters and start force it only re-evaluates the inputs."""
+        if self._initialised_for != self._snapshot():
+            self._initialised_for = None
+            p = {k: float(v) for k, v in self.params.items() if k not in ("control", "nodes")}
+            self.design = TubeDesign(**p)
+            control = int(self.params["control"])
+            if control not in (0, 1):
+                raise ParameterError(f"control = {control} is out of range: it must be 0 (voltage) or 1 (charge)")
+            nodes = check_nodes(self.params["nodes"])
+            self.solver = TubeSolver(self.design.tube, nodes=nodes or None)
+            self._solvers, self._curves, self._branches = {}, {}, {}
+            f = self._normal_force(self.inputs["force"])
+            rest, self.solver = self.solver.solve_resolved(0.0, f)
+            self.rest_separation = rest.separation * self.design.B
+            self._rest = rest
+            self._initialised_for = self._snapshot()
+        self.committed = self.last_taut = self._rest
+        self.previous, self._last = None, None
         self.held_charge = 0.0
+        self.committed_inputs = None
         self._cache_key = None
-        # the start inputs (a voltage or charge may be set already)
-        self.evaluate()
+        self.evaluate()          # the start inputs (a voltage or charge may be set already)
         if self.status == OK:
             self.commit()
+        return self.status
+
+    def provisional(self):
+        """In Initialization Mode: the state for the parameters and inputs set so far (FMI 2.0 lets a master
+        read outputs there). Returns the status; never raises (a bad parameter gives INVALID and its message)."""
+        try:
+            if self._initialised_for != self._snapshot() or self.committed is None:
+                self.initialize()
+            else:
+                self.evaluate()
+        except (ParameterError, InputError) as e:
+            self.design, self._initialised_for = None, None
+            self.status, self.message = INVALID, str(e)
+        except (SolverError, np.linalg.LinAlgError, FloatingPointError) as e:
+            self.design, self._initialised_for = None, None
+            self.status, self.message = FAILURE, f"solver failure: {e}"
         return self.status
 
     def _normal_force(self, force):
@@ -101,12 +185,23 @@ class TubeCoSim:
         return (self.inputs["voltage"], self.inputs["force"], self.inputs["charge_in"], bool(self.inputs["open_circuit"]),
                 id(self.committed))
 
+    def _charge_mode(self):
+        return bool(self.inputs["open_circuit"]) or int(self.params["control"]) == 1
+
     def evaluate(self):
-        """Outputs for the present inputs (solved if the inputs changed). Never raises: problems set ``status``,
-        ``message`` and the flags, and the outputs hold the last valid state."""
+        """All outputs for the present inputs (solved if the inputs changed), as a dict. Never raises: problems
+        set ``status``, ``message`` and the flags, and the outputs hold the last valid state."""
+        self._update()
+        return {name: self._value(name) for name in self._output_names()}
+
+    def _output_names(self):
+        from .interface import OUTPUTS
+        return [v.name for v in OUTPUTS if v.type != "String"]
+
+    def _update(self):
         key = self._key()
-        if key == self._cache_key and self._outputs is not None:
-            return self._outputs
+        if key == self._cache_key and self._shown is not None:
+            return
         self._cache_key = key
         self.flags = {k: False for k in self.flags}
         try:
@@ -114,33 +209,25 @@ class TubeCoSim:
                 state, held = self.committed, self.held_charge   # nothing changed since the last commit
             else:
                 state, held = self._solve()
-            self._check_limits(state)
             self.status, self.message = OK, ""
             self._pending = (state, held)
             self._last = state
-            self._outputs = self._make_outputs(state, held)
         except LimitExceeded as e:
             self.status, self.message = LIMIT, str(e)
-            flag = {"loss_of_tension": "tension_lost", "snap_through": "snap_through", "breakdown": "breakdown"}
-            if e.reason in flag:
-                self.flags[flag[e.reason]] = True
-            self._hold()
+            if e.reason in _FLAG:
+                self.flags[_FLAG[e.reason]] = True
+            self._pending = None
         except (InputError, ParameterError) as e:
             self.status, self.message = INVALID, str(e)
-            self._hold()
-        except (SolverError, DetubeError, np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
+            self._pending = None
+        except (SolverError, np.linalg.LinAlgError, FloatingPointError) as e:
             self.status, self.message = FAILURE, f"solver failure: {e}"
-            self._hold()
-        return self._outputs
-
-    def _hold(self):
-        self._pending = None
-        self._outputs = dict(self._make_outputs(self.committed, self.held_charge), **self._flag_outputs())
-
-    def _flag_outputs(self):
-        return {k: v for k, v in self.flags.items()}
+            self._pending = None
+        self._shown = self._pending or (self.committed, self.held_charge)
+        self._values = {}
 
     def _solve(self):
+        """The state for the present inputs: the transitions of the module docstring, in one place."""
         d = self.design
         f = self._normal_force(self.inputs["force"])
         # warm start from the last state solved since the last commit (a master iterating a loop moves little
@@ -148,101 +235,149 @@ class TubeCoSim:
         # repeats the same sequence bit for bit
         base = self._last if self._last is not None else self.committed
         self._wrinkle_from = None
-        open_c = bool(self.inputs["open_circuit"])
-        if open_c or int(self.params["control"]) == 1:
-            Q = self.held_charge if open_c else _finite("charge_in", self.inputs["charge_in"], "C")
+        if self._charge_mode():
+            Q = self.held_charge if self.inputs["open_circuit"] else _finite("charge_in", self.inputs["charge_in"], "C")
             q = abs(Q) / d.charge_scale
-            if isinstance(base, WrinkledCylinder):
+            if is_wrinkled(base):
                 try:
-                    return solve_cylinder(d.tube, f, base, charge=q), Q
+                    return self._checked_wrinkled(solve_cylinder(d.tube, f, base, charge=q)), Q
+                except LimitExceeded:
+                    raise
                 except SolverError:
                     base = self.last_taut  # off the wrinkled branch: back to the taut tube
-            try:
-                state = self._with_refinement(lambda s, g: s.solve_charge(q, f, guess=g), base)
-            except ResolutionError:
-                raise
-            except SolverError:
-                state = None
-            if state is None or state.min_hoop_stress < 0.0:
-                br = self._branch(f)
-                w = br.at_charge(q)
-                if w is None:
-                    if state is None:
-                        raise SolverError(f"no equilibrium at charge {Q:g} C, force {f * d.force_scale:g} N")
-                    q0 = br.at_stretch(br.l1_lot).charge * d.charge_scale
-                    raise LimitExceeded(f"charge {Q:.6g} C is past loss of tension and no wrinkled equilibrium "
-                                        f"holds that charge: wrinkled states hold {q0:.6g} C or more; in between "
-                                        "the quasi-static model has none (the film at the ring is past its local "
-                                        "stability, and the tube would snap)", "loss_of_tension", value=Q,
-                                        limit=q0)
-                return w, Q
-            if state.voltage < 0:
-                raise SolverError(f"charge control gave a negative voltage at charge {Q:g} C")
-            return state, Q
+            return self._taut_at_charge(q, f, base, Q), Q
         V = _finite("voltage", self.inputs["voltage"], "V")
         phi = abs(V) / d.voltage_scale
-        if isinstance(base, WrinkledCylinder):
+        if is_wrinkled(base):
             try:
                 w = solve_cylinder(d.tube, f, base, voltage=phi)
                 if w.uniaxial_stiffness > 0:
-                    return w, math.copysign(w.charge * d.charge_scale, V)
+                    return self._checked_wrinkled(w), math.copysign(w.charge * d.charge_scale, V)
+            except LimitExceeded:
+                raise
             except SolverError:
                 pass
             base = self.last_taut  # below the wrinkled branch's voltage minimum: the tube snaps back, taut
-        try:
-            state = self._with_refinement(lambda s, g: s.solve(phi, f, guess=g, previous=self._prev_for(g)), base)
-        except ResolutionError:
-            raise
-        except SolverError:
-            state = None
-        unstable = (state is not None and base is not None and state.voltage > base.voltage
-                    and state.sensitivities()["dsep_dphi"] < 0)
-        if state is None or unstable or not self._within_limits(state):
-            # name the first limit on the way from the committed state, and where it lies
-            start = self.solver.transfer(base)
-            if abs(start.force - f) > 1e-14 * f:
-                try:
-                    start = self._with_refinement(lambda s, g: s.solve(start.voltage, f, guess=g), base)
-                except ResolutionError:
-                    raise
-                except SolverError:
-                    # no taut state at the old voltage under the new force (it lies past a limit there):
-                    # follow the new force's curve from its rest state instead
-                    start = self._with_refinement(lambda s, g: s.solve(0.0, f), None)
-            hit = first_limit(start, phi, breakdown_field=d.breakdown_normalised)
-            if hit is None and state is None:
-                raise SolverError(f"no equilibrium at voltage {V:g} V, force {f * d.force_scale:g} N")
-            if hit is not None and hit[0] == "loss_of_tension":
-                br = self._branch(f)
-                w = br.stable_at_voltage(phi)  # the tube wrinkles and snaps to the wrinkled cylinder
-                self._wrinkle_from = at_V = hit[1] * d.voltage_scale
-                if w is not None:
-                    return w, math.copysign(w.charge * d.charge_scale, V)
-                where = f"voltage = {V:g} V is past loss of tension at {at_V:.6g} V (force {f * d.force_scale:.6g} N)"
-                if phi > br.phi[-1]:
-                    raise LimitExceeded(f"{where}: the tube wrinkles, and the wrinkled tube reaches the Gent limit "
-                                        f"margin ((I-3)/Jlim = {1 - GENT_MARGIN:g}) at "
-                                        f"{br.phi[-1] * d.voltage_scale:.6g} V", "gent_limit", value=V,
-                                        limit=br.phi[-1] * d.voltage_scale)
-                vmin = br.voltage_minimum
-                need = "" if vmin is None else f" (stable wrinkled states need {vmin * d.voltage_scale:.6g} V or more)"
-                raise LimitExceeded(f"{where}, and no wrinkled equilibrium exists at this voltage{need}",
-                                    "loss_of_tension", value=V, limit=at_V)
-            if hit is not None:
-                reason, at = hit
-                what = {"loss_of_tension": "loss of tension (the hoop stress falls to zero in the membrane, which "
-                                           "wrinkles there)",
-                        "snap_through": "a snap-through (voltage maximum; use charge control, control = 1, to "
-                                        "pass it)",
-                        "breakdown": f"electrical breakdown ({d.breakdown.describe()})",
-                        "gent_limit": f"the Gent limit ((I-3)/Jlim = {1 - GENT_MARGIN:g})"}[reason]
-                raise LimitExceeded(f"voltage = {V:g} V is past {what} at {at * d.voltage_scale:.6g} V "
-                                    f"(force {f * d.force_scale:.6g} N)", reason, value=V, limit=at * d.voltage_scale)
+        state = self._taut_at_voltage(phi, f, base, V)
         return state, math.copysign(state.charge * d.charge_scale, V)
+
+    # taut membrane ------------------------------------------------------------
+    def _taut_at_voltage(self, phi, f, base, V):
+        curve = self._curves.get(f)
+        if curve is not None and phi > curve.voltage_limit:
+            return self._past_voltage_limit(curve, phi, f, V)
+        st = self._warm(base, phi, f)
+        if (st is not None and self._within_limits(st)
+                and not (st.voltage > base.voltage and st.sensitivities()["dsep_dphi"] < 0)):
+            return st
+        curve = self._curve(f)
+        if phi > curve.voltage_limit:
+            return self._past_voltage_limit(curve, phi, f, V)
+        guess = curve.guess_at_voltage(phi)
+        st = self._with_refinement(lambda s, g: s.solve(phi, f, guess=g), guess)
+        if not self._within_limits(st):  # at the limit to round-off
+            return self._past_voltage_limit(curve, phi, f, V)
+        return st
+
+    def _past_voltage_limit(self, curve, phi, f, V):
+        d = self.design
+        reason, at = curve.voltage_reason, curve.voltage_limit * d.voltage_scale
+        if reason == "loss_of_tension":
+            br = self._branch(f)
+            w = br.stable_at_voltage(phi)  # the tube wrinkles and snaps to the wrinkled cylinder
+            self._wrinkle_from = at
+            if w is not None:
+                return self._checked_wrinkled(w)
+            where = f"voltage = {V:g} V is past loss of tension at {at:.6g} V (force {f * d.force_scale:.6g} N)"
+            if phi > br.phi[-1]:
+                raise LimitExceeded(f"{where}: the tube wrinkles, and the wrinkled tube reaches the Gent limit "
+                                    f"margin ((I-3)/Jlim = {1 - GENT_MARGIN:g}) at "
+                                    f"{br.phi[-1] * d.voltage_scale:.6g} V", "gent_limit", value=V,
+                                    limit=br.phi[-1] * d.voltage_scale)
+            vmin = br.voltage_minimum
+            need = "" if vmin is None else f" (stable wrinkled states need {vmin * d.voltage_scale:.6g} V or more)"
+            raise LimitExceeded(f"{where}, and no wrinkled equilibrium exists at this voltage{need}",
+                                "loss_of_tension", value=V, limit=at)
+        what = {"snap_through": "a snap-through (voltage maximum; use charge control, control = 1, to pass it)",
+                "breakdown": f"electrical breakdown ({d.breakdown.describe()})",
+                "gent_limit": f"the Gent limit ((I-3)/Jlim = {1 - GENT_MARGIN:g})"}[reason]
+        raise LimitExceeded(f"voltage = {V:g} V is past {what} at {at:.6g} V (force {f * d.force_scale:.6g} N)",
+                            reason, value=V, limit=at)
+
+    def _taut_at_charge(self, q, f, base, Q):
+        curve = self._curves.get(f)
+        if curve is None or q <= curve.charge_limit:
+            st = self._warm(base, q, f, charge=True)
+            if st is not None and self._within_limits(st):
+                return st
+            curve = self._curve(f)
+            if q <= curve.charge_limit:
+                guess = curve.guess_at_charge(q)
+                st = self._with_refinement(lambda s, g: s.solve_charge(q, f, guess=g), guess)
+                if self._within_limits(st):
+                    return st
+        return self._past_charge_limit(curve, q, f, Q)
+
+    def _past_charge_limit(self, curve, q, f, Q):
+        d = self.design
+        reason, limit = curve.charge_reason, curve.charge_limit * d.charge_scale
+        end = curve.states[-1]
+        at = f"{limit:.6g} C (voltage {end.voltage * d.voltage_scale:.6g} V, force {f * d.force_scale:.6g} N)"
+        if reason == "loss_of_tension":
+            br = self._branch(f)
+            w = br.at_charge(q)
+            if w is not None:
+                return self._checked_wrinkled(w)
+            q0 = br.at_stretch(br.l1_lot).charge * d.charge_scale
+            raise LimitExceeded(f"charge {Q:.6g} C is past loss of tension at {at} and no wrinkled equilibrium "
+                                f"holds that charge: wrinkled states hold {q0:.6g} C or more; in between "
+                                "the quasi-static model has none (the film at the ring is past its local "
+                                "stability, and the tube would snap)", "loss_of_tension", value=Q, limit=q0)
+        what = {"breakdown": f"electrical breakdown ({d.breakdown.describe()})",
+                "gent_limit": f"the Gent limit margin ((I-3)/Jlim = {1 - GENT_MARGIN:g})"}.get(reason, reason)
+        raise LimitExceeded(f"charge {Q:.6g} C is past {what} at {at}", reason, value=Q, limit=limit)
+
+    def _warm(self, base, load, f, charge=False):
+        """One Newton solve from ``base`` (extrapolated along the load path when the state before it is known),
+        no ramp: the fast path of a step. None if it does not converge."""
+        solver = self.solver
+        g = solver.transfer(base)
+        y0 = g.y
+        prev = self.previous
+        if (not charge and isinstance(prev, TubeState) and base is self.committed
+                and prev.solver.grid.n == solver.grid.n):
+            dold = np.array([g.voltage - prev.voltage, g.force - prev.force])
+            dnew = np.array([load - g.voltage, f - g.force])
+            nn = dold @ dold
+            if nn > 0:
+                y1 = g.y + (dold @ dnew / nn) * (g.y - prev.y)
+                if solver._admissible(y1):
+                    y0 = y1
+        try:
+            if charge:
+                y, phi, it, lin = solver.newton(y0, g.voltage, f, extra=ChargeEquation(load))
+                if phi < 0:
+                    return None
+            else:
+                y, phi, it, lin = solver.newton(y0, load, f)
+            return solver._state(y, phi, f, it, lin)
+        except ResolutionError:
+            return self._with_refinement(
+                lambda s, gg: s.solve_charge(load, f, guess=gg) if charge else s.solve(load, f, guess=gg), base)
+        except (SolverError, np.linalg.LinAlgError, FloatingPointError):
+            return None
+
+    def _curve(self, f):
+        if f not in self._curves:
+            if len(self._curves) >= _CACHE:
+                self._curves.clear()
+            solver = TubeSolver(self.design.tube, nodes=self.solver.grid.n)
+            self._curves[f] = ForceCurve(solver, f, self.design.breakdown_normalised)
+        return self._curves[f]
 
     def _branch(self, f):
         if f not in self._branches:
-            if len(self._branches) > 8:
+            if len(self._branches) >= _CACHE:
                 self._branches.clear()
             self._branches[f] = CylinderBranch(self.design.tube, f)
         return self._branches[f]
@@ -250,10 +385,6 @@ class TubeCoSim:
     def _within_limits(self, st):
         g = limit_margins(st, self.design.breakdown_normalised)
         return g["loss_of_tension"] >= 0.0 and g["breakdown"] > 0.0 and g["gent_limit"] > 0.0
-
-    def _prev_for(self, guess):
-        return self.previous if (isinstance(self.previous, TubeState) and guess is self.committed and
-                                 self.previous.solver is guess.solver) else None
 
     def _with_refinement(self, solve, base):
         solver = self.solver
@@ -266,85 +397,139 @@ class TubeCoSim:
             except ResolutionError:
                 solver = solver.refined()
 
-    def _check_limits(self, st):
-        """Limits of a charge-controlled state (voltage-controlled ones are checked on the way, in _solve)."""
+    # wrinkled membrane --------------------------------------------------------
+    def _checked_wrinkled(self, st):
+        """The wrinkled state if it is below breakdown and the Gent margin; else the limit, named."""
         d = self.design
-        if self._within_limits(st):
-            return
-        Q = st.charge * d.charge_scale
-        if st.min_hoop_stress < 0.0:
-            raise LimitExceeded(f"charge {Q:.6g} C (voltage {st.voltage * d.voltage_scale:.6g} V) is past loss of "
-                                f"tension: the smallest hoop stress would be {st.min_hoop_stress * d.mu:.4g} Pa",
-                                "loss_of_tension", value=Q)
         bd = d.breakdown_normalised
+        if st.breakdown_margin(bd) > 0.0 and st.gent_fraction < 1.0 - GENT_MARGIN:
+            return st
+        Q = st.charge * d.charge_scale
         snap = ""
-        if isinstance(st, WrinkledCylinder) and not isinstance(self.committed, WrinkledCylinder):
+        if not is_wrinkled(self.committed):
             at = "" if self._wrinkle_from is None else f" at {self._wrinkle_from:.6g} V"
             snap = (f"past loss of tension{at} the tube wrinkles and snaps to a wrinkled cylinder (stroke "
                     f"{(st.separation * d.B - self.rest_separation) * 1e3:.4g} mm, voltage "
                     f"{st.voltage * d.voltage_scale:.6g} V); there ")
         if st.breakdown_margin(bd) <= 0.0:
-            Z, E, Eb = st.weakest_point(bd)
-            where = "all along the tube" if isinstance(st, WrinkledCylinder) else f"at Z = {Z * d.B:.4g} m"
-            raise LimitExceeded(f"{snap}field {E * d.field_scale:.6g} V/m {where}, charge "
-                                f"{Q:.6g} C, reaches the breakdown strength there, "
-                                f"{Eb * d.field_scale:.6g} V/m"
+            _, E, Eb = st.weakest_point(bd)
+            raise LimitExceeded(f"{snap}field {E * d.field_scale:.6g} V/m all along the tube, charge {Q:.6g} C, "
+                                f"reaches the breakdown strength there, {Eb * d.field_scale:.6g} V/m"
                                 + (f" ({d.breakdown.describe()})" if d.breakdown_exponent else ""),
                                 "breakdown", value=Q)
         raise LimitExceeded(f"{snap}charge {Q:.6g} C: the stretch reaches the Gent limit margin ((I-3)/Jlim = "
                             f"{st.gent_fraction:.4f} >= {1 - GENT_MARGIN:g})", "gent_limit", value=Q)
 
-    def _make_outputs(self, st, held):
-        d = self.design
-        sens = st.sensitivities()
-        charge_mode = bool(self.inputs["open_circuit"]) or int(self.params["control"]) == 1
-        dsep_df = sens["dsep_df"]
-        if charge_mode and sens["dq_dphi"] != 0.0:
-            dsep_df -= sens["dsep_dphi"] * sens["dq_df"] / sens["dq_dphi"]
-        sign = -1.0 if held < 0 else 1.0
-        sep = st.separation * d.B
-        out = {
-            "stroke": sep - self.rest_separation,
-            "charge": held,
-            "capacitance": st.capacitance * d.capacitance_scale,
-            "terminal_voltage": sign * st.voltage * d.voltage_scale,
-            "separation": sep,
-            "actuation_strain": sep / self.rest_separation - 1.0,
-            "max_field": st.max_field * d.field_scale,
-            "ring_hoop_stress": st.ring_hoop_stress * d.mu,
-            "compliance": dsep_df * d.B / d.force_scale,
-            "incremental_capacitance": sens["dq_dphi"] * d.charge_scale / d.voltage_scale,
-            "elastomer_mass": d.mass,
-            "free_energy": st.elastic_energy * 2.0 * math.pi * d.mu * d.B ** 2 * d.H
-                           + 0.5 * held * sign * st.voltage * d.voltage_scale,
-            "resolution_error": st.resolution_error,
-            "wrinkled": bool(getattr(st, "wrinkled", False)),
-            "wrinkled_length": getattr(st, "wrinkled_length", 0.0) * d.B if getattr(st, "wrinkled", False) else 0.0,
-            "newton_iterations": st.iterations,
-            "solver_status": self.status,
-        }
-        out.update(self._flag_outputs())
-        return out
-
+    # ------------------------------------------------------------------ outputs
     def output(self, name):
-        out = self.evaluate()
+        """One output for the present inputs (solved if they changed). Only what is asked for is computed:
+        the sensitivities behind ``compliance`` and ``incremental_capacitance`` cost a linear solve."""
+        self._update()
         if name == "solver_status":
             return self.status
         if name == "solver_message":
             return self.message
-        return out[name]
+        if name in self.flags:
+            return self.flags[name]
+        return self._value(name)
+
+    def _value(self, name):
+        v = self._values.get(name)
+        if v is None:
+            v = self._values[name] = self._compute(name)
+        return v
+
+    def _compute(self, name):
+        d = self.design
+        st, held = self._shown
+        sign = -1.0 if held < 0 else 1.0
+        sep = st.separation * d.B
+        if name == "stroke":
+            return sep - self.rest_separation
+        if name == "separation":
+            return sep
+        if name == "actuation_strain":
+            return sep / self.rest_separation - 1.0
+        if name == "charge":
+            return held
+        if name == "capacitance":
+            return st.capacitance * d.capacitance_scale
+        if name == "terminal_voltage":
+            return sign * st.voltage * d.voltage_scale
+        if name == "max_field":
+            return st.max_field * d.field_scale
+        if name == "ring_hoop_stress":
+            return st.ring_hoop_stress * d.mu
+        if name in ("compliance", "incremental_capacitance"):
+            s = st.sensitivities()
+            if name == "incremental_capacitance":
+                return s["dq_dphi"] * d.charge_scale / d.voltage_scale
+            dsep_df = s["dsep_df"]
+            if self._charge_mode() and s["dq_dphi"] != 0.0:
+                dsep_df -= s["dsep_dphi"] * s["dq_df"] / s["dq_dphi"]
+            return dsep_df * d.B / d.force_scale
+        if name == "free_energy":
+            return (st.elastic_energy * 2.0 * math.pi * d.mu * d.B ** 2 * d.H
+                    + 0.5 * held * sign * st.voltage * d.voltage_scale)
+        if name == "resolution_error":
+            return st.resolution_error
+        if name == "wrinkled":
+            return is_wrinkled(st)
+        if name == "wrinkled_length":
+            return st.wrinkled_length * d.B if is_wrinkled(st) else 0.0
+        if name == "newton_iterations":
+            return st.iterations
+        if name == "solver_status":
+            return self.status
+        if name in self.flags:
+            return self.flags[name]
+        raise KeyError(name)
+
+    def jacobian(self):
+        """d output / d input for ``DERIVATIVE_OUTPUTS`` x ``DERIVATIVE_INPUTS`` (SI) at the present inputs, from
+        the solver's sensitivities (implicit differentiation of the converged equations), row by row."""
+        self._update()
+        jac = self._values.get("_jacobian")
+        if jac is None:
+            jac = self._values["_jacobian"] = self._jacobian()
+        return jac
+
+    def _jacobian(self):
+        d = self.design
+        st, held = self._shown
+        s = st.sensitivities()
+        Vs, Qs, Fs, B, Cs = d.voltage_scale, d.charge_scale, d.force_scale, d.B, d.capacitance_scale
+        sign = -1.0 if held < 0 else 1.0  # the charge has the voltage's sign; the deformation is even in both
+        if self._charge_mode():
+            by_charge = 0.0 if self.inputs["open_circuit"] else 1.0   # a held charge is not the input
+            dphi_dq, dphi_df = 1.0 / s["dq_dphi"], -s["dq_df"] / s["dq_dphi"]
+            dsep = {"charge_in": by_charge * sign * s["dsep_dphi"] * dphi_dq * B / Qs,
+                    "force": (s["dsep_df"] + s["dsep_dphi"] * dphi_df) * B / Fs, "voltage": 0.0}
+            dq = {"charge_in": by_charge, "force": 0.0, "voltage": 0.0}
+            dv = {"charge_in": by_charge * dphi_dq * Vs / Qs, "force": sign * dphi_df * Vs / Fs, "voltage": 0.0}
+            dcap = {"charge_in": by_charge * sign * s["dcap_dphi"] * dphi_dq * Cs / Qs,
+                    "force": (s["dcap_df"] + s["dcap_dphi"] * dphi_df) * Cs / Fs, "voltage": 0.0}
+        else:
+            dsep = {"voltage": sign * s["dsep_dphi"] * B / Vs, "force": s["dsep_df"] * B / Fs, "charge_in": 0.0}
+            dq = {"voltage": s["dq_dphi"] * Qs / Vs, "force": sign * s["dq_df"] * Qs / Fs, "charge_in": 0.0}
+            dv = {"voltage": 1.0, "force": 0.0, "charge_in": 0.0}
+            dcap = {"voltage": sign * s["dcap_dphi"] * Cs / Vs, "force": s["dcap_df"] * Cs / Fs, "charge_in": 0.0}
+        rows = {"stroke": dsep, "separation": dsep,
+                "actuation_strain": {k: v / self.rest_separation for k, v in dsep.items()},
+                "charge": dq, "terminal_voltage": dv, "capacitance": dcap}
+        return [[rows[o][i] for i in DERIVATIVE_INPUTS] for o in DERIVATIVE_OUTPUTS]
 
     # ------------------------------------------------------------------ stepping and state
     def commit(self):
         """Accept the solution for the present inputs as the state at the new communication point.
         Returns True, or False (and keeps the old state) when the present inputs have no valid solution."""
-        self.evaluate()
+        self._update()
         if self.status != OK or self._pending is None:
             return False
         state, held = self._pending
         if state is not self.committed:
             self.previous, self.committed = self.committed, state
-        if not isinstance(state, WrinkledCylinder):
+        if not is_wrinkled(state):
             self.last_taut = state
         self.held_charge = held
         self._last = None
@@ -356,21 +541,24 @@ class TubeCoSim:
         def pack(st):
             if st is None:
                 return None
-            if isinstance(st, WrinkledCylinder):
+            if is_wrinkled(st):
                 return {"wrinkled": [st.l1, st.m2], "voltage": st.voltage, "force": st.force}
             return {"y": st.y.tolist(), "voltage": st.voltage, "force": st.force, "n": st.solver.grid.n}
 
         return {"inputs": dict(self.inputs), "params": dict(self.params), "committed": pack(self.committed),
                 "committed_inputs": dict(self.committed_inputs) if self.committed_inputs else None,
                 "previous": pack(self.previous), "last_taut": pack(self.last_taut), "held_charge": self.held_charge,
-                "rest_separation": self.rest_separation, "nodes_now": self.solver.grid.n if self.design else None,
+                "rest_separation": self.rest_separation, "nodes_now": self.solver.grid.n if self.solver else None,
                 # the solver's convergence estimate decides when Newton stops: part of the state for exact replays
-                "kappa": self.solver._kappa if self.design else None}
+                "kappa": self.solver._kappa if self.solver else None}
 
     def set_state(self, s):
         self.inputs = dict(s["inputs"])
         self.params = dict(s["params"])
-        if self.design is None:
+        if s["committed"] is None:  # saved before initialisation
+            self.design, self._initialised_for, self.committed = None, None, None
+            return
+        if self._initialised_for != self._snapshot():
             self.initialize()
 
         def unpack(p):
@@ -392,7 +580,7 @@ class TubeCoSim:
             self.solver._kappa = s["kappa"]
         self._last = None
         self._cache_key = None
-        self._outputs = None
+        self._shown = None
 
     def _solver_for(self, n):
         if self.solver.grid.n == n:

@@ -1,21 +1,29 @@
 /*
- * binaries/linux64/DielectricTube.so: a thin loader in front of pythonfmu's export library, built with gcc when
- * the FMU is built (detube.fmu.build). It solves the three problems that keep a plain pythonfmu FMU out of C hosts
- * on Linux (FMUComplianceChecker, fmusim, C-based simulators):
+ * binaries/linux64/DielectricTube.so: the FMU's own binary, a loader in front of pythonfmu's export library, built
+ * with gcc when the FMU is built (detube.fmu.build, which also writes detube_vrs.h: value references, variable
+ * kinds and names). It does what pythonfmu 0.7 does not:
  *
- *  1. undefined Python symbols: the export library links no libpython. In a host without Python in the process,
- *     this loader opens libpython first, so that the export library's Python symbols resolve;
- *  2. RTLD_GLOBAL: libpython is opened with RTLD_GLOBAL, so that extension modules (math, numpy, scipy) imported
- *     later by the embedded interpreter find the interpreter's symbols;
- *  3. the abort at exit: pythonfmu's library assigns to an already destroyed global std::shared_ptr from its
- *     unload destructor, corrupting the heap after numpy's finalisation. This loader registers an atexit handler
- *     that calls the library's finalizePythonInterpreter after the library's static initialisers have run, so it
- *     runs before the C++ static destructors (exit handlers run last-registered first) and leaves the pointer null.
+ *  1. The FMI 2.0 co-simulation state machine (standard, section 4.2.4): each instance knows its state
+ *     (instantiated, initialization mode, step mode, terminated, error), and a call the standard does not allow in
+ *     that state (doStep before initialisation, setting a fixed parameter after it, a getter before
+ *     enterInitializationMode, ...) returns fmi2Error with a log message; it never reaches Python.
+ *  2. fmi2Status: pythonfmu reports every Python exception as fmi2Fatal and cannot return fmi2Error from
+ *     exitInitializationMode. The slave never raises; it records the status its call should have in the hidden
+ *     Integer variable _call_status, which this loader reads after the calls that can fail and returns (Error for a
+ *     bad parameter set, Discard for a step the model refuses). fmi2Fatal is never returned: a Python-level
+ *     failure leaves the instance usable (terminate, reset, free).
+ *  3. fmi2GetDirectionalDerivative (pythonfmu has no hook for it): the slave exposes the Jacobian of the continuous
+ *     outputs with respect to the inputs, from the solver's own sensitivities, as hidden Real variables; this loader
+ *     contracts it with the seed vector.
+ *  4. C hosts: the export library links no libpython. In a host without Python in the process, this loader opens
+ *     libpython first, with RTLD_GLOBAL (extension modules such as numpy need the interpreter's symbols), and
+ *     registers an exit handler that calls the library's finalizePythonInterpreter after the library's static
+ *     initialisers ran, so before its static destructors: pythonfmu's unload destructor otherwise writes into an
+ *     already destroyed std::shared_ptr and corrupts the heap at exit.
  *
- * In a host that already runs Python (FMPy), libpython is not loaded again: the host's interpreter is used; the
- * exit handler is registered all the same (see below). Every fmi2 function is forwarded unchanged. The libpython to open is DETUBE_LIBPYTHON from
- * the environment if set, else the one of the Python that built the FMU (compiled in), else libpython3.X.so.1.0
- * from the loader's search path.
+ * In a host that already runs Python (FMPy, libcosimpy), libpython is not loaded again: the host's interpreter is
+ * used. The libpython to open is DETUBE_LIBPYTHON from the environment if set, else the one of the Python that built
+ * the FMU (compiled in), else libpython3.X.so.1.0 from the loader's search path.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -26,6 +34,9 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fmi2Functions.h"
+#include "detube_vrs.h"
+
 #ifndef DETUBE_LIBPYTHON
 #define DETUBE_LIBPYTHON "libpython3.so"
 #endif
@@ -33,77 +44,57 @@
 #define DETUBE_LIBPYTHON_SONAME "libpython3.so"
 #endif
 
-typedef void *fmi2Component;
-typedef void *fmi2ComponentEnvironment;
-typedef void *fmi2FMUstate;
-typedef unsigned int fmi2ValueReference;
-typedef double fmi2Real;
-typedef int fmi2Integer;
-typedef int fmi2Boolean;
-typedef char fmi2Char;
-typedef const fmi2Char *fmi2String;
-typedef char fmi2Byte;
-typedef int fmi2Status; /* fmi2OK = 0, fmi2Warning, fmi2Discard, fmi2Error = 3, fmi2Fatal, fmi2Pending */
-typedef int fmi2Type;
-typedef int fmi2StatusKind;
-typedef struct {
-    void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
-    void *(*allocateMemory)(size_t, size_t);
-    void (*freeMemory)(void *);
-    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
-    fmi2ComponentEnvironment componentEnvironment;
-} fmi2CallbackFunctions;
-
-#define fmi2Error 3
-
 static void *export_lib = NULL;
 static char load_error[1024] = "";
-static int owns_python = 0;
 static void (*finalize_python)(void) = NULL;
 
-/* every fmi2 function that returns a status, forwarded unchanged */
-#define FMI_STATUS_FUNCTIONS(X) \
-    X(fmi2Status, fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat)) \
-    X(fmi2Status, fmi2SetupExperiment, (fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1), (c, td, tol, t0, sd, t1)) \
-    X(fmi2Status, fmi2EnterInitializationMode, (fmi2Component c), (c)) \
-    X(fmi2Status, fmi2ExitInitializationMode, (fmi2Component c), (c)) \
-    X(fmi2Status, fmi2Terminate, (fmi2Component c), (c)) \
-    X(fmi2Status, fmi2Reset, (fmi2Component c), (c)) \
-    X(fmi2Status, fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v)) \
-    X(fmi2Status, fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v)) \
-    X(fmi2Status, fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v)) \
-    X(fmi2Status, fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v)) \
-    X(fmi2Status, fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v)) \
-    X(fmi2Status, fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (c, vr, n, v)) \
-    X(fmi2Status, fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (c, vr, n, v)) \
-    X(fmi2Status, fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (c, vr, n, v)) \
-    X(fmi2Status, fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s)) \
-    X(fmi2Status, fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s)) \
-    X(fmi2Status, fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s)) \
-    X(fmi2Status, fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *n), (c, s, n)) \
-    X(fmi2Status, fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n), (c, s, b, n)) \
-    X(fmi2Status, fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s), (c, b, n, s)) \
-    X(fmi2Status, fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference k[], size_t nk, const fmi2Real dk[], fmi2Real du[]), (c, u, nu, k, nk, dk, du)) \
-    X(fmi2Status, fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer o[], const fmi2Real v[]), (c, vr, n, o, v)) \
-    X(fmi2Status, fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer o[], fmi2Real v[]), (c, vr, n, o, v)) \
-    X(fmi2Status, fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean nosp), (c, t, h, nosp)) \
-    X(fmi2Status, fmi2CancelStep, (fmi2Component c), (c)) \
-    X(fmi2Status, fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v)) \
-    X(fmi2Status, fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v)) \
-    X(fmi2Status, fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v)) \
-    X(fmi2Status, fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v)) \
-    X(fmi2Status, fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
+/* pythonfmu's functions, resolved from the export library */
+static fmi2InstantiateTYPE *p_instantiate;
+static fmi2FreeInstanceTYPE *p_free;
+static fmi2SetDebugLoggingTYPE *p_debug;
+static fmi2SetupExperimentTYPE *p_setup;
+static fmi2EnterInitializationModeTYPE *p_enter;
+static fmi2ExitInitializationModeTYPE *p_exit;
+static fmi2TerminateTYPE *p_terminate;
+static fmi2ResetTYPE *p_reset;
+static fmi2GetRealTYPE *p_get_real;
+static fmi2GetIntegerTYPE *p_get_integer;
+static fmi2GetBooleanTYPE *p_get_boolean;
+static fmi2GetStringTYPE *p_get_string;
+static fmi2SetRealTYPE *p_set_real;
+static fmi2SetIntegerTYPE *p_set_integer;
+static fmi2SetBooleanTYPE *p_set_boolean;
+static fmi2SetStringTYPE *p_set_string;
+static fmi2GetFMUstateTYPE *p_get_state;
+static fmi2SetFMUstateTYPE *p_set_state;
+static fmi2FreeFMUstateTYPE *p_free_state;
+static fmi2SerializedFMUstateSizeTYPE *p_state_size;
+static fmi2SerializeFMUstateTYPE *p_serialize;
+static fmi2DeSerializeFMUstateTYPE *p_deserialize;
+static fmi2DoStepTYPE *p_do_step;
+static fmi2GetStatusTYPE *p_get_status;
+static fmi2GetRealStatusTYPE *p_get_real_status;
+static fmi2GetIntegerStatusTYPE *p_get_integer_status;
+static fmi2GetBooleanStatusTYPE *p_get_boolean_status;
+static fmi2GetStringStatusTYPE *p_get_string_status;
 
-#define DECLARE_POINTER(ret, name, params, args) static ret(*p_##name) params = NULL;
-FMI_STATUS_FUNCTIONS(DECLARE_POINTER)
-static void (*p_fmi2FreeInstance)(fmi2Component) = NULL;
-static fmi2Component (*p_fmi2Instantiate)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
-                                          fmi2Boolean, fmi2Boolean) = NULL;
+typedef enum { INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED, FAILED } Phase;
+static const char *const phase_name[] = {"instantiated", "initialization mode", "step mode", "terminated",
+                                         "error"};
+
+typedef struct {
+    fmi2Component inner;     /* pythonfmu's instance */
+    Phase phase;
+    fmi2CallbackFunctions cb;
+    char name[256];
+} Instance;
 
 static void finalize_at_exit(void)
 {
     if (finalize_python) finalize_python();
 }
+
+#define RESOLVE(ptr, name) ptr = (name##TYPE *)dlsym(export_lib, #name)
 
 static void detube_load(void)
 {
@@ -131,7 +122,6 @@ static void detube_load(void)
                      dlerror());
             return;
         }
-        owns_python = 1;
     }
     snprintf(path, sizeof path, "%s/pythonfmu-export.so", dir);
     export_lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
@@ -139,11 +129,34 @@ static void detube_load(void)
         snprintf(load_error, sizeof load_error, "cannot load %s: %s", path, dlerror());
         return;
     }
-#define RESOLVE(ret, name, params, args) p_##name = (ret(*) params)dlsym(export_lib, #name);
-    FMI_STATUS_FUNCTIONS(RESOLVE)
-    p_fmi2FreeInstance = (void (*)(fmi2Component))dlsym(export_lib, "fmi2FreeInstance");
-    p_fmi2Instantiate = (fmi2Component(*)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
-                                          fmi2Boolean, fmi2Boolean))dlsym(export_lib, "fmi2Instantiate");
+    RESOLVE(p_instantiate, fmi2Instantiate);
+    RESOLVE(p_free, fmi2FreeInstance);
+    RESOLVE(p_debug, fmi2SetDebugLogging);
+    RESOLVE(p_setup, fmi2SetupExperiment);
+    RESOLVE(p_enter, fmi2EnterInitializationMode);
+    RESOLVE(p_exit, fmi2ExitInitializationMode);
+    RESOLVE(p_terminate, fmi2Terminate);
+    RESOLVE(p_reset, fmi2Reset);
+    RESOLVE(p_get_real, fmi2GetReal);
+    RESOLVE(p_get_integer, fmi2GetInteger);
+    RESOLVE(p_get_boolean, fmi2GetBoolean);
+    RESOLVE(p_get_string, fmi2GetString);
+    RESOLVE(p_set_real, fmi2SetReal);
+    RESOLVE(p_set_integer, fmi2SetInteger);
+    RESOLVE(p_set_boolean, fmi2SetBoolean);
+    RESOLVE(p_set_string, fmi2SetString);
+    RESOLVE(p_get_state, fmi2GetFMUstate);
+    RESOLVE(p_set_state, fmi2SetFMUstate);
+    RESOLVE(p_free_state, fmi2FreeFMUstate);
+    RESOLVE(p_state_size, fmi2SerializedFMUstateSize);
+    RESOLVE(p_serialize, fmi2SerializeFMUstate);
+    RESOLVE(p_deserialize, fmi2DeSerializeFMUstate);
+    RESOLVE(p_do_step, fmi2DoStep);
+    RESOLVE(p_get_status, fmi2GetStatus);
+    RESOLVE(p_get_real_status, fmi2GetRealStatus);
+    RESOLVE(p_get_integer_status, fmi2GetIntegerStatus);
+    RESOLVE(p_get_boolean_status, fmi2GetBooleanStatus);
+    RESOLVE(p_get_string_status, fmi2GetStringStatus);
     /* registered after the export library's static initialisers ran: runs before its static destructors. In a
      * Python host too: there the library's unload destructor makes the same stray write into freed memory, and
      * with several FMU copies in one process it corrupted the heap at exit (1 of 30 runs of 30 copies); there
@@ -155,10 +168,90 @@ static void detube_load(void)
 
 __attribute__((constructor)) static void detube_init(void) { detube_load(); }
 
+/* ------------------------------------------------------------------------------------------------ helpers */
+
+static void say(Instance *x, fmi2Status status, const char *fmt, ...)
+{
+    char msg[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    if (x->cb.logger)
+        x->cb.logger(x->cb.componentEnvironment, x->name, status,
+                     status == fmi2Error ? "logStatusError" : "logStatusWarning", "%s", msg);
+}
+
+/* the status the slave recorded for its last call (0 OK, 2 Discard, 3 Error) */
+static fmi2Status slave_status(Instance *x)
+{
+    fmi2ValueReference vr = DETUBE_VR_STATUS;
+    fmi2Integer v = 0;
+    if (p_get_integer(x->inner, &vr, 1, &v) > fmi2Warning) return fmi2Error;
+    return (fmi2Status)v;
+}
+
+/* a forwarded call's status: pythonfmu's own (Fatal only after a Python exception, which the slave does not let
+ * through: reported as Error) combined with the slave's record of the call */
+static fmi2Status settle(Instance *x, fmi2Status s)
+{
+    if (s >= fmi2Error) {
+        if (s == fmi2Fatal) say(x, fmi2Error, "the model raised an exception (see the messages before this one)");
+        return fmi2Error;
+    }
+    fmi2Status p = slave_status(x);
+    return p > s ? p : s;
+}
+
+#define ALLOWED(...) allowed(x, __func__, (const Phase[]){__VA_ARGS__}, sizeof((const Phase[]){__VA_ARGS__}) / sizeof(Phase))
+
+static int allowed(Instance *x, const char *fn, const Phase *ok, size_t n)
+{
+    for (size_t i = 0; i < n; i++)
+        if (x->phase == ok[i]) return 1;
+    say(x, fmi2Error, "%s is not allowed in %s (FMI 2.0 co-simulation state machine)", fn, phase_name[x->phase]);
+    return 0;
+}
+
+#define INSTANCE(c)                               \
+    Instance *x = (Instance *)(c);                \
+    if (!x) return fmi2Error;
+
+/* may this variable be read now, and is it of the type asked for? */
+static int check_vrs(Instance *x, const char *fn, const fmi2ValueReference vr[], size_t n, char type, int set)
+{
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] >= DETUBE_N_VARS || detube_name[vr[i]][0] == '_') {
+            say(x, fmi2Error, "%s: no variable has value reference %u", fn, vr[i]);
+            return 0;
+        }
+        if (detube_type[vr[i]] != type) {
+            say(x, fmi2Error, "%s: %s (value reference %u) is not of this type", fn, detube_name[vr[i]], vr[i]);
+            return 0;
+        }
+        if (set) {
+            char k = detube_kind[vr[i]];
+            int ok = (k == 'i') || (k == 'p' && (x->phase == INSTANTIATED || x->phase == INITIALIZATION));
+            if (!ok) {
+                say(x, fmi2Error, "%s: %s cannot be set in %s (%s)", fn, detube_name[vr[i]], phase_name[x->phase],
+                    k == 'p' ? "a fixed parameter: only before exitInitializationMode"
+                             : "an output or calculated parameter: never");
+                return 0;
+            }
+        }
+    }
+    return 1;
+}
+
+/* ------------------------------------------------------------------------------------------------ life cycle */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging)
 {
-    if (!p_fmi2Instantiate) {
+    if (!p_instantiate) {
         if (cb && cb->logger)
             cb->logger(cb->componentEnvironment, name, fmi2Error, "logStatusError", "DielectricTube: %s",
                        load_error[0] ? load_error : "fmi2Instantiate not found in pythonfmu-export.so");
@@ -166,14 +259,276 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
             fprintf(stderr, "DielectricTube: %s\n", load_error);
         return NULL;
     }
-    return p_fmi2Instantiate(name, type, guid, resources, cb, visible, logging);
+    if (type != fmi2CoSimulation) {
+        if (cb && cb->logger)
+            cb->logger(cb->componentEnvironment, name, fmi2Error, "logStatusError",
+                       "DielectricTube is a co-simulation FMU only (fmi2CoSimulation), not model exchange");
+        return NULL;
+    }
+    fmi2Component inner = p_instantiate(name, type, guid, resources, cb, visible, logging);
+    if (!inner) return NULL;
+    Instance *x = calloc(1, sizeof *x);
+    if (!x) {
+        p_free(inner);
+        return NULL;
+    }
+    x->inner = inner;
+    x->phase = INSTANTIATED;
+    if (cb) x->cb = *cb;
+    snprintf(x->name, sizeof x->name, "%s", name ? name : "");
+    return x;
 }
 
-#define FORWARD_STATUS(ret, name, params, args) \
-    ret name params { return p_##name ? p_##name args : (ret)fmi2Error; }
+void fmi2FreeInstance(fmi2Component c)
+{
+    Instance *x = (Instance *)c;
+    if (!x) return;
+    p_free(x->inner);
+    free(x);
+}
 
-const char *fmi2GetTypesPlatform(void) { return "default"; }
-const char *fmi2GetVersion(void) { return "2.0"; }
-void fmi2FreeInstance(fmi2Component c) { if (p_fmi2FreeInstance) p_fmi2FreeInstance(c); }
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
+{
+    INSTANCE(c);
+    return settle(x, p_debug(x->inner, on, n, cat));
+}
 
-FMI_STATUS_FUNCTIONS(FORWARD_STATUS)
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd,
+                               fmi2Real t1)
+{
+    INSTANCE(c);
+    if (!ALLOWED(INSTANTIATED)) return fmi2Error;
+    return settle(x, p_setup(x->inner, td, tol, t0, sd, t1));
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    INSTANCE(c);
+    if (!ALLOWED(INSTANTIATED)) return fmi2Error;
+    fmi2Status s = settle(x, p_enter(x->inner));
+    if (s <= fmi2Warning) x->phase = INITIALIZATION;
+    return s;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    INSTANCE(c);
+    if (!ALLOWED(INITIALIZATION)) return fmi2Error;
+    fmi2Status s = settle(x, p_exit(x->inner));
+    x->phase = s <= fmi2Warning ? STEPPING : FAILED;
+    return s > fmi2Warning ? fmi2Error : s;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    INSTANCE(c);
+    if (!ALLOWED(STEPPING, FAILED)) return fmi2Error;
+    fmi2Status s = settle(x, p_terminate(x->inner));
+    x->phase = TERMINATED;
+    return s;
+}
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    INSTANCE(c);
+    fmi2Status s = p_reset(x->inner);  /* pythonfmu makes a new slave object: parameters back to their starts */
+    if (s > fmi2Warning) {
+        say(x, fmi2Error, "fmi2Reset failed");
+        x->phase = FAILED;
+        return fmi2Error;
+    }
+    x->phase = INSTANTIATED;
+    return s;
+}
+
+/* ------------------------------------------------------------------------------------------------ values */
+
+#define GETTER(Fn, T, ptr, code)                                                                  \
+    fmi2Status Fn(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[])                \
+    {                                                                                             \
+        INSTANCE(c);                                                                              \
+        if (!ALLOWED(INITIALIZATION, STEPPING, TERMINATED, FAILED)) return fmi2Error;             \
+        if (!check_vrs(x, #Fn, vr, n, code, 0)) return fmi2Error;                                 \
+        fmi2Status s = ptr(x->inner, vr, n, v);                                                   \
+        /* in Initialization Mode the model is computed from what was set so far: it can fail */ \
+        if (x->phase == INITIALIZATION || x->phase == FAILED || s > fmi2Warning) s = settle(x, s); \
+        return s;                                                                                 \
+    }
+
+GETTER(fmi2GetReal, fmi2Real, p_get_real, 'r')
+GETTER(fmi2GetInteger, fmi2Integer, p_get_integer, 'i')
+GETTER(fmi2GetBoolean, fmi2Boolean, p_get_boolean, 'b')
+GETTER(fmi2GetString, fmi2String, p_get_string, 's')
+
+#define SETTER(Fn, T, ptr, code)                                                                  \
+    fmi2Status Fn(fmi2Component c, const fmi2ValueReference vr[], size_t n, const T v[])          \
+    {                                                                                             \
+        INSTANCE(c);                                                                              \
+        if (!ALLOWED(INSTANTIATED, INITIALIZATION, STEPPING)) return fmi2Error;                   \
+        if (!check_vrs(x, #Fn, vr, n, code, 1)) return fmi2Error;                                 \
+        fmi2Status s = ptr(x->inner, vr, n, v);                                                   \
+        return s > fmi2Warning ? settle(x, s) : s;                                                \
+    }
+
+SETTER(fmi2SetReal, fmi2Real, p_set_real, 'r')
+SETTER(fmi2SetInteger, fmi2Integer, p_set_integer, 'i')
+SETTER(fmi2SetBoolean, fmi2Boolean, p_set_boolean, 'b')
+SETTER(fmi2SetString, fmi2String, p_set_string, 's')
+
+/* ------------------------------------------------------------------------------------------------ stepping */
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior)
+{
+    INSTANCE(c);
+    if (!ALLOWED(STEPPING)) return fmi2Error;
+    if (!(h >= 0.0)) {
+        say(x, fmi2Error, "fmi2DoStep: communicationStepSize = %g must be >= 0", h);
+        return fmi2Error;
+    }
+    /* A refused step (Discard) keeps the last valid state, and the instance stays in step mode: the master may
+     * roll back with fmi2SetFMUstate or go on with other inputs. */
+    return settle(x, p_do_step(x->inner, t, h, no_set_prior));
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    INSTANCE(c);
+    say(x, fmi2Error, "fmi2CancelStep: doStep never returns fmi2Pending here (canRunAsynchronuously is false)");
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
+{
+    INSTANCE(c);
+    return p_get_status(x->inner, k, v);
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
+{
+    INSTANCE(c);
+    return p_get_real_status(x->inner, k, v);
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
+{
+    INSTANCE(c);
+    return p_get_integer_status(x->inner, k, v);
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
+{
+    INSTANCE(c);
+    return p_get_boolean_status(x->inner, k, v);
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
+{
+    INSTANCE(c);
+    return p_get_string_status(x->inner, k, v);
+}
+
+/* ------------------------------------------------------------------------------------------------ FMU state */
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    INSTANCE(c);
+    if (!ALLOWED(INITIALIZATION, STEPPING, TERMINATED)) return fmi2Error;
+    return settle(x, p_get_state(x->inner, s));
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
+{
+    INSTANCE(c);
+    if (!ALLOWED(STEPPING, TERMINATED)) return fmi2Error;
+    if (!s) {
+        say(x, fmi2Error, "fmi2SetFMUstate: the state is NULL");
+        return fmi2Error;
+    }
+    fmi2Status st = settle(x, p_set_state(x->inner, s));
+    if (st <= fmi2Warning) x->phase = STEPPING;
+    return st;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    INSTANCE(c);
+    if (!s || !*s) return fmi2OK;
+    return p_free_state(x->inner, s);
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n)
+{
+    INSTANCE(c);
+    return p_state_size(x->inner, s, n);
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
+{
+    INSTANCE(c);
+    return p_serialize(x->inner, s, b, n);
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s)
+{
+    INSTANCE(c);
+    return p_deserialize(x->inner, b, n, s);
+}
+
+/* ------------------------------------------------------------------------------------------------ derivatives */
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference unknown[], size_t n_unknown,
+                                        const fmi2ValueReference known[], size_t n_known, const fmi2Real dknown[],
+                                        fmi2Real dunknown[])
+{
+    INSTANCE(c);
+    if (!ALLOWED(INITIALIZATION, STEPPING, TERMINATED)) return fmi2Error;
+    int row[n_unknown ? n_unknown : 1], col[n_known ? n_known : 1];
+    for (size_t a = 0; a < n_unknown; a++) {
+        row[a] = -1;
+        for (int i = 0; i < DETUBE_N_DOUT; i++)
+            if (detube_dout[i] == unknown[a]) row[a] = i;
+        if (row[a] < 0) {
+            say(x, fmi2Error, "fmi2GetDirectionalDerivative: no derivative of value reference %u (%s); these "
+                "outputs have one: stroke, separation, actuation_strain, charge, capacitance, terminal_voltage",
+                unknown[a], unknown[a] < DETUBE_N_VARS ? detube_name[unknown[a]] : "none");
+            return fmi2Error;
+        }
+    }
+    for (size_t b = 0; b < n_known; b++) {
+        col[b] = -1;
+        for (int j = 0; j < DETUBE_N_DIN; j++)
+            if (detube_din[j] == known[b]) col[b] = j;
+        if (col[b] < 0) {
+            say(x, fmi2Error, "fmi2GetDirectionalDerivative: value reference %u (%s) is not an input; the inputs "
+                "are voltage, force, charge_in", known[b], known[b] < DETUBE_N_VARS ? detube_name[known[b]] : "none");
+            return fmi2Error;
+        }
+    }
+    fmi2ValueReference vr[DETUBE_N_DOUT * DETUBE_N_DIN];
+    fmi2Real jac[DETUBE_N_DOUT * DETUBE_N_DIN];
+    for (int k = 0; k < DETUBE_N_DOUT * DETUBE_N_DIN; k++) vr[k] = DETUBE_VR_JACOBIAN + k;
+    fmi2Status s = settle(x, p_get_real(x->inner, vr, DETUBE_N_DOUT * DETUBE_N_DIN, jac));
+    if (s > fmi2Warning) return fmi2Error;
+    for (size_t a = 0; a < n_unknown; a++) {
+        fmi2Real sum = 0.0;
+        for (size_t b = 0; b < n_known; b++) sum += jac[row[a] * DETUBE_N_DIN + col[b]] * dknown[b];
+        dunknown[a] = sum;
+    }
+    return s;
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real v[])
+{
+    INSTANCE(c);
+    say(x, fmi2Error, "fmi2SetRealInputDerivatives: not supported (canInterpolateInputs is false)");
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real v[])
+{
+    INSTANCE(c);
+    say(x, fmi2Error, "fmi2GetRealOutputDerivatives: not supported (maxOutputDerivativeOrder is 0)");
+    return fmi2Error;
+}
