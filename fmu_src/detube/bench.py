@@ -265,9 +265,9 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("actuat
     from .cosim.runner import generator_energy, run_transient
     from .fmu.build import cached_fmu
     from .scenario import load_scenario
-    from pathlib import Path
+    from .paths import data_dir
 
-    root = Path(__file__).resolve().parents[2] / "scenarios"
+    root = data_dir("scenarios")
     fmu = cached_fmu(log=lambda *a: None)
     os.makedirs(outdir, exist_ok=True)
     rows = []

@@ -6,19 +6,16 @@ iterated (implicit) one must stay stable and the detail says what the explicit o
 """
 import copy
 import math
-from pathlib import Path
 
 import numpy as np
 
 from .errors import DetubeError, SolverError
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
 def _sc(name):
+    from .paths import scenario_file
     from .scenario import load_scenario
 
-    return load_scenario(ROOT / "scenarios" / name / "scenario.toml")
+    return load_scenario(scenario_file(name))
 
 
 def _finite(res, *cols):

@@ -126,7 +126,9 @@ def _scenario_path(name):
     if p.is_dir():
         p = p / "scenario.toml"
     if not p.exists():
-        here = Path(__file__).resolve().parents[2] / "scenarios" / name / "scenario.toml"
+        from .paths import scenario_file
+
+        here = scenario_file(name)
         if here.exists():
             p = here
     return p

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from scipy.optimize import brentq
+from scipy.optimize import brentq, minimize_scalar
 
 from .errors import SolverError
 from .material import GENT_MARGIN, uniaxial_stiffness
@@ -210,7 +210,7 @@ class CylinderBranch:
     membrane's loss of tension (m2 = b) to the Gent margin. Voltage as a function of l1 along it rises, falls
     past a maximum where det H = 0, and rises again as the Gent law stiffens."""
 
-    SAMPLES = 600
+    SAMPLES = 200  # brackets for the roots and events, each then found by Brent's method
 
     def __init__(self, tube, force, gent_margin=GENT_MARGIN):
         self.tube, self.force, self.gent_margin = tube, float(force), gent_margin
@@ -264,7 +264,14 @@ class CylinderBranch:
         falling = np.nonzero(k < 0)[0]
         if falling.size == 0:
             return None
-        return float(np.min(self.phi[falling[0]:]))
+        i = falling[0] + int(np.argmin(self.phi[falling[0]:]))
+        if i == len(self.phi) - 1:
+            return float(self.phi[i])
+        # the sampled minimum, refined between its neighbours
+        lo, hi = self.l1[max(i - 1, falling[0])], self.l1[i + 1]
+        r = minimize_scalar(lambda x: self.at_stretch(x).voltage, bounds=(lo, hi), method="bounded",
+                            options={"xatol": 1e-13 * hi})
+        return float(min(r.fun, self.phi[i]))
 
     def trace(self, l1_start, breakdown=None, stop_at_snap_through=False, points=80):
         """Follow the branch from ``l1_start`` to its end. Returns ``(states, events, end_reason)`` with events

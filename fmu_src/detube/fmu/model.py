@@ -49,6 +49,7 @@ from .interface import DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, INPUTS, PARAMETERS
 OK, LIMIT, INVALID, FAILURE = 0, 1, 2, 3
 _FLAG = {"loss_of_tension": "tension_lost", "snap_through": "snap_through", "breakdown": "breakdown"}
 _CACHE = 8  # forces whose curve and wrinkled branch are kept
+_WARM_ITER = 8  # a warm start that needs more Newton iterations is not warm: the step goes by the force's curve
 
 
 class InputError(DetubeError):
@@ -355,11 +356,11 @@ class TubeCoSim:
                     y0 = y1
         try:
             if charge:
-                y, phi, it, lin = solver.newton(y0, g.voltage, f, extra=ChargeEquation(load))
+                y, phi, it, lin = solver.newton(y0, g.voltage, f, extra=ChargeEquation(load), max_iter=_WARM_ITER)
                 if phi < 0:
                     return None
             else:
-                y, phi, it, lin = solver.newton(y0, load, f)
+                y, phi, it, lin = solver.newton(y0, load, f, max_iter=_WARM_ITER)
             return solver._state(y, phi, f, it, lin)
         except ResolutionError:
             return self._with_refinement(

@@ -1,0 +1,22 @@
+"""Where the scenarios and circuits that come with detube are.
+
+In a checkout (and an editable install) they are the top-level folders ``scenarios/`` and ``circuits/``; a regular
+install (``pip install .``) packs the same folders into ``detube/_data/`` (pyproject.toml), side by side, so that a
+scenario's relative netlist path (``../../circuits/drive.cir``) holds in both.
+"""
+from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def data_dir(kind):
+    """The folder ``kind`` ("scenarios" or "circuits") of the checkout, else of the installed package."""
+    for base in (_PACKAGE.parents[1], _PACKAGE / "_data"):
+        if (base / kind).is_dir() and (base / "scenarios").is_dir() and (base / "circuits").is_dir():
+            return base / kind
+    return _PACKAGE.parents[1] / kind
+
+
+def scenario_file(name):
+    """``scenarios/NAME/scenario.toml`` of the scenarios that come with detube (it may not exist)."""
+    return data_dir("scenarios") / name / "scenario.toml"
