@@ -13,7 +13,18 @@ from detube.fmu.model import TubeCoSim
 from detube.params import TubeDesign
 from fmu_helpers import Tube
 
-LOT_V = 5059.54  # loss of tension of the default tube under the default force (tests/test_continuation)
+def _loss_of_tension_voltage():
+    """The default tube's loss of tension under the default force, from the solver's own continuation (the FMU
+    must report the limit the library finds; the solver itself is held to other methods in test_tube.py)."""
+    from detube.continuation import trace_curve
+    from detube.tube import TubeSolver
+    d = TubeDesign()
+    c = trace_curve(TubeSolver(d.tube), 1.0)
+    assert c.end_reason == "loss_of_tension"
+    return c.end.voltage * d.voltage_scale
+
+
+LOT_V = _loss_of_tension_voltage()
 
 
 def test_fmpy_validate_reports_no_problem(fmu):
@@ -79,12 +90,13 @@ def test_state_rollback_and_serialisation_are_exact(fmu):
     for v in (1000.0, 2000.0):
         assert t.step(voltage=v) == 0
     st = t.s.getFMUstate()
+    at_2000 = t.get("stroke")
     seq = []
     for v in (2500.0, 3000.0):
         t.step(voltage=v)
         seq.append((t.get("stroke"), t.get("charge")))
     t.s.setFMUstate(st)
-    assert t.get("stroke") == pytest.approx(t.get("stroke"))
+    assert t.get("stroke") == at_2000      # the saved state's outputs, with the inputs saved with it
     again = []
     for v in (2500.0, 3000.0):
         t.step(voltage=v)
@@ -155,7 +167,7 @@ def test_bad_input_is_discarded_with_a_message_and_the_next_step_works(fmu, inpu
     assert t.step(voltage=2000.0) == 0
     good = t.get("stroke")
     status = t.step(**inputs)
-    assert status in (2, 3)                        # Discard or Error, never a crash
+    assert status == 2                             # Discard: the step is refused, the instance goes on
     assert any(needle in m for m in t.messages), t.messages
     assert t.get("solver_status") in (1, 2)
     assert t.get("stroke") == good                 # outputs hold the last valid state
@@ -239,7 +251,7 @@ def test_interior_loss_of_tension_is_caught_in_both_control_modes(fmu):
 
 def test_bad_parameter_fails_initialisation_with_its_name(fmu):
     t = Tube(fmu, params={"H": -1e-3})
-    assert t.init_error is not None
+    assert t.init_error is not None and t.init_error.status == 3    # fmi2Error, not fmi2Fatal
     assert any("H [m] = -0.001 is out of range: it must be > 0" in m for m in t.messages), t.messages
     ok = Tube(fmu)                                   # the host goes on
     assert ok.step(voltage=1000.0) == 0
