@@ -148,15 +148,44 @@ def _speedup(rows, out):
                 "no solve_bvp setting reached that error")
 
 
+def _limit_sequences(F0, lot):
+    """The step sequences of the bounded-step-time target: refusals and jumps at the limits, and seeded random
+    inputs (as in tests/test_stability.py). Each is (name, params, [inputs per step])."""
+    seqs = [("ramp to 6 kV through loss of tension", {}, [{"voltage": v} for v in np.linspace(0, 6000, 25)[1:]]),
+            ("voltage jump 0 -> 20 kV", {}, [{"voltage": 20000.0}, {"voltage": 1000.0}]),
+            ("force jump to 3.04 N next to loss of tension", {},
+             [{"voltage": 0.9973 * lot * k} for k in np.linspace(0, 1, 11)[1:]] + [{"force": 3.04}]),
+            ("force 1.571 N -> 0.08 N at 3 kV (f = 0.05)", {}, [{"voltage": 3000.0}, {"force": 0.08},
+                                                              {"force": F0}]),
+            ("wrinkling ramp, 10 GV/m film", {"breakdown_field": 1e10},
+             [{"voltage": v} for v in np.linspace(0, 1.4 * lot, 15)[1:]] + [{"voltage": 0.8 * lot}])]
+    rng = np.random.default_rng(7)
+    for bd, control in [(2e8, 0), (1e10, 0), (1e10, 1)]:
+        steps = []
+        for _ in range(45):
+            inp = {}
+            if control:
+                inp["charge_in"] = float(rng.choice([rng.uniform(0, 2e-5), rng.uniform(5e-5, 3e-3), math.nan]))
+            else:
+                inp["voltage"] = float(rng.choice([rng.uniform(0, 5000), rng.uniform(5000, 9000),
+                                                   rng.uniform(3000, 6000), math.nan, 3e4]))
+            if rng.random() < 0.3:
+                inp["force"] = float(rng.choice([F0, F0 * rng.uniform(0.5, 2.0), -1.0]))
+            inp["open_circuit"] = bool(rng.random() < 0.15)
+            steps.append(inp)
+        seqs.append((f"random inputs ({bd:.0e} V/m, control {control})",
+                     {"breakdown_field": bd, "control": control}, steps))
+    return seqs
+
+
 def fmu_bench(quick=False, out=print, fmu_path=None):
-    """One co-simulation step of DielectricTube.fmu through FMPy's FMU2Slave (setReal voltage, doStep, getReal of
-    stroke, charge and capacitance) against the same step without FMI (TubeCoSim) and a bare warm solver call, on
-    the default tube (VHB-like, L/B = 2, b/B = 3, f = 1) along a voltage ramp to 80% of loss of tension."""
+    """One co-simulation step of DielectricTube.fmu through FMPy (setReal voltage, doStep, getReal of stroke,
+    charge and capacitance; ``cosim.fmu_driver.FmuTube``) against the same step without FMI (``TubeCoSim``) and a
+    bare warm solver call, on the default tube (VHB-like, L/B = 2, b/B = 3, f = 1) along a voltage ramp to 80% of
+    loss of tension; then the step time (median, p99, maximum) over the sequences at the limits."""
     import tempfile
 
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
+    from .cosim.fmu_driver import FmuTube
     from .fmu.build import build_fmu
     from .fmu.model import TubeCoSim
     from .params import TubeDesign
@@ -165,77 +194,91 @@ def fmu_bench(quick=False, out=print, fmu_path=None):
     d = TubeDesign()
     lot = trace_curve(TubeSolver(d.tube), 1.0).end.voltage * d.voltage_scale
     volts = np.linspace(0.0, 0.8 * lot, n + 1)[1:]
+    outs = ["stroke", "charge", "capacitance"]
+
+    def timed(step, seq):
+        ts = []
+        for x in seq:
+            t0 = time.perf_counter()
+            step(x)
+            ts.append(time.perf_counter() - t0)
+        return np.array(ts)
+
     with tempfile.TemporaryDirectory() as tmp:
         path = fmu_path or build_fmu(tmp, log=lambda *a: None)
-        md = read_model_description(str(path))
-        vr = {v.name: v.valueReference for v in md.modelVariables}
-        unzip = extract(str(path))
-        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName="bench")
-        s.instantiate()
-        s.setupExperiment(startTime=0.0)
-        s.enterInitializationMode()
-        s.exitInitializationMode()
-        outs = [vr["stroke"], vr["charge"], vr["capacitance"]]
-        ts, last = [], None
-        for i, v in enumerate(volts):
-            t0 = time.perf_counter()
-            s.setReal([vr["voltage"]], [v])
-            s.doStep(i * 1e-3, 1e-3)
-            last = s.getReal(outs)
-            ts.append(time.perf_counter() - t0)
-        s.terminate()
-        s.freeInstance()
-        # the wrinkled state: a film strong enough (10 GV/m) to go past loss of tension, ramp 1.01 -> 1.5 times it
-        w = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName="bench-wrinkled")
-        w.instantiate()
-        w.setupExperiment(startTime=0.0)
-        w.setReal([vr["breakdown_field"]], [1e10])
-        w.enterInitializationMode()
-        w.exitInitializationMode()
-        tw, wrinkled = [], True
-        for i, v in enumerate(np.linspace(1.01 * lot, 1.5 * lot, n)):
-            t0 = time.perf_counter()
-            w.setReal([vr["voltage"]], [v])
-            w.doStep(i * 1e-3, 1e-3)
-            w.getReal(outs)
-            tw.append(time.perf_counter() - t0)
-            wrinkled = wrinkled and bool(w.getBoolean([vr["wrinkled"]])[0])
-        w.terminate()
-        w.freeInstance()
+        t = FmuTube(path, name="bench")
+        last = [None]
+
+        def fmu_step(v):
+            t.step(voltage=v)
+            last[0] = list(t.reals(outs).values())
+        ts = timed(fmu_step, volts)
+        t_idle = timed(lambda v: (t.step(), t.reals(outs)), volts[:200])  # no input change: the FMI path alone
+        t.close()
+        seq_rows = []
+        for name, params, steps in _limit_sequences(d.force_scale, lot):
+            t = FmuTube(path, name="limits", params=params)
+            refused = []
+
+            def seq_step(inp):
+                if t.step(**inp) != 0:
+                    refused.append(inp)
+                t.reals(outs)
+            x = timed(seq_step, steps)
+            t.close()
+            seq_rows.append((name, x, len(refused)))
+        w = FmuTube(path, name="bench-wrinkled", params={"breakdown_field": 1e10})
+        wrinkled = [True]
+
+        def wrinkled_step(v):
+            w.step(voltage=v)
+            w.reals(outs)
+            wrinkled[0] = wrinkled[0] and w.get("wrinkled")
+        tw = timed(wrinkled_step, np.linspace(1.01 * lot, 1.5 * lot, n))
+        w.close()
     m = TubeCoSim()
     m.initialize()
-    tm, direct = [], None
-    for v in volts:
-        t0 = time.perf_counter()
+    direct = [None]
+
+    def model_step(v):
         m.inputs["voltage"] = v
-        o = m.evaluate()
         m.commit()
-        direct = (o["stroke"], o["charge"], o["capacitance"])
-        tm.append(time.perf_counter() - t0)
+        direct[0] = [m.output(k) for k in outs]
+    tm = timed(model_step, volts)
     solver = TubeSolver(d.tube)
-    prev, cur, tsol = None, solver.solve(0.0, 1.0), []
-    for v in volts:
-        t0 = time.perf_counter()
-        nxt = solver.solve(v / d.voltage_scale, 1.0, guess=cur, previous=prev)
-        tsol.append(time.perf_counter() - t0)
-        prev, cur = cur, nxt
-    fmu_ms, model_ms, solver_ms = (1e3 * float(np.median(x)) for x in (ts, tm, tsol))
+    states = [None, solver.solve(0.0, 1.0)]
+
+    def solver_step(v):
+        states.append(solver.solve(v / d.voltage_scale, 1.0, guess=states[-1], previous=states[-2]))
+    tsol = timed(solver_step, volts)
+
+    def row(label, x, extra=""):
+        out(f"{label:<52}{1e3 * np.median(x):>10.3f}{1e3 * np.percentile(x, 99):>9.3f}{1e3 * x.max():>9.2f}{extra}")
     out(f"default tube, {n}-step voltage ramp to {0.8 * lot:.0f} V (80% of loss of tension at {lot:.0f} V)")
-    out(f"{'':<44}{'median ms':>10}{'p95 ms':>9}")
-    for label, x in (("FMU step through FMPy (set, doStep, get)", ts), ("same step without FMI (TubeCoSim)", tm),
-                     ("bare warm solver call", tsol)):
-        out(f"{label:<44}{1e3 * np.median(x):>10.3f}{1e3 * np.percentile(x, 95):>9.3f}")
-    label = "FMU step, wrinkled (1.01-1.5 x loss of tension)"
-    out(f"{label:<44}{1e3 * np.median(tw[1:]):>10.3f}{1e3 * np.percentile(tw[1:], 95):>9.3f}"
-        f"   first (the jump) {1e3 * tw[0]:.1f} ms; wrinkled throughout: {wrinkled}")
-    agree = max(abs(a / b - 1) for a, b in zip(last, direct))
-    out(f"FMU and direct outputs at the last step agree to {agree:.1e} (relative)")
-    out("target: one warm FMU step <= 1 ms median")
+    out(f"{'':<52}{'median ms':>10}{'p99 ms':>9}{'max ms':>9}")
+    row("FMU step through FMPy (set, doStep, get 3)", ts)
+    row("  the same with no input change (FMI path only)", t_idle)
+    row("same step without FMI (TubeCoSim)", tm)
+    row("bare warm solver call", tsol)
+    row("FMU step, wrinkled (1.01-1.5 x loss of tension)", tw[1:], f"   first (the jump) {1e3 * tw[0]:.1f} ms")
+    fmi, model, bare = (1e3 * float(np.median(x)) for x in (ts, tm, tsol))
+    out(f"where the FMU step goes: solver {bare:.3f} ms, model around it (limits, outputs) {model - bare:.3f} ms, "
+        f"FMI (FMPy, loader, pythonfmu) {fmi - model:.3f} ms; idle FMI step {1e3 * np.median(t_idle):.3f} ms")
+    agree = max(abs(a / b - 1) for a, b in zip(last[0], direct[0]))
+    out(f"FMU and direct outputs at the last step agree to {agree:.1e} (relative); wrinkled throughout: {wrinkled[0]}")
+    out("")
+    out(f"{'step time at the limits, through FMPy':<52}{'median ms':>10}{'p99 ms':>9}{'max ms':>9}  refused")
+    every = []
+    for name, x, nref in seq_rows:
+        row(f"{name} ({len(x)} steps)", x, f"  {nref}")
+        every.append(x)
+    every = np.concatenate(every)
+    row(f"all of them ({len(every)} steps)", every)
+    out("targets: warm FMU step <= 0.5 ms median; every step <= 50 ms")
     out(f"machine: {machine()}")
-    return {"fmu_ms": fmu_ms, "model_ms": model_ms, "solver_ms": solver_ms, "agreement": agree,
-            "fmu_wrinkled_ms": 1e3 * float(np.median(tw[1:])), "jump_ms": 1e3 * tw[0], "wrinkled": wrinkled}
+    return {"fmu_ms": fmi, "model_ms": model, "solver_ms": bare, "agreement": agree,
+            "fmu_wrinkled_ms": 1e3 * float(np.median(tw[1:])), "jump_ms": 1e3 * tw[0], "wrinkled": wrinkled[0],
+            "limit_max_ms": 1e3 * float(every.max()), "limit_p99_ms": 1e3 * float(np.percentile(every, 99))}
 
 
 def _order(hs, errs):

@@ -142,9 +142,16 @@ class TubeCoSim:
             f = self._normal_force(self.inputs["force"])
             rest, self.solver = self.solver.solve_resolved(0.0, f)
             self.rest_separation = rest.separation * self.design.B
-            self._rest = rest
+            self._rest, self._rest_kappa = rest, self.solver._kappa
+            # the start force's limits, known before the first step (initialisation is not a step: its time is
+            # not bounded by the 50 ms a step may take)
+            curve = self._curve(f)
+            if curve.voltage_reason == "loss_of_tension" or curve.charge_reason == "loss_of_tension":
+                self._branch(f)
             self._initialised_for = self._snapshot()
         self.committed = self.last_taut = self._rest
+        self.solver = self._rest.solver
+        self.solver._kappa = self._rest_kappa  # the same start whether or not a provisional evaluation ran
         self.previous, self._last = None, None
         self.held_charge = 0.0
         self.committed_inputs = None

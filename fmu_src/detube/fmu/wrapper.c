@@ -385,9 +385,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_se
         say(x, fmi2Error, "fmi2DoStep: communicationStepSize = %g must be >= 0", h);
         return fmi2Error;
     }
-    /* A refused step (Discard) keeps the last valid state, and the instance stays in step mode: the master may
-     * roll back with fmi2SetFMUstate or go on with other inputs. */
-    return settle(x, p_do_step(x->inner, t, h, no_set_prior));
+    /* A refused step (Discard: the slave's do_step returned False) keeps the last valid state, and the instance
+     * stays in step mode: the master may roll back with fmi2SetFMUstate or go on with other inputs. OK and
+     * Discard come from pythonfmu directly; only a failure needs the slave's record. */
+    fmi2Status s = p_do_step(x->inner, t, h, no_set_prior);
+    return s == fmi2OK || s == fmi2Discard ? s : settle(x, s);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)
