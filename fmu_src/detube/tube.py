@@ -577,6 +577,11 @@ class TubeState:
     iterations: int
     lin: object = field(default=None, repr=False)
 
+    # what it shares with the wrinkled state (wrinkling.WrinkledCylinder): the membrane is taut
+    wrinkled = False
+    state_name = "taut"
+    wrinkled_length = 0.0
+
     @property
     def tube(self):
         return self.solver.tube

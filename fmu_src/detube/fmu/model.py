@@ -65,7 +65,11 @@ def check_nodes(nodes):
 
 
 def is_wrinkled(state):
-    return bool(getattr(state, "wrinkled", False))
+    """Taut (``TubeState``) and wrinkled (``WrinkledCylinder``) states share the quantities the model reads:
+    ``wrinkled``, ``wrinkled_length``, ``voltage``, ``force``, ``charge``, ``separation``, ``capacitance``,
+    ``max_field``, ``ring_hoop_stress``, ``min_hoop_stress``, ``gent_fraction``, ``elastic_energy``,
+    ``resolution_error``, ``iterations``, ``sensitivities()``, ``breakdown_margin()``, ``weakest_point()``."""
+    return state.wrinkled
 
 
 class ForceCurve:
@@ -484,7 +488,7 @@ class TubeCoSim:
         if name == "wrinkled":
             return is_wrinkled(st)
         if name == "wrinkled_length":
-            return st.wrinkled_length * d.B if is_wrinkled(st) else 0.0
+            return st.wrinkled_length * d.B
         if name == "newton_iterations":
             return st.iterations
         if name == "solver_status":
