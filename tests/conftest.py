@@ -1,7 +1,14 @@
 import os
 import sys
 
-import pytest
+# BLAS single-threaded, set before numpy is first imported (subprocesses inherit it). The solver's dense systems
+# (order 2M, at most about 800) gain nothing from BLAS threads, and on a shared 2-core machine OpenBLAS's spinning
+# threads fight the other processes: one curve (b/B = 10.5) took 21 s with the default threads against 0.6 s with
+# one, at load 5.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "fmu_src"))

@@ -1,28 +1,20 @@
-"""The stiff and extreme cases of ``detube check``, one test each: finite results and the right flags, or a clear
-error; the iterated coupling stable where the explicit one fails."""
-import json
-import subprocess
-import sys
-
+"""The stiff and extreme cases of ``detube check``, one test each, through ``run_checks`` as the command runs them:
+each must reach the outcome its docstring in ``detube/check.py`` states (finite results and the right flags, or the
+specific limit named at the voltage an independent computation gives); the iterated coupling stable where the
+explicit one fails. Each case runs once."""
 import pytest
 
-from detube.check import CASES
+from detube.check import CASES, run_checks
 
 
-@pytest.mark.parametrize("name,fn", CASES, ids=[c[0] for c in CASES])
-def test_case_holds(fmu, name, fn):
-    passed, detail = fn(fmu)
-    assert passed, detail
-    assert "nan" not in detail.lower()
-
-
-def test_check_command_prints_the_table_as_json(fmu):
-    p = subprocess.run([sys.executable, "-m", "detube", "check", "--json", "--fmu", str(fmu)], capture_output=True,
-                       text=True, timeout=900)
-    rows = json.loads(p.stdout.strip().splitlines()[-1])
-    assert [r["case"] for r in rows] == [c[0] for c in CASES]
-    assert all(set(r) == {"case", "passed", "detail"} for r in rows)
-    assert p.returncode == (0 if all(r["passed"] for r in rows) else 1)
+@pytest.mark.parametrize("name", [c[0] for c in CASES])
+def test_case_reaches_its_expected_outcome(fmu, name):
+    rows = run_checks(fmu, names={name})
+    assert [r["case"] for r in rows] == [name]          # the row of ``detube check --json``
+    row = rows[0]
+    assert set(row) == {"case", "passed", "detail"}
+    assert row["passed"], row["detail"]
+    assert "nan" not in row["detail"].lower()
 
 
 def test_random_input_sequences_give_results_or_named_limits_never_failures():

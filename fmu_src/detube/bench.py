@@ -264,10 +264,8 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("actuat
     from .cosim.monolithic import MonolithicActuator
     from .cosim.runner import generator_energy, run_transient
     from .fmu.build import cached_fmu
-    from .scenario import load_scenario
-    from pathlib import Path
+    from .scenario import SCENARIOS as root, load_scenario
 
-    root = Path(__file__).resolve().parents[2] / "scenarios"
     fmu = cached_fmu(log=lambda *a: None)
     os.makedirs(outdir, exist_ok=True)
     rows = []

@@ -1,24 +1,53 @@
 """Numerical stability on stiff and extreme cases: ``detube check`` and ``tests/test_stability.py`` run these.
 
-Each case returns ``(passed, detail)``. A case passes when it ends with finite results and the right flags, or
-with a clear error that names the value and the limit; never with NaN. Where a case compares the couplings, the
+Each case returns ``(passed, detail)``. A case passes only with the outcome it expects, stated in its docstring:
+finite results and the right flags, or the specific refusal (the limit named, at the voltage an independent
+computation gives); a solver failure, NaN or any other limit fails it. Where a case compares the couplings, the
 iterated (implicit) one must stay stable and the detail says what the explicit one did.
 """
 import copy
 import math
-from pathlib import Path
+import re
 
 import numpy as np
 
-from .errors import DetubeError, SolverError
-
-ROOT = Path(__file__).resolve().parents[2]
+from .errors import DetubeError
+from .scenario import SCENARIOS
 
 
 def _sc(name):
     from .scenario import load_scenario
 
-    return load_scenario(ROOT / "scenarios" / name / "scenario.toml")
+    return load_scenario(SCENARIOS / name / "scenario.toml")
+
+
+def loss_of_tension_voltage(tube, force, step=0.01):
+    """Normalised voltage at which the smallest hoop stress of the taut tube reaches zero, located without the
+    continuation or the FMU's limit search: a voltage ramp of plain solves (each from the last, refined as the
+    resolution estimate asks) until the smallest hoop stress turns negative, then Brent's method on it, to 1e-12.
+    The oracle for the voltages of loss of tension that the FMU names."""
+    from scipy.optimize import brentq
+
+    from .tube import TubeSolver
+
+    solver, prev = TubeSolver(tube), None
+    phi = 0.0
+    while True:
+        st, solver = solver.solve_resolved(phi, force, guess=prev)
+        if st.min_hoop_stress < 0.0:
+            break
+        prev, phi = st, phi + step
+
+    def g(p):
+        return solver.solve_resolved(p, force, guess=prev)[0].min_hoop_stress
+
+    return brentq(g, prev.voltage, phi, xtol=1e-13, rtol=1e-12)
+
+
+def _named_voltage(msg, words):
+    """The voltage in '<words> <number> V' of a message, or None."""
+    m = re.search(re.escape(words) + r" ([-+0-9.e]+) V", msg)
+    return float(m.group(1)) if m else None
 
 
 def _finite(res, *cols):
@@ -101,20 +130,49 @@ def high_frequency_resonance(fmu):
     return ok, "; ".join(out)
 
 
-def _curve_case(aspect, prestretch, force, jlim=120.0):
+def confirm_by_solve_bvp(state, tol=1e-8):
+    """The end state re-solved by ``scipy.integrate.solve_bvp`` (another discretisation, with its own mesh
+    adaption; started from the state's profile, since from a rest shape it fails on the stiff cases): returns
+    (relative separation difference, smallest hoop stress of solve_bvp's solution over the largest stress)."""
+    from scipy.integrate import cumulative_trapezoid
+
+    from .paper import profile
+    from .shooting import bvp
+
+    tube, g = state.tube, state.solver.grid
+    p = profile(state, 400)
+    x = p["Z"] / (0.5 * tube.aspect)
+    theta = 0.5 * np.pi + g.interpolate(state.theta - 0.5 * np.pi, x, -1)
+    y = np.vstack([p["r"], theta, p["lambda1"], p["z"], cumulative_trapezoid((p["lambda1"] * p["r"]) ** 2, p["Z"],
+                                                                             initial=0.0)])
+    ref = bvp(tube, state.voltage, state.force, tol=tol, guess=(p["Z"], y))
+    Z = np.linspace(0.0, 0.5 * tube.aspect, 4001)
+    r, _, l1 = ref["sol"].sol(Z)[:3]
+    s1, s2 = tube.material.stresses(l1, r, state.voltage)
+    sigma1, sigma2 = s1 * l1, s2 * r
+    scale = max(np.max(np.abs(sigma1)), np.max(np.abs(sigma2)))
+    return ref["separation"] / state.separation - 1.0, float(np.min(sigma2) / scale)
+
+
+def _curve_case(aspect, prestretch, force, jlim=120.0, expect=None):
+    """The curve must end at loss of tension (every curve of the validated range does: README), with finite
+    points, and solve_bvp must confirm the end state: the same separation to 1e-6 and a smallest hoop stress zero
+    to 1e-5 of the largest stress. ``expect(curve)`` adds a case's own independent check, returning (ok, text)."""
     from .continuation import trace_curve
     from .tube import Tube, TubeSolver
 
-    try:
-        c = trace_curve(TubeSolver(Tube(aspect, prestretch, jlim)), force)
-    except SolverError as e:
-        msg = str(e)
-        return ("value" in msg or "=" in msg or "thin" in msg), f"clear error: {msg[:160]}"
-    arr = c.arrays()
-    ok = all(np.all(np.isfinite(v)) for v in arr.values()) and c.end_reason in (
-        "loss_of_tension", "snap_through", "breakdown", "gent_limit")
-    return ok, f"ends at {c.end_reason}, phi = {c.end.voltage:.5f}, max strain {c.max_actuation_strain:.4f}, " \
-               f"{c.end.solver.grid.n} intervals"
+    c = trace_curve(TubeSolver(Tube(aspect, prestretch, jlim)), force)
+    finite = all(np.all(np.isfinite(v)) for v in c.arrays().values())
+    dsep, smin = confirm_by_solve_bvp(c.end)
+    ok = finite and c.end_reason == "loss_of_tension" and abs(dsep) < 1e-6 and abs(smin) < 1e-5
+    extra = ""
+    if expect is not None:
+        more, extra = expect(c)
+        ok = ok and more
+        extra = "; " + extra
+    return ok, (f"ends at {c.end_reason}, phi = {c.end.voltage:.5f}, strain {c.max_actuation_strain:.4f}, "
+                f"{c.end.solver.grid.n} intervals; solve_bvp: separation {dsep:+.1e}, smallest hoop stress "
+                f"{smin:+.1e} of the largest stress{extra}")
 
 
 def long_tube(fmu):
@@ -123,12 +181,20 @@ def long_tube(fmu):
 
 
 def short_tube(fmu):
-    """L/B = 0.05."""
-    return _curve_case(0.05, 3.0, 1.0)
+    """L/B = 0.05: it loses tension as the whole cylinder at once, so its voltage there is the clamped flat
+    membrane's loss of tension (closed form in l1, ``membranes.clamped_curve``), to 1e-9."""
+    from . import membranes
+    from .material import GentDielectric
+
+    def expect(c):
+        v = membranes.clamped_curve(GentDielectric(120.0), 3.0, 1.0).voltage[-1]
+        return abs(c.end.voltage / v - 1) < 1e-9, f"clamped membrane phi = {v:.8f}"
+
+    return _curve_case(0.05, 3.0, 1.0, expect=expect)
 
 
 def near_gent_prestretch(fmu):
-    """Pre-stretch b/B = 10.5, near the Gent limit (11.0 for Jlim = 120)."""
+    """Pre-stretch b/B = 10.5, near the Gent limit (11.0 for Jlim = 120): still ends at loss of tension."""
     return _curve_case(2.0, 10.5, 1.0)
 
 
@@ -145,9 +211,13 @@ def tiny_force(fmu):
 def ramp_through_loss_of_tension(fmu):
     """A voltage ramp past loss of tension in the FMU. With the default film (200 MV/m) the tube wrinkles and snaps
     to a wrinkled cylinder past its breakdown strength: Discard, the breakdown flag, the message names the loss of
-    tension and where it lies, and the next step works. With a strong film (10 GV/m) the ramp goes on wrinkled to
-    the Gent margin, and comes back taut."""
+    tension at the voltage ``loss_of_tension_voltage`` gives (to its 6 digits), and the next step works. With a
+    strong film (10 GV/m) the ramp goes on wrinkled to the Gent margin, and comes back taut."""
     from .cosim.fmu_driver import FmuTube
+    from .params import TubeDesign
+
+    d = TubeDesign()
+    v_lot = loss_of_tension_voltage(d.tube, 1.0) * d.voltage_scale
 
     def ramp(t):
         status, v, wrinkled = 0, 0.0, False
@@ -163,7 +233,8 @@ def ramp_through_loss_of_tension(fmu):
     flag = t.get("breakdown")
     back = t.step(voltage=4000.0)
     t.close()
-    ok = status == 2 and flag and "past loss of tension at 5059.54 V" in msg and back == 0
+    named = _named_voltage(msg, "past loss of tension at")
+    ok = status == 2 and flag and named is not None and abs(named / v_lot - 1) < 1e-5 and back == 0
     s = FmuTube(fmu, params=dict(breakdown_field=1e10))
     status2, v2, wrinkled = ramp(s)
     msg2 = s.get("solver_message")
@@ -172,37 +243,45 @@ def ramp_through_loss_of_tension(fmu):
     taut_again = back2 == 0 and not s.get("wrinkled")
     s.close()
     ok = ok and status2 == 2 and wrinkled and gent and taut_again
-    return ok, (f"200 MV/m: refused at {v:g} V ({'breakdown' if flag else 'no flag'}, loss of tension at 5059.54 V "
-                f"{'named' if '5059.54' in msg else 'not named'}), next step status {back}; 10 GV/m: wrinkled "
+    return ok, (f"200 MV/m: refused at {v:g} V ({'breakdown' if flag else 'no flag'}), loss of tension named at "
+                f"{named} V (independently {v_lot:.2f} V), next step status {back}; 10 GV/m: wrinkled "
                 f"{'yes' if wrinkled else 'no'}, refused at {v2:g} V ({'Gent limit' if gent else msg2[:60]}), "
                 f"taut again at 4 kV: {'yes' if taut_again else 'no'}")
 
 
 def force_jump_past_loss_of_tension(fmu):
     """Just below loss of tension (5046 V, default force), the force jumps to 3.04 N, whose loss of tension lies
-    lower (4808.74 V): the FMU must name that limit (default film: breakdown in the snap) or, with a strong film,
-    go on wrinkled - not fail."""
+    lower: the FMU must name that limit at the voltage ``loss_of_tension_voltage`` gives for that force (default
+    film: breakdown in the snap) or, with a strong film, go on wrinkled - not fail."""
     from .cosim.fmu_driver import FmuTube
+    from .params import TubeDesign
 
+    d = TubeDesign()
+    F = 3.0411
+    v_lot = loss_of_tension_voltage(d.tube, F / d.force_scale) * d.voltage_scale
     t = FmuTube(fmu)
     t.step(voltage=5046.0)
-    status = t.step(voltage=5046.0, force=3.0411)
+    status = t.step(voltage=5046.0, force=F)
     msg = t.get("solver_message")
     code = t.get("solver_status")
     t.close()
     s = FmuTube(fmu, params=dict(breakdown_field=1e10))
     s.step(voltage=5046.0)
-    status2 = s.step(voltage=5046.0, force=3.0411)
+    status2 = s.step(voltage=5046.0, force=F)
     wrinkled = status2 == 0 and s.get("wrinkled")
     s.close()
-    ok = status == 2 and code == 1 and "past loss of tension at 4808.74 V" in msg and wrinkled
-    return ok, (f"200 MV/m: status {status}, solver_status {code} ({msg[:60]}...); 10 GV/m: "
-                f"{'wrinkled' if wrinkled else f'status {status2}'}")
+    named = _named_voltage(msg, "past loss of tension at")
+    ok = (status == 2 and code == 1 and named is not None and abs(named / v_lot - 1) < 1e-5 and v_lot < 5046.0
+          and wrinkled)
+    return ok, (f"200 MV/m: status {status}, solver_status {code}, loss of tension named at {named} V "
+                f"(independently {v_lot:.2f} V); 10 GV/m: {'wrinkled' if wrinkled else f'status {status2}'}")
 
 
 def ramp_through_snap_through(fmu):
-    """A voltage ramp towards the voltage maximum of the taut equations (L/B = 2, b/B = 6): the membrane loses
-    tension first (inside the tube), which is what the FMU must report; the equations' maximum lies beyond."""
+    """A voltage ramp (steps of 2% of the equations' voltage maximum) towards the voltage maximum of the taut
+    equations (L/B = 2, b/B = 6): the membrane loses tension first, inside the tube, so the FMU must refuse the
+    first step past it with the tension_lost flag, naming the loss of tension at the voltage
+    ``loss_of_tension_voltage`` gives, which lies below the maximum."""
     from .continuation import trace_curve
     from .cosim.fmu_driver import FmuTube
     from .params import TubeDesign
@@ -211,6 +290,7 @@ def ramp_through_snap_through(fmu):
     d = TubeDesign(b=0.06, breakdown_field=1e9)
     c = trace_curve(TubeSolver(d.tube), 1.0, ignore=("loss_of_tension",))
     v_snap = c.snap_through_voltage * d.voltage_scale
+    v_lot = loss_of_tension_voltage(d.tube, 1.0) * d.voltage_scale
     t = FmuTube(fmu, params=dict(b=0.06, breakdown_field=1e9))
     status, v = 0, 0.0
     while status == 0 and v < 1.1 * v_snap:
@@ -219,29 +299,39 @@ def ramp_through_snap_through(fmu):
     msg = t.get("solver_message")
     lost = t.get("tension_lost")
     t.close()
-    ok = status == 2 and lost and math.isfinite(v)
-    return ok, f"equations' voltage maximum at {v_snap:.1f} V; the FMU stops at {v:.1f} V: {msg[:90]}"
+    named = _named_voltage(msg, "past loss of tension at")
+    ok = (status == 2 and lost and v_lot < v_snap and v - 0.02 * v_snap < v_lot <= v and named is not None
+          and abs(named / v_lot - 1) < 1e-5)
+    return ok, (f"the interior loses tension at {v_lot:.2f} V (named by the FMU: {named} V), before the "
+                f"equations' voltage maximum at {v_snap:.1f} V; the ramp is refused at {v:.1f} V")
 
 
 def sudden_release_open_circuit(fmu):
-    """A sudden release of the force in open circuit: the charge is held exactly, the voltage jumps."""
+    """A sudden release of the force in open circuit (2.5 to 0.6 times the force unit) holds the charge; the tube
+    solver under charge control (``solve_charge``) and its loss of tension at the new force say what must happen:
+    if the held charge lies past loss of tension at 0.6 (it does), the step must be refused naming loss of tension,
+    with the committed charge kept; otherwise accepted with the charge held exactly."""
+    from .continuation import trace_curve
     from .cosim.fmu_driver import FmuTube
     from .params import TubeDesign
+    from .tube import TubeSolver
 
-    F0 = TubeDesign().force_scale
+    d = TubeDesign()
     t = FmuTube(fmu)
-    t.step(voltage=3000.0, force=2.5 * F0)
+    t.step(voltage=3000.0, force=2.5 * d.force_scale)
     q0 = t.get("charge")
     t.step(open_circuit=True)
-    st = t.step(force=0.6 * F0)
+    st = t.step(force=0.6 * d.force_scale)
     q1, v1 = t.get("charge"), t.get("terminal_voltage")
     msg = t.get("solver_message")
     t.close()
-    if st == 0:
-        ok = q1 == q0 and math.isfinite(v1) and v1 > 3000.0
-        return ok, f"charge held ({q1:.6e} C), voltage 3000 V -> {v1:.1f} V in one step"
-    ok = math.isfinite(v1) and bool(msg)
-    return ok, f"refused with a message: {msg[:120]}"
+    q_lot = trace_curve(TubeSolver(d.tube), 0.6).end.charge * d.charge_scale
+    if q0 > q_lot:
+        ok = st == 2 and "loss of tension" in msg and q1 == q0
+        return ok, (f"held charge {q0:.4e} C is past the loss of tension at force 0.6 ({q_lot:.4e} C): "
+                    f"{'refused' if st == 2 else f'status {st}'}: {msg[:100]}")
+    ok = st == 0 and q1 == q0 and np.isfinite(v1) and v1 > 3000.0
+    return ok, f"charge held ({q1:.6e} C), voltage 3000 V -> {v1:.1f} V in one step"
 
 
 CASES = [

@@ -1,4 +1,4 @@
-"""Command line: ``detube curve``, ``detube figures``, ``detube bench``.
+"""Command line: the subcommands of ``detube`` (``build_parser``; ``detube --help`` lists them with a line each).
 
 Bad arguments give a one-line error on stderr and exit status 2; a solver failure gives a one-line error and
 exit status 1.
@@ -126,7 +126,9 @@ def _scenario_path(name):
     if p.is_dir():
         p = p / "scenario.toml"
     if not p.exists():
-        here = Path(__file__).resolve().parents[2] / "scenarios" / name / "scenario.toml"
+        from .scenario import SCENARIOS
+
+        here = SCENARIOS / name / "scenario.toml"
         if here.exists():
             p = here
     return p
@@ -150,9 +152,8 @@ def cmd_run(args):
     print(f"{sc.name}: {sc.description}", flush=True)
     try:
         results, summary = run_scenario(sc, fmu, step=args.step, coupling=args.coupling, progress=progress)
-    except DetubeError as e:
-        partial = getattr(e, "results", None)
-        write(out, partial, {"scenario": sc.name, "error": str(e)})
+    except DetubeError as e:  # the run could not start or go on (a limit reached is not an error: see summary)
+        write(out, None, {"scenario": sc.name, "error": str(e)})
         raise
     write(out, results, summary)
     if args.reference:

@@ -11,7 +11,9 @@ needs: a scenario without ``[circuit]`` starts no ngspice, one without ``[load]`
                 .param values, with units), [circuit.sources.NAME] (waveforms of the external sources, in V),
                 [circuit.initial] (node voltages at t = 0)
     [load]      mass, stiffness, damping, tension (at rest), [load.excitation] (a waveform in N)
-    [sweep]     frequencies, cycles, source (the circuit source whose sine frequency is swept)
+    [sweep]     frequencies, source (the circuit source whose sine frequency is swept), cycles (at least this many
+                per frequency), settle (then on until the last two cycles' mean stroke and amplitude differ by
+                at most this fraction of the amplitude; default 0.01), max_cycles (default 200)
     [generator] cycles (number of force cycles; energy per cycle is taken from the last one)
 
 A waveform is a table with ``shape`` (constant, step, ramp, sine, cosine_cycle) and its values
@@ -26,6 +28,10 @@ from pathlib import Path
 from .cosim.loads import SHAPES, MassSpring, Waveform
 from .errors import DetubeError
 from . import units
+
+#: the checkout's root and its scenarios folder (one definition for the CLI, the checks and the benchmarks)
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SCENARIOS = REPO_ROOT / "scenarios"
 
 TUBE_UNITS = {"B": "m", "L": "m", "H": "m", "b": "m", "mu": "Pa", "eps_r": "1", "Jlim": "1",
               "breakdown_field": "V/m", "breakdown_exponent": "1", "density": "kg/m3"}
@@ -182,10 +188,16 @@ def load_scenario(path):
         s.load = MassSpring(q["mass"], q["stiffness"], q["damping"], q["tension"], exc)
     if "sweep" in data:
         sw = data["sweep"]
-        _check_keys(path, "sweep", sw, {"frequencies", "cycles", "source"}, required=("frequencies", "source"))
+        _check_keys(path, "sweep", sw, {"frequencies", "cycles", "max_cycles", "settle", "source"},
+                    required=("frequencies", "source"))
         freqs = [_positive(path, "sweep", "frequencies", _quantity(path, "sweep", "frequencies", f, "Hz"))
                  for f in sw["frequencies"]]
-        s.sweep = dict(frequencies=freqs, cycles=int(sw.get("cycles", 4)), source=sw["source"])
+        s.sweep = dict(frequencies=freqs, cycles=int(sw.get("cycles", 4)), source=sw["source"],
+                       max_cycles=int(sw.get("max_cycles", 200)),
+                       settle=_positive(path, "sweep", "settle", _quantity(path, "sweep", "settle",
+                                                                           sw.get("settle", 0.01), "1")))
+        if s.sweep["max_cycles"] < s.sweep["cycles"]:
+            _fail(path, "sweep", f"max_cycles = {s.sweep['max_cycles']} must be >= cycles = {s.sweep['cycles']}")
     if "generator" in data:
         _check_keys(path, "generator", data["generator"], {"cycles"}, required=("cycles",))
         s.generator = dict(cycles=int(data["generator"]["cycles"]))
