@@ -4,7 +4,18 @@ import pytest
 
 from detube.continuation import trace_curve
 from detube.errors import ParameterError
-from detube.tube import RingHoopStress, Tube, TubeSolver
+from detube.tube import Tube, TubeSolver
+
+
+def ring_hoop_stress(solver, y, phi, lin):
+    """The extra equation s2(ring) = 0 for a bordered Newton system (``TubeSolver.newton(extra=...)``), with its
+    derivatives in y (the ring node of r and of lambda1; sigma2 = s2 lambda2 has the sign of s2) and in phi."""
+    m = solver.m
+    s1, s2, d11, d12, d22, s1p, s2p = lin.parts
+    g = np.zeros(3 * m)
+    g[0] = d22[0]
+    g[2 * m] = d12[0]
+    return s2[0], g, s2p[0]
 
 
 def test_loss_of_tension_is_located_to_solver_precision():
@@ -13,7 +24,7 @@ def test_loss_of_tension_is_located_to_solver_precision():
     assert c.end_reason == "loss_of_tension"
     assert abs(c.end.ring_hoop_stress) < 1e-10
     # independent location: Newton on the bordered system {equilibrium, sigma2(ring) = 0} for (state, voltage)
-    y, phi, _, _ = s.newton(c.states[-2].y, c.states[-2].voltage, 1.0, extra=RingHoopStress())
+    y, phi, _, _ = s.newton(c.states[-2].y, c.states[-2].voltage, 1.0, extra=ring_hoop_stress)
     assert c.end.voltage == pytest.approx(phi, rel=1e-10)
     # taut all along the curve before the end
     assert all(np.min(st.sigma2) > 0 for st in c.states[:-1])
@@ -111,17 +122,25 @@ def test_stretch_dependent_breakdown_is_checked_at_every_point():
     assert gap[0] > 0.1 * bd.reference
 
 
-def test_zero_exponent_is_the_constant_strength():
-    from detube.breakdown import BreakdownStrength
+def test_a_strength_given_in_v_per_m_ends_the_curve_at_that_field_in_v_per_m():
+    """The SI law scaled to the solver's units (``BreakdownStrength.scaled``, ``TubeDesign.breakdown_normalised``):
+    the curve of the default tube at 60 MV/m ends where its largest field, converted back, is 60 MV/m; with
+    exponent 0 the strength is the same at every stretch."""
+    from detube.params import TubeDesign
 
-    a = trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, breakdown_field=2.0)
-    b = trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, breakdown_field=BreakdownStrength(2.0, 0.0))
-    assert b.end_reason == a.end_reason == "breakdown"
-    assert abs(a.end.voltage - b.end.voltage) < 1e-12
+    d = TubeDesign(breakdown_field=60e6)
+    bd = d.breakdown_normalised
+    assert bd.at(np.array([1.0, 3.0, 7.0]), np.array([1.0, 0.5, 4.0])) == pytest.approx([bd.reference] * 3, rel=0)
+    c = trace_curve(TubeSolver(d.tube), 1.0, breakdown_field=bd)
+    assert c.end_reason == "breakdown"
+    assert c.end.max_field * d.field_scale == pytest.approx(60e6, rel=1e-10)
 
 
 def test_cited_breakdown_law_gives_the_papers_strength_for_a_heavily_stretched_film():
     from detube.breakdown import KOH_2011
 
     assert 180e6 < float(KOH_2011.at(5.0, 5.0)) < 200e6   # area stretch 25: 189 MV/m vs the paper's 200 MV/m
-    assert float(KOH_2011.at(1.0, 1.0)) == 30.6e6
+    # the cited fit is in the in-plane stretch of an equibiaxial film, E_b = 30.6 MV/m lambda^1.13; the law here is
+    # in the area stretch lambda^2
+    for lam in (1.5, 3.0, 5.0):
+        assert float(KOH_2011.at(lam, lam)) == pytest.approx(30.6e6 * lam ** 1.13, rel=1e-12)

@@ -7,6 +7,10 @@ import sys
 
 import pytest
 
+from detube import membranes, shooting
+from detube.material import GentDielectric
+from detube.tube import Tube, TubeSolver
+
 
 @pytest.fixture(scope="module")
 def figdir(tmp_path_factory):
@@ -31,10 +35,31 @@ def test_every_figure_is_written_as_png_and_csv(figdir):
         assert len(rows) > 20 and all(len(r) == len(rows[0]) for r in rows)
 
 
-def test_fig5_curves_start_at_zero_and_end_at_loss_of_tension(figdir):
+def _strain(figdir, aspect):
     rows = list(csv.DictReader(open(figdir / "fig5.csv")))
-    strains = [float(r["L/B=6_strain"]) for r in rows if r["L/B=6_strain"]]
-    assert strains[0] == 0.0 and max(strains) == pytest.approx(0.1575, abs=5e-4)
+    return [float(r[f"L/B={aspect:g}_strain"]) for r in rows if r[f"L/B={aspect:g}_strain"]]
+
+
+def test_fig5_long_tube_ends_at_the_strain_of_loss_of_tension_that_other_solvers_give(figdir):
+    """L/B = 6: the voltage of loss of tension located by plain solves and Brent's method (not the continuation),
+    the separation there from solve_bvp, the rest separation from the paper's shooting method."""
+    from detube.check import confirm_by_solve_bvp, loss_of_tension_voltage
+
+    tube = Tube(6.0, 3.0)
+    st, _ = TubeSolver(tube).solve_resolved(loss_of_tension_voltage(tube, 1.0), 1.0)
+    dsep, smin = confirm_by_solve_bvp(st)
+    assert abs(smin) < 1e-5                                   # solve_bvp's tube has lost tension there too
+    strain = st.separation * (1 + dsep) / shooting.shoot(tube, 0.0, 1.0).separation - 1
+    strains = _strain(figdir, 6.0)
+    assert strains[0] == 0.0 and max(strains) == pytest.approx(strain, rel=1e-6)
+
+
+def short_tube_strain_at_loss_of_tension():
+    """L/B = 0.5 loses tension as the uniform cylinder of the clamped membrane's loss of tension (closed form:
+    f l1 = G(l1, b)(l1^2 - b^2)), so its separation there is L l1; the rest separation from the shooting method."""
+    mat = GentDielectric(120.0)
+    l1 = membranes.clamped_loss_of_tension_stretch(mat, 3.0, 1.0)
+    return 0.5 * l1 / shooting.shoot(Tube(0.5, 3.0), 0.0, 1.0).separation - 1
 
 
 def test_reproduced_statements(figdir):
@@ -47,11 +72,14 @@ def test_reproduced_statements(figdir):
 
 
 def test_statements_not_reproduced_are_reported_with_the_models_number(figdir):
+    strain = short_tube_strain_at_loss_of_tension()
+    assert max(_strain(figdir, 0.5)) == pytest.approx(strain, rel=1e-6)
+    model = f"{100 * strain:.1f}%"
     c = claim(figdir, "max actuation strain at loss of tension, L/B = 0.5")
-    assert not c["holds"] and c["model"] == "238.1%" and c["paper"] == "about 316%"
+    assert not c["holds"] and c["model"] == model and c["paper"] == "about 316%"
     assert "clamped" in c["note"]
     md = open(figdir / "claims.md").read()
-    assert "| max actuation strain at loss of tension, L/B = 0.5 | about 316% | 238.1% | no |" in md
+    assert f"| max actuation strain at loss of tension, L/B = 0.5 | about 316% | {model} | no |" in md
 
 
 def test_fig5_is_continued_past_loss_of_tension_with_a_table(figdir):

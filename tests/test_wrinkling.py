@@ -1,4 +1,6 @@
 """Tension-field theory (the relaxed membrane) and the tube past loss of tension."""
+import re
+
 import numpy as np
 import pytest
 
@@ -272,8 +274,24 @@ def test_bad_inputs_to_the_new_pieces_name_the_value_and_the_limit():
         BreakdownStrength(1.0, 3.0)
     with pytest.raises(ParameterError, match="breakdown exponent .* = -2.5 is out of range"):
         TubeDesign(breakdown_exponent=-2.5)
+    # the limits the messages name, from the Gent law written out here (b = 3, f = 1, Jlim = 120):
+    # G = 1/(1 - (I - 3)/Jlim); loss of tension of the clamped membrane: f l1 = G (l1^2 - b^2) (the lower end of the
+    # wrinkled branch); its rest stretch: G (l1 - l1^-3 b^-2) = f
+    from scipy.optimize import brentq
+
+    def G(l1, l2):
+        return 1.0 / (1.0 - (l1 ** 2 + l2 ** 2 + (l1 * l2) ** -2 - 3.0) / 120.0)
+
+    l1_lot = brentq(lambda a: G(a, 3.0) * (a * a - 9.0) - a, 3.0, 4.0, xtol=1e-14)
+    l1_rest = brentq(lambda a: G(a, 3.0) * (a - a ** -3 / 9.0) - 1.0, 1.0, 2.0, xtol=1e-14)
+
+    def named(err, words):
+        return float(re.search(re.escape(words) + r"\s*([0-9.]+)", str(err.value)).group(1))
+
     br = wrinkling.CylinderBranch(Tube(2.0, 3.0), 1.0)
-    with pytest.raises(SolverError, match=r"axial stretch 2 is off the wrinkled branch \[3.4552"):
+    with pytest.raises(SolverError, match=r"axial stretch 2 is off the wrinkled branch \[") as e:
         br.at_stretch(2.0)
-    with pytest.raises(SolverError, match="axial stretch 1.01 is below the rest stretch of the clamped membrane, 1.03916"):
-        membranes.relaxed_clamped_voltage(MAT, 1.01, 3.0, 1.0)   # rest stretch 1.039
+    assert named(e, "off the wrinkled branch [") == pytest.approx(l1_lot, rel=1e-5)
+    with pytest.raises(SolverError, match="axial stretch 1.01 is below the rest stretch of the clamped membrane") as e:
+        membranes.relaxed_clamped_voltage(MAT, 1.01, 3.0, 1.0)
+    assert named(e, "rest stretch of the clamped membrane,") == pytest.approx(l1_rest, rel=1e-5)
