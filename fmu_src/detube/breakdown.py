@@ -38,10 +38,6 @@ class BreakdownStrength:
         """Breakdown strength where the stretches are (l1, l2)."""
         return self.reference * (np.asarray(l1) * np.asarray(l2)) ** self.exponent
 
-    def margin(self, l1, l2, field):
-        """min over the points of (E_b - E): positive while every point holds, zero at the first to break down."""
-        return float(np.min(self.at(l1, l2) - field))
-
     def scaled(self, unit):
         """The same law with the reference field divided by ``unit`` (SI -> normalised)."""
         return BreakdownStrength(self.reference / unit, self.exponent)

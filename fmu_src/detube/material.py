@@ -1,4 +1,4 @@
-"""Material law: an ideal dielectric elastomer with Gent elasticity (MODEL.md, "Material").
+"""Material law: an ideal dielectric elastomer with Gent elasticity (docs/MODEL.md, section 4).
 
 Everything here is normalised: stretches are dimensionless, stresses and energies are divided by the shear
 modulus ``mu``, and the voltage is ``phi = Phi / (H sqrt(mu/eps))``, so that ``eps (Phi/H)^2 / mu = phi^2``.
@@ -125,8 +125,6 @@ class GentDielectric:
 # ---------------------------------------------------------------------------------------------------------------
 
 TAUT, WRINKLED_HOOP, WRINKLED_MERIDIONAL, SLACK = 0, 1, 2, 3
-STATE_NAMES = {TAUT: "taut", WRINKLED_HOOP: "wrinkled", WRINKLED_MERIDIONAL: "wrinkled (meridional)",
-               SLACK: "slack"}
 
 
 def natural_stretch(mat, fixed, start, phi, which=2, tol=1e-14):

@@ -1,4 +1,4 @@
-"""The two limiting cases of MODEL.md: flat, homogeneous membranes under the same normalised force.
+"""The two limiting cases of docs/MODEL.md (section 9): flat, homogeneous membranes under the same normalised force.
 
 * Unclamped membrane under uniaxial tension: ``s1 = f``, ``s2 = 0``.
 * Clamped membrane under constant tension: ``lambda2 = b/B`` held, ``s1 = f``.
@@ -25,10 +25,6 @@ class FlatCurve:
     voltage: np.ndarray
     strain: np.ndarray
     end_reason: str
-
-    @property
-    def max_strain(self):
-        return float(self.strain[-1])
 
 
 def _gent_ok(mat, l1, l2, margin=1e-9):
@@ -97,12 +93,9 @@ def unclamped_rest_stretch(mat, force):
     def g(a):
         return (a - a ** -2) / (1.0 - mat.gent_fraction(a, a ** -0.5)) - force
 
-    return brentq(g, 1.0, _gent_l1_max(mat) * (1 - 1e-12), xtol=1e-15, rtol=1e-15)
-
-
-def _gent_l1_max(mat):
-    # uniaxial: l2 = l1^-1/2 gives I = l1^2 + 2/l1 = Jlim + 3
-    return brentq(lambda a: a * a + 2.0 / a - 3.0 - mat.jlim, 1.0, np.sqrt(mat.jlim + 3.0) + 1.0)
+    # the largest uniaxial stretch: l2 = l1^-1/2 gives I = l1^2 + 2/l1 = Jlim + 3, the equation of the largest
+    # hoop pre-stretch (``max_prestretch``) with l1 for b
+    return brentq(g, 1.0, mat.max_prestretch() * (1 - 1e-12), xtol=1e-15, rtol=1e-15)
 
 
 def clamped_curve(mat, prestretch, force, points=200, gent_margin=GENT_MARGIN):
@@ -142,7 +135,7 @@ def unclamped_gent_end(mat, force, gent_margin=GENT_MARGIN):
         return 1.0 if st is None else mat.gent_fraction(a, st[0]) - (1.0 - gent_margin)
 
     # just above the rest stretch: at it the voltage is zero and round-off can leave no state at all
-    return brentq(gent_gap, unclamped_rest_stretch(mat, force) * (1 + 1e-9), _gent_l1_max(mat) * (1 - 1e-12),
+    return brentq(gent_gap, unclamped_rest_stretch(mat, force) * (1 + 1e-9), mat.max_prestretch() * (1 - 1e-12),
                   xtol=1e-14, rtol=1e-15)
 
 

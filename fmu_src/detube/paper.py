@@ -1,9 +1,8 @@
 """Reproduction of Lu et al. 2014 (Figs. 2-7) and a check of each of the paper's statements against the model.
 
 ``figures(outdir)`` writes figN.png and figN.csv for N = 2..7 and ``claims.json`` / ``claims.md``: every statement
-listed at the end of MODEL.md with the model's number beside the paper's, and whether it holds.
+listed in docs/MODEL.md (section 13) with the model's number beside the paper's, and whether it holds.
 """
-import csv
 import json
 import os
 
@@ -13,6 +12,7 @@ from .breakdown import as_breakdown
 from .continuation import trace_curve
 from .material import GentDielectric
 from . import membranes
+from .report import write_csv
 from .tube import Tube, TubeSolver
 
 BASE = dict(prestretch=3.0, force=1.0, jlim=120.0)
@@ -41,16 +41,6 @@ def profile(state, n=200):
         "sigma2": g.interpolate(state.sigma2, x, +1),
         "field": g.interpolate(state.field, x, +1),
     }
-
-
-def _write_csv(path, columns):
-    keys = list(columns)
-    n = max(len(columns[k]) for k in keys)
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(keys)
-        for i in range(n):
-            w.writerow([f"{columns[k][i]:.10g}" if i < len(columns[k]) else "" for k in keys])
 
 
 def _states_at_fractions(c, fractions=(0.0, 0.25, 0.5, 0.75, 1.0)):
@@ -101,7 +91,7 @@ def figures(outdir, log=print):
     fig.tight_layout()
     fig.savefig(os.path.join(outdir, "fig2.png"), dpi=110)
     plt.close(fig)
-    _write_csv(os.path.join(outdir, "fig2.csv"), cols)
+    write_csv(os.path.join(outdir, "fig2.csv"), cols)
     log("fig2: shapes")
 
     for num, (a, c) in ((3, (0.5, c05)), (4, (6.0, c6))):
@@ -123,7 +113,7 @@ def figures(outdir, log=print):
         fig.tight_layout()
         fig.savefig(os.path.join(outdir, f"fig{num}.png"), dpi=100)
         plt.close(fig)
-        _write_csv(os.path.join(outdir, f"fig{num}.csv"), cols)
+        write_csv(os.path.join(outdir, f"fig{num}.csv"), cols)
         log(f"fig{num}: distributions, L/B = {a:g}")
 
     def family(num, runs, title, limits=None):
@@ -151,7 +141,7 @@ def figures(outdir, log=print):
         fig.tight_layout()
         fig.savefig(os.path.join(outdir, f"fig{num}.png"), dpi=110)
         plt.close(fig)
-        _write_csv(os.path.join(outdir, f"fig{num}.csv"), cols)
+        write_csv(os.path.join(outdir, f"fig{num}.csv"), cols)
         return out
 
     runs5 = [(f"L/B={a:g}", c05 if a == 0.5 else c6 if a == 6.0 else curve(a)) for a in FIG5_ASPECTS]
@@ -233,7 +223,7 @@ def continued_curves(outdir, plt, aspects=FIG5_ASPECTS, log=print):
     fig.tight_layout()
     fig.savefig(os.path.join(outdir, "fig5-continued.png"), dpi=110)
     plt.close(fig)
-    _write_csv(os.path.join(outdir, "fig5-continued.csv"), cols)
+    write_csv(os.path.join(outdir, "fig5-continued.csv"), cols)
     lc = critical_aspect(GentDielectric(BASE["jlim"]), BASE["prestretch"], BASE["force"])
     with open(os.path.join(outdir, "past_lot.json"), "w") as fh:
         json.dump({"critical_aspect": lc, "rows": rows}, fh, indent=2)
@@ -271,7 +261,7 @@ def between_limits(c, limits):
 
 
 def check_claims(results, breakdown_normalised=None):
-    """The paper's statements (MODEL.md) against the model; ``results`` as built by ``figures``."""
+    """The paper's statements (docs/MODEL.md, section 13) against the model; ``results`` as built by ``figures``."""
     from .params import TubeDesign
 
     c05, c6 = results["curves"][0.5], results["curves"][6.0]

@@ -1,12 +1,12 @@
 """Parameter sets in SI units, with their sources, and the SI front end of the tube solver.
 
 A ``TubeDesign`` holds the dimensional parameters of one transducer. Its ``tube`` is the normalised ``Tube`` the
-solver works on, and its scales convert loads and results (MODEL.md, "Normalisation"):
+solver works on, and its scales convert loads and results (docs/MODEL.md, section 8):
 
     length B,  stress mu,  force 2 pi mu B H,  voltage H sqrt(mu/eps),  field sqrt(mu/eps),
     charge 2 pi B^2 sqrt(mu eps),  capacitance 2 pi B^2 eps / H.
 """
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 import math
 
 from .breakdown import BreakdownStrength
@@ -33,8 +33,8 @@ VHB4910_TUBE = {
     "L": Parameter(0.02, "m", "reference tube length", "design choice (L/B = 2)"),
     "H": Parameter(0.5e-3, "m", "reference membrane thickness", "design choice (VHB 4910 is 1 mm as sold)"),
     "b": Parameter(0.03, "m", "ring radius (hoop pre-stretch b/B)", "Lu et al. 2014 use b/B = 3"),
-    "mu": Parameter(50e3, "Pa", "shear modulus", "MODEL.md: 10-100 kPa, 45-60 kPa common for VHB"),
-    "eps_r": Parameter(4.7, "1", "relative permittivity", "MODEL.md: about 4.7 for VHB"),
+    "mu": Parameter(50e3, "Pa", "shear modulus", "docs/MODEL.md section 12: 10-100 kPa, 45-60 kPa common for VHB"),
+    "eps_r": Parameter(4.7, "1", "relative permittivity", "docs/MODEL.md section 12: about 4.7 for VHB"),
     "Jlim": Parameter(120.0, "1", "Gent limit constant", "Lu et al. 2014, after Gent 1996"),
     "breakdown_field": Parameter(200e6, "V/m", "electrical breakdown strength E_ref (of the unstretched film when "
                                  "breakdown_exponent > 0)", "Lu et al. 2014 assume 200 MV/m at any stretch"),
@@ -42,17 +42,8 @@ VHB4910_TUBE = {
                                     "E_b = E_ref (lambda1 lambda2)^n; 0: constant",
                                     "0 as in Lu et al. 2014; Koh et al. 2011 fit: E_ref = 30.6 MV/m, n = 0.565 "
                                     "(detube.breakdown)"),
-    "density": Parameter(960.0, "kg/m3", "elastomer density", "MODEL.md: about 960 kg/m3 for VHB"),
+    "density": Parameter(960.0, "kg/m3", "elastomer density", "docs/MODEL.md section 12: about 960 kg/m3 for VHB"),
 }
-
-#: The ocean-buoy roll the paper cites (radius 15 cm, length 20 cm), with the same film and pre-stretch.
-BUOY_ROLL = dict(VHB4910_TUBE, **{
-    "B": Parameter(0.05, "m", "reference tube radius", "ring radius 15 cm at b/B = 3 (Lu et al. 2014, ref. 17)"),
-    "L": Parameter(0.20, "m", "reference tube length", "roll length 20 cm (Lu et al. 2014, ref. 17)"),
-    "b": Parameter(0.15, "m", "ring radius", "roll radius 15 cm (Lu et al. 2014, ref. 17)"),
-    "H": Parameter(1.0e-3, "m", "reference membrane thickness", "VHB 4910 as sold"),
-})
-
 
 @dataclass(frozen=True)
 class TubeDesign:
@@ -88,9 +79,6 @@ class TubeDesign:
         if unknown:
             raise ParameterError(f"unknown parameter(s) {sorted(unknown)}; known: {[f.name for f in fields(cls)]}")
         return cls(**values)
-
-    def as_dict(self):
-        return asdict(self)
 
     @property
     def tube(self):

@@ -1,6 +1,8 @@
 """Writing results: CSV time series, PNG plots and summary.json, into one folder per run.
 
-``write`` is called on success and on failure alike (with what was computed), so partial results are kept.
+``write`` takes the results of a run and its summary; a run stopped by a limit of the model returns the results
+up to then, which are written like any others (``detube run`` writes a summary with the error alone when a run
+cannot start).
 """
 import csv
 import json
@@ -23,6 +25,8 @@ def _clean(obj):
 
 
 def write_csv(path, columns):
+    """Write ``{name: sequence}`` as CSV with a header row, 12 significant digits; shorter columns end in empty
+    cells (``read_csv`` skips them). The one CSV writer of the project (time series, sweeps, figures)."""
     keys = list(columns)
     n = max((len(columns[k]) for k in keys), default=0)
     with open(path, "w", newline="") as fh:

@@ -5,11 +5,13 @@ expected unit ("'4 kg' has the unit kg, expected V").
 """
 import re
 
-# unit symbol -> (factor to SI, dimension as exponents of kg, m, s, A)
+# unit symbol -> (factor to SI, dimension as exponents of kg, m, s, A): the one table of units, for scenario files
+# and for the FMU's UnitDefinitions (``si_exponents``)
 _BASE = {
     "1": (1.0, (0, 0, 0, 0)),
     "m": (1.0, (0, 1, 0, 0)),
     "g": (1e-3, (1, 0, 0, 0)),
+    "kg": (1.0, (1, 0, 0, 0)),
     "s": (1.0, (0, 0, 1, 0)),
     "Hz": (1.0, (0, 0, -1, 0)),
     "N": (1.0, (1, 1, -2, 0)),
@@ -25,7 +27,9 @@ _BASE = {
     "N s/m": (1.0, (1, 0, -1, 0)),
     "V/m": (1.0, (1, 1, -3, -1)),
     "kg/m3": (1.0, (1, -3, 0, 0)),
+    "m/N": (1.0, (-1, 0, 2, 0)),
 }
+_BASE_NAMES = ("kg", "m", "s", "A")
 _PREFIX = {"p": 1e-12, "n": 1e-9, "u": 1e-6, "µ": 1e-6, "m": 1e-3, "c": 1e-2, "k": 1e3, "M": 1e6, "G": 1e9}
 _NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
 
@@ -41,6 +45,15 @@ def _unit(sym):
         f, dim = _BASE[sym[1:]]
         return _PREFIX[sym[0]] * f, dim
     raise UnitError(f"unknown unit {sym!r}")
+
+
+def si_exponents(unit):
+    """The SI base-unit exponents of ``unit`` as a dict of the nonzero ones, e.g. {'kg': 1, 'm': 1, 's': -2} for N
+    (the FMI ``BaseUnit`` attributes). Only units of factor 1 (no prefix) have such a plain form."""
+    factor, dim = _unit(unit)
+    if factor != 1.0:
+        raise UnitError(f"unit {unit!r} is not a coherent SI unit (factor {factor:g})")
+    return {k: e for k, e in zip(_BASE_NAMES, dim) if e}
 
 
 def parse(value, unit):

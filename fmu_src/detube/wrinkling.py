@@ -188,10 +188,6 @@ class Onset:
     cylinder: bool           # the whole tube is the uniform cylinder with zero hoop stress
     uniaxial_stiffness: float  # d s1/d l1 along s2 = 0 there; < 0: the film is past its local stability
 
-    def as_dict(self):
-        return dict(self.__dict__)
-
-
 def onset(state, tol=1e-7):
     """Classify the loss of tension of a taut ``TubeState`` (one with min sigma2 = 0)."""
     Z, _ = state.hoop_stress_minimum
