@@ -1,5 +1,6 @@
-"""Coupled scenarios: real ngspice, the real FMU through fmpy; against references, physics and the monolithic
-solution."""
+"""Coupled scenarios: real ngspice, the real FMU through fmpy; against independent values (the load's linear
+resonance, the voltage of loss of tension, the monolithic solution), physics, and - as regression checks, not
+validation - the results saved by ``detube run --reference`` in each scenario folder."""
 import json
 import math
 import os
@@ -11,10 +12,8 @@ import pytest
 
 from detube.cosim.runner import run_scenario, run_transient
 from detube.report import read_csv, write
-from detube.scenario import ScenarioError, load_scenario
+from detube.scenario import REPO_ROOT as ROOT, SCENARIOS as SCEN, ScenarioError, load_scenario
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCEN = os.path.join(ROOT, "scenarios")
 NAMES = ["actuator-step", "sine-drive", "generator-cycle", "buoy-roll", "force-sweep", "wrinkle-hysteresis"]
 
 
@@ -35,7 +34,9 @@ def runs(fmu, tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_scenario_matches_its_reference_result(runs, name):
+def test_scenario_matches_its_saved_regression_result(runs, name):
+    """A regression check: the run against the result the code itself saved (``reference.csv``,
+    ``reference-summary.json``, ``reference-response.csv`` for a sweep) when it was last regenerated, to 1e-6."""
     sc, res, summary, d = runs[name]
     ref = read_csv(os.path.join(SCEN, name, "reference.csv"))
     new = read_csv(d / "timeseries.csv")
@@ -45,6 +46,11 @@ def test_scenario_matches_its_reference_result(runs, name):
         assert np.max(np.abs(new[k] - ref[k])) <= 1e-6 * scale, k
     refsum = json.load(open(os.path.join(SCEN, name, "reference-summary.json")))
     assert summary["steps"] == refsum["steps"] and summary["flags"] == refsum["flags"]
+    if summary.get("sweep"):
+        ref, new = read_csv(os.path.join(SCEN, name, "reference-response.csv")), read_csv(d / "response.csv")
+        assert set(new) == set(ref)
+        for k in new:
+            assert new[k] == pytest.approx(ref[k], rel=1e-6, abs=1e-300), k
     assert summary["max_coupling_residual"] <= 1e-8
     assert os.path.exists(os.path.join(SCEN, name, "README.md"))
 
@@ -70,24 +76,56 @@ def test_generator_energy_balance_closes(runs, name):
 
 
 def test_generator_holds_the_charge_while_both_diodes_block(runs):
+    """Just past the peak stretch of the second cycle the capacitance falls and both diodes block: the charge
+    stays put (1e-6) for at least five steps while the voltage rises (by Q/C) by more than 2%, until the store's
+    diode opens."""
     sc, res, s, d = runs["generator-cycle"]
-    q, v = res.array("charge"), res.array("voltage")
-    # right after the peak stretch the charge is trapped: it stays at its value while the voltage rises
-    k0 = int(np.argmax(q[: len(q) // 3]))
-    seg = slice(k0, k0 + 1)
-    rising = [k for k in range(k0 + 1, len(q)) if v[k] > v[k - 1]]
-    held = [k for k in rising[:5] if abs(q[k] / q[k0] - 1) < 1e-6]
-    assert held, "no open-circuit phase found"
-    assert np.all(np.isfinite(q[seg]))
+    q, v, t, F = res.array("charge"), res.array("voltage"), res.array("time"), res.array("force")
+    assert np.all(np.isfinite(q)) and np.all(np.isfinite(v))
+    cycle = np.flatnonzero((t >= 1.0) & (t < 2.0))
+    peak = int(cycle[np.argmax(F[cycle])])
+
+    def held_until(k):   # the last step with the charge of step k
+        j = k
+        while j + 1 < len(q) and abs(q[j + 1] / q[k] - 1) <= 1e-6:
+            j += 1
+        return j
+
+    starts = [k for k in range(peak, peak + 6) if held_until(k) - k >= 5]   # D1 may conduct a step or two longer
+    assert starts, [held_until(k) - k for k in range(peak, peak + 6)]
+    k0 = starts[0]
+    k1 = held_until(k0)
+    assert np.all(np.diff(v[k0:k1 + 1]) > 0) and v[k1] > 1.02 * v[k0], (k0, k1, v[k0], v[k1])
 
 
-def test_sine_drive_peaks_near_the_loads_resonance(runs):
+def test_sine_drive_follows_the_loads_linear_resonance(runs):
+    """Each frequency is run until its start-up transient has decayed (``settled``). The stroke amplitude then
+    follows the mass-spring-damper driven by the tube, linearised at the mean voltage (2 kV): the tube adds the
+    stiffness k_t = dP/dl and converts the terminal voltage's amplitude into a force amplitude G = dP/dPhi at fixed
+    separation (both from the tube solver, not the FMU or the run), so X = G V_a / |k + k_t - m w^2 + i c w|.
+    Within 10% where the drive swings 0-4 kV (the force is not linear in the voltage over that swing), 5% at
+    20 and 50 Hz where the swing is small; the peak is at the grid frequency nearest the damped resonance."""
+    from detube.params import TubeDesign
+    from detube.tube import TubeSolver
+
     sc, res, s, d = runs["sine-drive"]
-    amp = {r["frequency_Hz"]: r["stroke_amplitude_m"] for r in s["sweep"]}
-    f_peak = max(amp, key=amp.get)
-    m, k = sc.load.mass, sc.load.stiffness
-    assert 2.0 <= f_peak <= 10.0
-    assert amp[50.0] < 0.05 * amp[f_peak]     # the RC drive and the mass filter high frequencies
+    design = TubeDesign.from_set(**sc.tube) if sc.tube else TubeDesign()
+    st, _ = TubeSolver(design.tube).solve_resolved(2000.0 / design.voltage_scale, sc.load.tension / design.force_scale)
+    sens = st.sensitivities()
+    k_t = design.force_scale / (design.B * sens["dsep_df"])
+    G = abs(sens["dsep_dphi"] / sens["dsep_df"]) * design.force_scale / design.voltage_scale
+    m, k, c = sc.load.mass, sc.load.stiffness, sc.load.damping
+    f_res = math.sqrt((k + k_t) / m - c * c / (2 * m * m)) / (2 * math.pi)   # the peak of |X| for a fixed drive
+    rows = s["sweep"]
+    assert all(r["settled"] for r in rows) and [r["frequency_Hz"] for r in rows] == sc.sweep["frequencies"]
+    for r in rows:
+        w = 2 * math.pi * r["frequency_Hz"]
+        linear = G * r["voltage_amplitude_V"] / abs(k + k_t - m * w * w + 1j * c * w)
+        tol = 0.05 if r["frequency_Hz"] >= 20 else 0.10
+        assert r["stroke_amplitude_m"] == pytest.approx(linear, rel=tol), (r, linear)
+    nearest = min(sc.sweep["frequencies"], key=lambda f: abs(math.log(f / f_res)))
+    assert s["peak_frequency_Hz"] == nearest
+    assert s["peak_stroke_m"] == max(r["stroke_amplitude_m"] for r in rows)
 
 
 def test_a_scene_without_a_circuit_starts_no_ngspice(fmu):
@@ -169,6 +207,7 @@ def test_broken_scenario_from_the_command_line_gives_status_2(tmp_path):
 
 
 def test_wrinkle_hysteresis_snaps_up_at_loss_of_tension_and_back_at_the_branch_minimum(runs):
+    from detube.check import loss_of_tension_voltage
     from detube.params import TubeDesign
     from detube.wrinkling import CylinderBranch
 
@@ -177,7 +216,9 @@ def test_wrinkle_hysteresis_snaps_up_at_loss_of_tension_and_back_at_the_branch_m
     assert [e["to"] for e in ev] == ["wrinkled", "taut"] * 2
     design = TubeDesign(breakdown_field=1e10)
     v_min = CylinderBranch(design.tube, 1.0).voltage_minimum * design.voltage_scale
-    lot, dv = 5059.54, 2 * math.pi * 1.1e3 * 5e-3          # the voltage moves at most dv per step
+    f = sc.force.p["value"] / design.force_scale
+    lot = loss_of_tension_voltage(design.tube, f) * design.voltage_scale   # located without the FMU
+    dv = 2 * math.pi * 1.1e3 * 5e-3          # the voltage moves at most dv per step
     for e in ev:
         if e["to"] == "wrinkled":
             assert lot <= e["voltage_V"] <= lot + dv

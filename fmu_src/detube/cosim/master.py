@@ -161,7 +161,9 @@ class Master:
                            f"(capacitance residual {cres:.2e})")
 
     # ------------------------------------------------------------------ the run
-    def run(self, t_end, h):
+    def run(self, t_end, h, until=None):
+        """Advance to ``t_end`` in steps of ``h`` (or until ``until(results)``, asked after every step, is true);
+        a limit or failure stops the run with ``stopped`` set and the results so far."""
         if not (h > 0 and t_end > 0 and math.isfinite(h) and math.isfinite(t_end)):
             raise DetubeError(f"step = {h!r} s and duration = {t_end!r} s must be positive and finite")
         n = int(round(t_end / h))
@@ -233,6 +235,8 @@ class Master:
             res.steps = i + 1
             if self.progress and (i + 1) % report_every == 0:
                 self.progress(i + 1, n)
+            if until is not None and until(res):
+                break
         res.runtime_s = time.perf_counter() - t0
         return res
 

@@ -1,7 +1,8 @@
 """Run a Scenario: build its parts (only those it names), drive the master, and summarise the result.
 
 ``run_scenario(scenario, fmu_path)`` returns (results, summary); ``detube.report.write`` puts them on disk.
-A frequency sweep runs one transient per frequency; a generator scenario adds the energy per cycle.
+A frequency sweep runs one transient per frequency, each until its start-up transient has decayed (``_settled``);
+a generator scenario adds the energy per cycle.
 """
 import math
 import time
@@ -27,14 +28,37 @@ def _parts(sc, source_override=None):
     return circuit
 
 
-def run_transient(sc, fmu_path, step=None, coupling=None, duration=None, progress=None, source_override=None):
+def run_transient(sc, fmu_path, step=None, coupling=None, duration=None, progress=None, source_override=None,
+                  until=None):
     circuit = _parts(sc, source_override)
     m = Master(fmu_path, params=sc.tube, circuit=circuit, load=sc.load, force=sc.force, voltage=sc.drive,
                coupling=coupling or sc.coupling, tol=sc.tolerance, progress=progress)
     try:
-        return m.run(duration or sc.duration, step or sc.step)
+        return m.run(duration or sc.duration, step or sc.step, until=until)
     finally:
         m.close()
+
+
+def cycle_stats(x, per, k):
+    """(mean, amplitude = half the peak-to-peak) of ``x`` over its k-th last cycle of ``per`` steps."""
+    seg = np.asarray(x[len(x) - 1 - k * per:len(x) - (k - 1) * per])
+    return float(seg.mean()), 0.5 * float(np.ptp(seg))
+
+
+def _settled(per, min_cycles, tol):
+    """The stop criterion of a frequency sweep's run: at the end of a cycle, after ``min_cycles``, the mean stroke
+    and the stroke amplitude of the last cycle each differ from those of the cycle before by at most ``tol`` times
+    the amplitude: the start-up transient (the mass settling on the mean force, at the rate damping/(2 mass)) has
+    decayed below what it would add to the amplitude."""
+    def until(res):
+        n = res.steps
+        if n < max(min_cycles, 2) * per or n % per:
+            return False
+        x = res.columns["stroke"]
+        (m1, a1), (m0, a0) = cycle_stats(x, per, 1), cycle_stats(x, per, 2)
+        return max(abs(m1 - m0), abs(a1 - a0)) <= tol * a1
+
+    return until
 
 
 def flags_summary(res):
@@ -51,18 +75,20 @@ def run_scenario(sc, fmu_path, step=None, coupling=None, progress=None):
         maxres = 0.0
         for fr in sc.sweep["frequencies"]:
             period = 1.0 / fr
-            h = min(step or sc.step, period / 40.0)
-            dur = sc.sweep["cycles"] * period
+            per = max(40, int(math.ceil(period / (step or sc.step) - 1e-9)))   # macro steps per cycle
             src = Waveform("sine", dict(base.p, frequency=fr))
-            res = run_transient(sc, fmu_path, step=h, coupling=coupling, duration=dur,
-                                source_override={sc.sweep["source"]: src})
+            res = run_transient(sc, fmu_path, step=period / per, coupling=coupling,
+                                duration=sc.sweep["max_cycles"] * period, source_override={sc.sweep["source"]: src},
+                                until=_settled(per, sc.sweep["cycles"], sc.sweep["settle"]))
             steps += res.steps
             maxres = max(maxres, res.max_residual)
-            t, x = res.array("time"), res.array("stroke")
-            last = t >= t[-1] - period * (1 - 1e-9)
-            amp = 0.5 * (x[last].max() - x[last].min())
-            rows.append({"frequency_Hz": fr, "stroke_amplitude_m": amp, "mean_stroke_m": float(x[last].mean()),
-                         "voltage_amplitude_V": 0.5 * float(np.ptp(res.array("voltage")[last]))})
+            x = res.array("stroke")
+            last, before = cycle_stats(x, per, 1), cycle_stats(x, per, 2)
+            rows.append({"frequency_Hz": fr, "stroke_amplitude_m": last[1], "mean_stroke_m": last[0],
+                         "voltage_amplitude_V": 0.5 * float(np.ptp(res.array("voltage")[-per - 1:])),
+                         "cycles": res.steps // per,
+                         "settled": bool(max(abs(last[0] - before[0]), abs(last[1] - before[1]))
+                                         <= sc.sweep["settle"] * last[1])})
             if progress:
                 progress(len(rows), len(sc.sweep["frequencies"]))
             if res.stopped:
@@ -74,6 +100,9 @@ def run_scenario(sc, fmu_path, step=None, coupling=None, progress=None):
         results = run_transient(sc, fmu_path, step=step, coupling=coupling, progress=progress)
     summary = summarise(sc, results, coupling or sc.coupling, step or sc.step)
     summary.update(extra)
+    if "sweep" in extra:  # a sweep's peak is its resonance peak: the largest steady stroke amplitude
+        top = max(extra["sweep"], key=lambda r: r["stroke_amplitude_m"])
+        summary["peak_stroke_m"], summary["peak_frequency_Hz"] = top["stroke_amplitude_m"], top["frequency_Hz"]
     if sc.kind == "generator":
         summary.update(generator_energy(sc, results))
     summary["runtime_s"] = time.perf_counter() - t0
