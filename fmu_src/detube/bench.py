@@ -307,10 +307,8 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("actuat
     from .cosim.monolithic import MonolithicActuator
     from .cosim.runner import generator_energy, run_transient
     from .fmu.build import cached_fmu
-    from .scenario import load_scenario
-    from .paths import data_dir
+    from .scenario import SCENARIOS as root, load_scenario
 
-    root = data_dir("scenarios")
     fmu = cached_fmu(log=lambda *a: None)
     os.makedirs(outdir, exist_ok=True)
     rows = []

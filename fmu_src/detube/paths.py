@@ -15,8 +15,3 @@ def data_dir(kind):
         if (base / kind).is_dir() and (base / "scenarios").is_dir() and (base / "circuits").is_dir():
             return base / kind
     return _PACKAGE.parents[1] / kind
-
-
-def scenario_file(name):
-    """``scenarios/NAME/scenario.toml`` of the scenarios that come with detube (it may not exist)."""
-    return data_dir("scenarios") / name / "scenario.toml"
