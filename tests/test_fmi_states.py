@@ -243,3 +243,71 @@ def test_fifty_instances_with_bad_inputs_interleaved_leave_the_process_healthy(f
     assert r["again"] == r["clean"]                      # to the last bit, after 50 instances
     assert FATAL not in r["statuses"] and {DISCARD, ERROR} <= set(r["statuses"])
     assert all(math.isfinite(x) for row in r["clean"][0] for x in row)
+
+
+def _stepping(fmu, unzip, params=None):
+    t = Raw(fmu, unzip)
+    t.s.setupExperiment(startTime=0.0)
+    t.s.enterInitializationMode()
+    for k, v in (params or {}).items():
+        t.set(**{k: v})
+    t.s.exitInitializationMode()
+    return t
+
+
+def test_fmu_state_calls_in_every_state_and_with_bad_bytes(fmu, unzip):
+    t = Raw(fmu, unzip)
+    t.s.setupExperiment(startTime=0.0)
+    t.s.enterInitializationMode()
+    status, init_state = t.call("getFMUstate")          # allowed in Initialization Mode too
+    assert status == OK
+    t.s.exitInitializationMode()
+    assert t.set(voltage=9000.0)[0] == OK and t.call("doStep", 0.0, 1e-3)[0] == DISCARD
+    status, st = t.call("getFMUstate")                   # after a refused step: OK, not the step's Discard
+    assert status == OK
+    assert t.call("setDebugLogging", False, [])[0] == OK
+    # a state saved in Initialization Mode brings the instance back there: no step until it is left again
+    assert t.call("setFMUstate", init_state)[0] == OK
+    assert t.call("doStep", 0.0, 1e-3)[0] == ERROR
+    assert t.call("exitInitializationMode")[0] == OK
+    assert t.set(voltage=2000.0)[0] == OK and t.call("doStep", 0.0, 1e-3)[0] == OK
+    good = t.get("stroke")[1][0]
+    # bytes that are not a state of this FMU: Error on restoring, never a crash, the instance goes on
+    for junk in (b"not json", b"{}", b'{"model": 1}', b"\xff\xfe", b"[1, 2]"):
+        status, bad = t.call("deSerializeFMUstate", junk)
+        assert status == OK
+        assert t.call("setFMUstate", bad)[0] == ERROR
+        t.s.freeFMUstate(bad)
+    assert t.get("stroke") == (OK, [good])
+    assert t.set(voltage=2500.0)[0] == OK and t.call("doStep", 1e-3, 1e-3)[0] == OK
+    # freeing twice is harmless (the first free sets the handle to NULL)
+    t.s.freeFMUstate(st)
+    t.s.freeFMUstate(st)
+    t.s.freeFMUstate(init_state)
+    t.s.terminate()
+    t.s.freeInstance()
+
+
+def test_a_masters_trial_evaluation_leaves_no_trace(fmu, unzip):
+    """Reading outputs at a trial input (a master iterating a loop) neither moves the tube to another branch nor
+    changes what the next evaluation gives: the committed state decides both."""
+    t = _stepping(fmu, unzip, {"breakdown_field": 1e10})
+    for v in (2000.0, 4000.0, 4800.0):
+        assert t.set(voltage=v)[0] == OK and t.call("doStep", 0.0, 1e-3)[0] == OK
+    t.set(voltage=4800.5)
+    direct = t.get("stroke", "charge", "compliance")
+    t.set(voltage=5200.0)                                # past loss of tension: wrinkled if it were stepped
+    assert t.s.getBoolean([t.vr["wrinkled"]]) == [True]
+    t.set(voltage=4800.5)
+    assert t.get("stroke", "charge", "compliance") == direct   # taut, and to the last bit
+    assert t.s.getBoolean([t.vr["wrinkled"]]) == [False]
+    # a rollback after trial evaluations repeats the sequence bit for bit
+    state = t.call("getFMUstate")[1]
+    t.set(voltage=4900.0)
+    first = t.get("stroke", "charge", "max_field", "compliance")
+    t.call("setFMUstate", state)
+    t.set(voltage=4900.0)
+    assert t.get("stroke", "charge", "max_field", "compliance") == first
+    t.s.freeFMUstate(state)
+    t.s.terminate()
+    t.s.freeInstance()

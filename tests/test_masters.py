@@ -19,7 +19,7 @@ RAMP = [40.0 * k for k in range(1, 101)]   # the voltages libcosim_master.py app
 
 
 def _libcosim(*args):
-    pytest.importorskip("libcosimpy")
+    import libcosimpy  # noqa: F401  (a test dependency: a missing one fails here, it is not skipped)
     p = subprocess.run([sys.executable, MASTER, *map(str, args)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     out = json.loads(p.stdout.strip().splitlines()[-1])

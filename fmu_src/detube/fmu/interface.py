@@ -87,7 +87,8 @@ DERIVATIVE_INPUTS = ("voltage", "force", "charge_in")
 #: Variables the slave registers after VARIABLES (their value references follow) for the C loader only; the build
 #: leaves them out of modelDescription.xml. ``_call_status``: the fmi2Status of the slave's last call (0 OK,
 #: 2 Discard, 3 Error), which pythonfmu cannot return itself (it reports every Python exception as fmi2Fatal);
-#: ``_jacobian_<i>``: the Jacobian above, row-major.
-HIDDEN = [Var("_call_status", "Integer", "output", "discrete")] + [
+#: ``_phase``: the loader's state-machine state, set by the loader before fmi2GetFMUstate so that it is saved with
+#: the FMU state and read back after fmi2SetFMUstate; ``_jacobian_<i>``: the Jacobian above, row-major.
+HIDDEN = [Var("_call_status", "Integer", "output", "discrete"), Var("_phase", "Integer", "input", "discrete")] + [
     Var(f"_jacobian_{k}", "Real", "output", "continuous")
     for k in range(len(DERIVATIVE_OUTPUTS) * len(DERIVATIVE_INPUTS))]

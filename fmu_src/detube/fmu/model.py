@@ -117,7 +117,6 @@ class TubeCoSim:
         self._shown = None        # (state, held charge) that the outputs show (the pending one or the committed)
         self._values = {}         # outputs computed for _shown
         self.committed = None     # the membrane state at the last communication point
-        self._last = None         # the last state solved since (a warm start)
         self.last_taut = None     # the last committed taut state (the way back from the wrinkled branch)
         self._wrinkle_from = None
         self.committed_inputs = None
@@ -156,7 +155,7 @@ class TubeCoSim:
         self.committed = self.last_taut = self._rest
         self.solver = self._rest.solver
         self.solver._kappa = self._rest_kappa  # the same start whether or not a provisional evaluation ran
-        self.previous, self._last = None, None
+        self.previous = None
         self.held_charge = 0.0
         self.committed_inputs = None
         self._cache_key = None
@@ -223,7 +222,6 @@ class TubeCoSim:
                 state, held = self._solve()
             self.status, self.message = OK, ""
             self._pending = (state, held)
-            self._last = state
         except LimitExceeded as e:
             self.status, self.message = LIMIT, str(e)
             if e.reason in _FLAG:
@@ -242,10 +240,10 @@ class TubeCoSim:
         """The state for the present inputs: the transitions of the module docstring, in one place."""
         d = self.design
         f = self._normal_force(self.inputs["force"])
-        # warm start from the last state solved since the last commit (a master iterating a loop moves little
-        # between its passes), else from the committed one; both are part of the FMU state, so a rollback
-        # repeats the same sequence bit for bit
-        base = self._last if self._last is not None else self.committed
+        # the committed state decides the branch (taut or wrinkled: the hysteresis) and is the warm start: a
+        # master's trial evaluations within a step leave no trace, and a rollback (which restores the committed
+        # state) repeats any sequence bit for bit
+        base = self.committed
         self._wrinkle_from = None
         if self._charge_mode():
             Q = self.held_charge if self.inputs["open_circuit"] else _finite("charge_in", self.inputs["charge_in"], "C")
@@ -255,7 +253,7 @@ class TubeCoSim:
                     return self._checked_wrinkled(solve_cylinder(d.tube, f, base, charge=q)), Q
                 except LimitExceeded:
                     raise
-                except SolverError:
+                except (SolverError, np.linalg.LinAlgError):
                     base = self.last_taut  # off the wrinkled branch: back to the taut tube
             return self._taut_at_charge(q, f, base, Q), Q
         V = _finite("voltage", self.inputs["voltage"], "V")
@@ -267,7 +265,7 @@ class TubeCoSim:
                     return self._checked_wrinkled(w), math.copysign(w.charge * d.charge_scale, V)
             except LimitExceeded:
                 raise
-            except SolverError:
+            except (SolverError, np.linalg.LinAlgError):
                 pass
             base = self.last_taut  # below the wrinkled branch's voltage minimum: the tube snaps back, taut
         state = self._taut_at_voltage(phi, f, base, V)
@@ -275,12 +273,11 @@ class TubeCoSim:
 
     # taut membrane ------------------------------------------------------------
     def _taut_at_voltage(self, phi, f, base, V):
-        curve = self._curves.get(f)
-        if curve is not None and phi > curve.voltage_limit:
-            return self._past_voltage_limit(curve, phi, f, V)
+        # one warm Newton solve first, whatever is known of this force: the answer does not depend on which curves
+        # happen to be kept; a state past a voltage maximum (d separation / d voltage < 0: unstable under voltage
+        # control) or past a limit goes by the curve
         st = self._warm(base, phi, f)
-        if (st is not None and self._within_limits(st)
-                and not (st.voltage > base.voltage and st.sensitivities()["dsep_dphi"] < 0)):
+        if st is not None and self._within_limits(st) and st.sensitivities()["dsep_dphi"] >= 0:
             return st
         curve = self._curve(f)
         if phi > curve.voltage_limit:
@@ -317,17 +314,15 @@ class TubeCoSim:
                             reason, value=V, limit=at)
 
     def _taut_at_charge(self, q, f, base, Q):
-        curve = self._curves.get(f)
-        if curve is None or q <= curve.charge_limit:
-            st = self._warm(base, q, f, charge=True)
-            if st is not None and self._within_limits(st):
+        st = self._warm(base, q, f, charge=True)
+        if st is not None and self._within_limits(st):
+            return st
+        curve = self._curve(f)
+        if q <= curve.charge_limit:
+            guess = curve.guess_at_charge(q)
+            st = self._with_refinement(lambda s, g: s.solve_charge(q, f, guess=g), guess)
+            if self._within_limits(st):
                 return st
-            curve = self._curve(f)
-            if q <= curve.charge_limit:
-                guess = curve.guess_at_charge(q)
-                st = self._with_refinement(lambda s, g: s.solve_charge(q, f, guess=g), guess)
-                if self._within_limits(st):
-                    return st
         return self._past_charge_limit(curve, q, f, Q)
 
     def _past_charge_limit(self, curve, q, f, Q):
@@ -544,7 +539,6 @@ class TubeCoSim:
         if not is_wrinkled(state):
             self.last_taut = state
         self.held_charge = held
-        self._last = None
         self.committed_inputs = dict(self.inputs)
         self._cache_key = self._key()
         return True
@@ -590,7 +584,6 @@ class TubeCoSim:
         self.solver = self._solver_for(s["nodes_now"])
         if s.get("kappa") is not None:
             self.solver._kappa = s["kappa"]
-        self._last = None
         self._cache_key = None
         self._shown = None
 

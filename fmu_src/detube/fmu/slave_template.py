@@ -10,6 +10,7 @@ even free the instance. Problems are logged (naming the value and the limit) and
 call's fmi2Status (Error at initialisation, Discard for a step the model refuses). The loader also enforces the
 FMI 2.0 state machine, so a forbidden call never reaches this code.
 """
+import json
 import math
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
@@ -42,15 +43,18 @@ class DielectricTube(Fmi2Slave):
         self._logged = None
         self._stepping = False   # after exitInitializationMode succeeded
         self._call_status = FMI_OK
+        self._phase = 0          # the loader's state-machine state, saved with the FMU state
         for v in VARIABLES:
             self._register(v)
-        self.register_variable(Integer(HIDDEN[0].name, causality=Fmi2Causality.output,
+        self.register_variable(Integer("_call_status", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete, getter=lambda: self._call_status))
+        self.register_variable(Integer("_phase", causality=Fmi2Causality.input, variability=Fmi2Variability.discrete,
+                                       getter=lambda: self._phase, setter=lambda x: setattr(self, "_phase", int(x))))
         n = len(DERIVATIVE_INPUTS)
-        for k, v in enumerate(HIDDEN[1:]):
+        for k, v in enumerate(HIDDEN[2:]):
             self.register_variable(Real(v.name, causality=Fmi2Causality.output,
                                         variability=Fmi2Variability.continuous,
-                                        getter=lambda i=k // n, j=k % n: self._jacobian()[i][j]))
+                                        getter=lambda i=k // n, j=k % n: self._jacobian_entry(i, j)))
 
     def _register(self, v):
         m = self.model
@@ -85,8 +89,10 @@ class DielectricTube(Fmi2Slave):
             return None
         return self.model.output(name)
 
-    def _jacobian(self):
-        return self.model.jacobian() if self._ready() else None
+    def _jacobian_entry(self, i, j):
+        if not self._ready():
+            return None
+        return self.model.jacobian()[i][j]
 
     def _mass(self):
         try:
@@ -166,6 +172,9 @@ class DielectricTube(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         self._call_status = FMI_OK
+        if self.model.design is None:  # the loader lets no doStep through before initialisation; a safeguard
+            self._fail("doStep before a successful exitInitializationMode", FMI_ERROR)
+            return False
         try:
             ok = self.model.commit()
         except Exception as e:  # a defect: the step is refused, the committed state is kept
@@ -188,6 +197,10 @@ class DielectricTube(Fmi2Slave):
         elif m.status == OK:
             self._logged = None
 
+    def log(self, msg, status=Fmi2Status.ok, category=None):
+        # pythonfmu hands the message to the host's logger as its printf format: a '%' must be doubled
+        super().log(str(msg).replace("%", "%%"), status, category)
+
     def _fail(self, message, status):
         if status > self._call_status:
             self._call_status = status
@@ -196,16 +209,38 @@ class DielectricTube(Fmi2Slave):
             self._logged = message
 
     def _get_fmu_state(self):
+        self._call_status = FMI_OK
         try:
-            return {"model": self.model.get_state(), "stepping": self._stepping}
+            return {"model": self.model.get_state(), "stepping": self._stepping, "phase": self._phase}
         except Exception as e:
             self._fail(f"internal error saving the FMU state: {type(e).__name__}: {e}", FMI_ERROR)
-            return {}
+            return {"invalid": str(e)}
 
     def _set_fmu_state(self, state):
         self._call_status = FMI_OK
         try:
+            if "invalid" in state:
+                raise ValueError(state["invalid"])
             self.model.set_state(state["model"])
-            self._stepping = state["stepping"]
+            self._stepping, self._phase = state["stepping"], state["phase"]
         except Exception as e:
             self._fail(f"the FMU state cannot be restored: {type(e).__name__}: {e}", FMI_ERROR)
+
+    # pythonfmu calls these on the class, outside any instance: they must not raise either (a bad byte string
+    # becomes a state that _set_fmu_state refuses with fmi2Error)
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        try:
+            return json.dumps(state).encode("utf-8")
+        except Exception as e:
+            return json.dumps({"invalid": f"the FMU state cannot be serialised: {type(e).__name__}: {e}"}).encode()
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        try:
+            state = json.loads(bytes(data).decode("utf-8"))
+            if not isinstance(state, dict) or not ({"model", "stepping", "phase"} <= set(state) or "invalid" in state):
+                raise ValueError("not a state of this FMU")
+            return state
+        except Exception as e:
+            return {"invalid": f"the serialised FMU state cannot be read: {type(e).__name__}: {e}"}

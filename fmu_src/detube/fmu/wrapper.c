@@ -10,8 +10,9 @@
  *  2. fmi2Status: pythonfmu reports every Python exception as fmi2Fatal and cannot return fmi2Error from
  *     exitInitializationMode. The slave never raises; it records the status its call should have in the hidden
  *     Integer variable _call_status, which this loader reads after the calls that can fail and returns (Error for a
- *     bad parameter set, Discard for a step the model refuses). fmi2Fatal is never returned: a Python-level
- *     failure leaves the instance usable (terminate, reset, free).
+ *     bad parameter set, Discard for a step the model refuses). fmi2Fatal is returned only where pythonfmu itself
+ *     reported Fatal (a Python exception that escaped the slave: pythonfmu then drops its references to the
+ *     slave, so the instance is damaged); after it only fmi2FreeInstance is accepted.
  *  3. fmi2GetDirectionalDerivative (pythonfmu has no hook for it): the slave exposes the Jacobian of the continuous
  *     outputs with respect to the inputs, from the solver's own sensitivities, as hidden Real variables; this loader
  *     contracts it with the seed vector.
@@ -78,9 +79,9 @@ static fmi2GetIntegerStatusTYPE *p_get_integer_status;
 static fmi2GetBooleanStatusTYPE *p_get_boolean_status;
 static fmi2GetStringStatusTYPE *p_get_string_status;
 
-typedef enum { INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED, FAILED } Phase;
+typedef enum { INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED, FAILED, BROKEN } Phase;
 static const char *const phase_name[] = {"instantiated", "initialization mode", "step mode", "terminated",
-                                         "error"};
+                                         "error", "fatal (pythonfmu's instance is damaged)"};
 
 typedef struct {
     fmi2Component inner;     /* pythonfmu's instance */
@@ -191,16 +192,25 @@ static fmi2Status slave_status(Instance *x)
     return (fmi2Status)v;
 }
 
-/* a forwarded call's status: pythonfmu's own (Fatal only after a Python exception, which the slave does not let
- * through: reported as Error) combined with the slave's record of the call */
+/* a forwarded call's status: pythonfmu's own (Fatal only after a Python exception that escaped the slave, which
+ * leaves pythonfmu's instance damaged) combined with the slave's record of the call */
 static fmi2Status settle(Instance *x, fmi2Status s)
 {
-    if (s >= fmi2Error) {
-        if (s == fmi2Fatal) say(x, fmi2Error, "the model raised an exception (see the messages before this one)");
-        return fmi2Error;
+    if (s == fmi2Fatal) {
+        x->phase = BROKEN;
+        return fmi2Fatal;
     }
+    if (s == fmi2Error) return fmi2Error;
     fmi2Status p = slave_status(x);
     return p > s ? p : s;
+}
+
+/* a call that pythonfmu makes on the slave's class, not on the instance (the serialisation of FMU states): the
+ * slave records nothing for it, only a Fatal from pythonfmu counts */
+static fmi2Status pass_on(Instance *x, fmi2Status s)
+{
+    if (s == fmi2Fatal) x->phase = BROKEN;
+    return s;
 }
 
 #define ALLOWED(...) allowed(x, __func__, (const Phase[]){__VA_ARGS__}, sizeof((const Phase[]){__VA_ARGS__}) / sizeof(Phase))
@@ -213,9 +223,13 @@ static int allowed(Instance *x, const char *fn, const Phase *ok, size_t n)
     return 0;
 }
 
-#define INSTANCE(c)                               \
-    Instance *x = (Instance *)(c);                \
-    if (!x) return fmi2Error;
+#define INSTANCE(c)                                                                                  \
+    Instance *x = (Instance *)(c);                                                                   \
+    if (!x) return fmi2Error;                                                                        \
+    if (x->phase == BROKEN) {                                                                        \
+        say(x, fmi2Error, "%s: the instance had a fatal error; only fmi2FreeInstance is possible", __func__); \
+        return fmi2Error;                                                                            \
+    }
 
 /* may this variable be read now, and is it of the type asked for? */
 static int check_vrs(Instance *x, const char *fn, const fmi2ValueReference vr[], size_t n, char type, int set)
@@ -265,16 +279,21 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
                        "DielectricTube is a co-simulation FMU only (fmi2CoSimulation), not model exchange");
         return NULL;
     }
-    fmi2Component inner = p_instantiate(name, type, guid, resources, cb, visible, logging);
-    if (!inner) return NULL;
     Instance *x = calloc(1, sizeof *x);
-    if (!x) {
-        p_free(inner);
+    if (!x) return NULL;
+    /* pythonfmu keeps the callbacks' address: they live with the instance. canNotUseMemoryManagementFunctions is
+     * true, so a host may give no allocator; pythonfmu uses them */
+    if (cb) x->cb = *cb;
+    if (!x->cb.allocateMemory || !x->cb.freeMemory) {
+        x->cb.allocateMemory = calloc;
+        x->cb.freeMemory = free;
+    }
+    x->inner = p_instantiate(name, type, guid, resources, &x->cb, visible, logging);
+    if (!x->inner) {
+        free(x);
         return NULL;
     }
-    x->inner = inner;
     x->phase = INSTANTIATED;
-    if (cb) x->cb = *cb;
     snprintf(x->name, sizeof x->name, "%s", name ? name : "");
     return x;
 }
@@ -290,7 +309,7 @@ void fmi2FreeInstance(fmi2Component c)
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
 {
     INSTANCE(c);
-    return settle(x, p_debug(x->inner, on, n, cat));
+    return p_debug(x->inner, on, n, cat);
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd,
@@ -315,6 +334,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     INSTANCE(c);
     if (!ALLOWED(INITIALIZATION)) return fmi2Error;
     fmi2Status s = settle(x, p_exit(x->inner));
+    if (s == fmi2Fatal) return s;
     x->phase = s <= fmi2Warning ? STEPPING : FAILED;
     return s > fmi2Warning ? fmi2Error : s;
 }
@@ -324,13 +344,14 @@ fmi2Status fmi2Terminate(fmi2Component c)
     INSTANCE(c);
     if (!ALLOWED(STEPPING, FAILED)) return fmi2Error;
     fmi2Status s = settle(x, p_terminate(x->inner));
-    x->phase = TERMINATED;
+    if (s != fmi2Fatal) x->phase = TERMINATED;
     return s;
 }
 
 fmi2Status fmi2Reset(fmi2Component c)
 {
     INSTANCE(c);
+    /* fmi2Reset after fmi2Error is how FMI 2.0 recovers: allowed in every state but a fatal one */
     fmi2Status s = p_reset(x->inner);  /* pythonfmu makes a new slave object: parameters back to their starts */
     if (s > fmi2Warning) {
         say(x, fmi2Error, "fmi2Reset failed");
@@ -349,10 +370,9 @@ fmi2Status fmi2Reset(fmi2Component c)
         INSTANCE(c);                                                                              \
         if (!ALLOWED(INITIALIZATION, STEPPING, TERMINATED, FAILED)) return fmi2Error;             \
         if (!check_vrs(x, #Fn, vr, n, code, 0)) return fmi2Error;                                 \
-        fmi2Status s = ptr(x->inner, vr, n, v);                                                   \
-        /* in Initialization Mode the model is computed from what was set so far: it can fail */ \
-        if (x->phase == INITIALIZATION || x->phase == FAILED || s > fmi2Warning) s = settle(x, s); \
-        return s;                                                                                 \
+        /* the slave records a failure (in Initialization Mode the model is computed from what was set so far, \
+         * and that can fail; in any mode a defect reads as a blank value): settle returns it */             \
+        return settle(x, ptr(x->inner, vr, n, v));                                                \
     }
 
 GETTER(fmi2GetReal, fmi2Real, p_get_real, 'r')
@@ -431,49 +451,82 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2Stri
 
 /* ------------------------------------------------------------------------------------------------ FMU state */
 
+/* FMU state: allowed in every state but a fatal one (FMI 2.0; fmi2SetFMUstate is a way back after an error).
+ * The loader's own state is saved with the slave's (the hidden _phase) and restored with it. */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
 {
     INSTANCE(c);
-    if (!ALLOWED(INITIALIZATION, STEPPING, TERMINATED)) return fmi2Error;
+    if (!s) {
+        say(x, fmi2Error, "fmi2GetFMUstate: FMUstate is NULL");
+        return fmi2Error;
+    }
+    if (*s) {  /* update a state the master holds: pythonfmu would only overwrite the pointer (a leak) */
+        p_free_state(x->inner, s);
+        *s = NULL;
+    }
+    fmi2ValueReference vr = DETUBE_VR_PHASE;
+    fmi2Integer phase = (fmi2Integer)x->phase;
+    if (p_set_integer(x->inner, &vr, 1, &phase) > fmi2Warning) return settle(x, fmi2Error);
     return settle(x, p_get_state(x->inner, s));
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
 {
     INSTANCE(c);
-    if (!ALLOWED(STEPPING, TERMINATED)) return fmi2Error;
     if (!s) {
         say(x, fmi2Error, "fmi2SetFMUstate: the state is NULL");
         return fmi2Error;
     }
     fmi2Status st = settle(x, p_set_state(x->inner, s));
-    if (st <= fmi2Warning) x->phase = STEPPING;
+    if (st > fmi2Warning) return st;
+    fmi2ValueReference vr = DETUBE_VR_PHASE;
+    fmi2Integer phase = 0;
+    if (p_get_integer(x->inner, &vr, 1, &phase) > fmi2Warning || phase < INSTANTIATED || phase > FAILED) {
+        say(x, fmi2Error, "fmi2SetFMUstate: the state does not say which FMI state it was saved in");
+        return fmi2Error;
+    }
+    x->phase = (Phase)phase;
     return st;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
 {
-    INSTANCE(c);
-    if (!s || !*s) return fmi2OK;
-    return p_free_state(x->inner, s);
+    Instance *x = (Instance *)c;
+    if (!x || !s || !*s) return fmi2OK;
+    fmi2Status st = p_free_state(x->inner, s);
+    *s = NULL;  /* FMI 2.0: "returns a null pointer" */
+    return st;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n)
 {
     INSTANCE(c);
-    return p_state_size(x->inner, s, n);
+    if (!s || !n) {
+        say(x, fmi2Error, "fmi2SerializedFMUstateSize: NULL state or size");
+        return fmi2Error;
+    }
+    return pass_on(x, p_state_size(x->inner, s, n));
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
 {
     INSTANCE(c);
-    return p_serialize(x->inner, s, b, n);
+    if (!s || !b) {
+        say(x, fmi2Error, "fmi2SerializeFMUstate: NULL state or buffer");
+        return fmi2Error;
+    }
+    return pass_on(x, p_serialize(x->inner, s, b, n));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s)
 {
     INSTANCE(c);
-    return p_deserialize(x->inner, b, n, s);
+    if (!b || !s) {
+        say(x, fmi2Error, "fmi2DeSerializeFMUstate: NULL buffer or state");
+        return fmi2Error;
+    }
+    /* a byte string that is not a state of this FMU becomes a state that fmi2SetFMUstate refuses */
+    return pass_on(x, p_deserialize(x->inner, b, n, s));
 }
 
 /* ------------------------------------------------------------------------------------------------ derivatives */
@@ -483,8 +536,12 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         fmi2Real dunknown[])
 {
     INSTANCE(c);
-    if (!ALLOWED(INITIALIZATION, STEPPING, TERMINATED)) return fmi2Error;
-    int row[n_unknown ? n_unknown : 1], col[n_known ? n_known : 1];
+    if (!ALLOWED(INITIALIZATION, STEPPING, TERMINATED, FAILED)) return fmi2Error;
+    if (n_unknown > 4 * DETUBE_N_VARS || n_known > 4 * DETUBE_N_VARS) {
+        say(x, fmi2Error, "fmi2GetDirectionalDerivative: %zu unknowns and %zu knowns: too many", n_unknown, n_known);
+        return fmi2Error;
+    }
+    int row[4 * DETUBE_N_VARS], col[4 * DETUBE_N_VARS];
     for (size_t a = 0; a < n_unknown; a++) {
         row[a] = -1;
         for (int i = 0; i < DETUBE_N_DOUT; i++)
