@@ -187,6 +187,12 @@ BAD = [
      "start='1 N'\nend='2 N'\n[drive]\nvoltage={shape='constant',value='1 kV'}\n", r"t1 = 0 s must be after t0 = 1 s"),
     ("[scenario]\nname='x'\ndescription='d'\nduration='1 s'\nstep='1 ms'\n[drive]\nvoltage={shape='constant',value='1 kV'}\n",
      r"a scenario without \[load\] needs a prescribed \[force\]"),
+    ("[scenario]\nname='x'\ndescription='d'\nduration='1 s'\nstep='1 ms'\n[sweep]\nsource='V'\nfrequencies=['1 Hz']\n"
+     "cycles=6\nmax_cycles=3\n", r"\[sweep\] max_cycles = 3 must be >= cycles = 6"),
+    ("[scenario]\nname='x'\ndescription='d'\nduration='1 s'\nstep='1 ms'\n[sweep]\nsource='V'\nfrequencies=['1 Hz']\n"
+     "settle=0\n", r"\[sweep\] settle = 0 must be > 0"),
+    ("[scenario]\nname='x'\ndescription='d'\nduration='1 s'\nstep='1 ms'\n[sweep]\nsource='V'\nfrequencies=['1 Hz']\n"
+     "max_cycles='many'\n", r"\[sweep\] max_cycles = 'many' must be a whole number >= 1"),
 ]
 
 

@@ -192,8 +192,12 @@ def load_scenario(path):
                     required=("frequencies", "source"))
         freqs = [_positive(path, "sweep", "frequencies", _quantity(path, "sweep", "frequencies", f, "Hz"))
                  for f in sw["frequencies"]]
-        s.sweep = dict(frequencies=freqs, cycles=int(sw.get("cycles", 4)), source=sw["source"],
-                       max_cycles=int(sw.get("max_cycles", 200)),
+        for k in ("cycles", "max_cycles"):
+            v = sw.get(k, 1)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                _fail(path, "sweep", f"{k} = {v!r} must be a whole number >= 1")
+        s.sweep = dict(frequencies=freqs, cycles=sw.get("cycles", 4), source=sw["source"],
+                       max_cycles=sw.get("max_cycles", 200),
                        settle=_positive(path, "sweep", "settle", _quantity(path, "sweep", "settle",
                                                                            sw.get("settle", 0.01), "1")))
         if s.sweep["max_cycles"] < s.sweep["cycles"]:
