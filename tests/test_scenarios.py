@@ -98,34 +98,61 @@ def test_generator_holds_the_charge_while_both_diodes_block(runs):
     assert np.all(np.diff(v[k0:k1 + 1]) > 0) and v[k1] > 1.02 * v[k0], (k0, k1, v[k0], v[k1])
 
 
-def test_sine_drive_follows_the_loads_linear_resonance(runs):
-    """Each frequency is run until its start-up transient has decayed (``settled``). The stroke amplitude then
-    follows the mass-spring-damper driven by the tube, linearised at the mean voltage (2 kV): the tube adds the
-    stiffness k_t = dP/dl and converts the terminal voltage's amplitude into a force amplitude G = dP/dPhi at fixed
-    separation (both from the tube solver, not the FMU or the run), so X = G V_a / |k + k_t - m w^2 + i c w|.
-    Within 10% where the drive swings 0-4 kV (the force is not linear in the voltage over that swing), 5% at
-    20 and 50 Hz where the swing is small; the peak is at the grid frequency nearest the damped resonance."""
+def test_sine_drive_follows_the_load_quasi_statically_below_and_linearly_above_resonance(runs):
+    """Each frequency is run until its start-up transient has decayed (``settled``); its steady stroke amplitude
+    is held to values from the tube solver and the load's equation alone (not the FMU, ngspice or the run), given
+    the terminal voltage's amplitude Va about its mean V0 = 2 kV:
+
+    * 0.5 Hz, far below resonance: the mass sits where the spring and the tube balance at each voltage, x_s(V);
+      amplitude (x_s(V0 + Va) - x_s(V0 - Va))/2 times the small dynamic gain K/|K - m w^2 + i c w| (0.7%), to
+      0.5% (the drive swings 0-4 kV: only this quasi-static value captures the nonlinear tube);
+    * 20 and 50 Hz, small swings (Va/V0 < 0.4): the mass-spring-damper linearised at the static state at V0, the
+      tube adding the stiffness k_t = dP/dl and the force per volt G = dP/dPhi at fixed separation:
+      X = G Va / |k + k_t - m w^2 + i c w|, to 2%;
+    * the largest amplitude at the grid frequency nearest the damped resonance sqrt(K/m - c^2/(2 m^2))/(2 pi)."""
+    from scipy.optimize import brentq
+
     from detube.params import TubeDesign
     from detube.tube import TubeSolver
 
     sc, res, s, d = runs["sine-drive"]
     design = TubeDesign.from_set(**sc.tube) if sc.tube else TubeDesign()
-    st, _ = TubeSolver(design.tube).solve_resolved(2000.0 / design.voltage_scale, sc.load.tension / design.force_scale)
+    m, k, c, T = sc.load.mass, sc.load.stiffness, sc.load.damping, sc.load.tension
+    solver = TubeSolver(design.tube)
+    rest, _ = solver.solve_resolved(0.0, T / design.force_scale)
+
+    def static(V):
+        """The tube's state where the mass rests at voltage V: tube force P = T - k x, x its stroke."""
+        def state(P):
+            return solver.solve_resolved(V / design.voltage_scale, P / design.force_scale, guess=rest)[0]
+
+        P = brentq(lambda P: T - k * (state(P).separation - rest.separation) * design.B - P, 0.5 * T, T,
+                   xtol=1e-12)
+        return state(P), (T - P) / k
+
+    st, _ = static(2000.0)
     sens = st.sensitivities()
     k_t = design.force_scale / (design.B * sens["dsep_df"])
     G = abs(sens["dsep_dphi"] / sens["dsep_df"]) * design.force_scale / design.voltage_scale
-    m, k, c = sc.load.mass, sc.load.stiffness, sc.load.damping
-    f_res = math.sqrt((k + k_t) / m - c * c / (2 * m * m)) / (2 * math.pi)   # the peak of |X| for a fixed drive
+    K = k + k_t
+
+    def response(f):
+        w = 2 * math.pi * f
+        return 1.0 / abs(K - m * w * w + 1j * c * w)
+
     rows = s["sweep"]
     assert all(r["settled"] for r in rows) and [r["frequency_Hz"] for r in rows] == sc.sweep["frequencies"]
-    for r in rows:
-        w = 2 * math.pi * r["frequency_Hz"]
-        linear = G * r["voltage_amplitude_V"] / abs(k + k_t - m * w * w + 1j * c * w)
-        tol = 0.05 if r["frequency_Hz"] >= 20 else 0.10
-        assert r["stroke_amplitude_m"] == pytest.approx(linear, rel=tol), (r, linear)
-    nearest = min(sc.sweep["frequencies"], key=lambda f: abs(math.log(f / f_res)))
-    assert s["peak_frequency_Hz"] == nearest
-    assert s["peak_stroke_m"] == max(r["stroke_amplitude_m"] for r in rows)
+    amp = {r["frequency_Hz"]: r["stroke_amplitude_m"] for r in rows}
+    va = {r["frequency_Hz"]: r["voltage_amplitude_V"] for r in rows}
+    quasi = 0.5 * (static(2000.0 + va[0.5])[1] - static(2000.0 - va[0.5])[1]) * K * response(0.5)
+    assert amp[0.5] == pytest.approx(quasi, rel=5e-3)
+    for f in (20.0, 50.0):
+        assert va[f] < 0.4 * 2000.0
+        assert amp[f] == pytest.approx(G * va[f] * response(f), rel=0.02), f
+    f_res = math.sqrt(K / m - c * c / (2 * m * m)) / (2 * math.pi)
+    nearest = min(amp, key=lambda f: abs(math.log(f / f_res)))
+    assert s["peak_frequency_Hz"] == nearest == max(amp, key=amp.get)
+    assert s["peak_stroke_m"] == amp[nearest]
 
 
 def test_a_scene_without_a_circuit_starts_no_ngspice(fmu):
