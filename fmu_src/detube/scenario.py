@@ -27,11 +27,13 @@ from pathlib import Path
 
 from .cosim.loads import SHAPES, MassSpring, Waveform
 from .errors import DetubeError
+from .paths import data_dir
 from . import units
 
-#: the checkout's root and its scenarios folder (one definition for the CLI, the checks and the benchmarks)
-REPO_ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = REPO_ROOT / "scenarios"
+#: the scenarios folder and the folder that holds it with circuits/ (one definition for the CLI, the checks and
+#: the benchmarks)
+SCENARIOS = data_dir("scenarios")   # the checkout's scenarios/, or the installed package's copy
+REPO_ROOT = SCENARIOS.parent
 
 TUBE_UNITS = {"B": "m", "L": "m", "H": "m", "b": "m", "mu": "Pa", "eps_r": "1", "Jlim": "1",
               "breakdown_field": "V/m", "breakdown_exponent": "1", "density": "kg/m3"}
