@@ -45,6 +45,12 @@ VHB4910_TUBE = {
     "density": Parameter(960.0, "kg/m3", "elastomer density", "docs/MODEL.md section 12: about 960 kg/m3 for VHB"),
 }
 
+#: the parameters that must be > 0 (the FMU's parameter ranges use the same list)
+POSITIVE = ("B", "L", "H", "b", "mu", "breakdown_field", "density")
+#: the unit of each parameter (scenario files check their [tube] values against it)
+UNITS = {k: p.unit for k, p in VHB4910_TUBE.items()}
+
+
 @dataclass(frozen=True)
 class TubeDesign:
     """A dimensional tube transducer. Lengths in m, mu in Pa, breakdown field in V/m, density in kg/m^3."""
@@ -61,7 +67,7 @@ class TubeDesign:
     density: float = VHB4910_TUBE["density"].value
 
     def __post_init__(self):
-        for name in ("B", "L", "H", "b", "mu", "breakdown_field", "density"):
+        for name in POSITIVE:
             check_range(f"{name} [{VHB4910_TUBE[name].unit}]", getattr(self, name), lo=0.0, lo_open=True)
         check_range("eps_r", self.eps_r, lo=1.0)
         check_range("H/B (membrane thickness over radius)", self.H / self.B, hi=0.1)

@@ -29,14 +29,14 @@ from .cosim.loads import SHAPES, MassSpring, Waveform
 from .errors import DetubeError
 from .paths import data_dir
 from . import units
+from .params import UNITS as PARAMETER_UNITS
 
 #: the scenarios folder and the folder that holds it with circuits/ (one definition for the CLI, the checks and
 #: the benchmarks)
 SCENARIOS = data_dir("scenarios")   # the checkout's scenarios/, or the installed package's copy
 REPO_ROOT = SCENARIOS.parent
 
-TUBE_UNITS = {"B": "m", "L": "m", "H": "m", "b": "m", "mu": "Pa", "eps_r": "1", "Jlim": "1",
-              "breakdown_field": "V/m", "breakdown_exponent": "1", "density": "kg/m3"}
+TUBE_UNITS = PARAMETER_UNITS   # the [tube] keys and their units: the parameters of detube.params
 WAVE_KEYS = {"shape": None, "value": "Y", "start": "Y", "end": "Y", "t0": "s", "t1": "s", "rise": "s",
              "offset": "Y", "amplitude": "Y", "frequency": "Hz", "phase": "1", "mean": "Y"}
 SECTIONS = {"scenario", "tube", "drive", "force", "circuit", "load", "sweep", "generator"}
