@@ -115,7 +115,9 @@ def stiff_spring(fmu):
 
 
 def high_frequency_resonance(fmu):
-    """Excitation near the load's resonance and far above it (sine drive at 6 Hz and 200 Hz, 40 steps a period)."""
+    """Excitation near the load's resonance and far above it (sine drive at 6 Hz and 200 Hz, 40 steps a period,
+    four periods: still in the start-up transient, which ``sine-drive`` runs out): every step's coupling converges
+    (residual within the scenario's tolerance), results finite, no stop."""
     from .cosim.loads import Waveform
 
     sc = _sc("sine-drive")
@@ -125,8 +127,9 @@ def high_frequency_resonance(fmu):
     for f in (6.0, 200.0):
         src = Waveform("sine", dict(base.p, frequency=f))
         r = _run(sc, fmu, step=1 / f / 40, duration=4 / f, source_override={"Vsrc": src})
-        ok &= _finite(r, "stroke", "charge") and not r.stopped
-        out.append(f"{f:g} Hz: stroke amplitude {0.5 * np.ptp(r.array('stroke')[-40:]):.2e} m")
+        ok &= _finite(r, "stroke", "charge") and not r.stopped and r.max_residual <= sc.tolerance
+        out.append(f"{f:g} Hz: half the stroke range over the last period {0.5 * np.ptp(r.array('stroke')[-41:]):.2e} m, "
+                   f"max residual {r.max_residual:.1e}")
     return ok, "; ".join(out)
 
 
