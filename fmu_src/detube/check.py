@@ -72,15 +72,24 @@ def electrical_fast(fmu):
 
 
 def electrical_slow(fmu):
-    """Electrical time constant far above the macro step: 1 GOhm output, tau about 2 s, h = 1 ms."""
+    """Electrical time constant far above the macro step: 1 GOhm output, tau about 2 s, h = 1 ms. The charge must
+    lie in the bounds the circuit equation dq/dt = (V_src - q/C)/R gives by itself: with Q_src = (1/R) times the
+    integral of the source over the run (quadrature of the waveform), Q_src (1 - T/(R C_min)) <= q(T) <= Q_src
+    (the transducer's voltage, at most Q_src/C_min, only slows the charging): a window of 2.5%."""
+    from scipy.integrate import quad
+
     sc = _sc("actuator-step")
     sc.circuit["params"] = dict(Rout=1e9, Rel=1e4)
-    r = _run(sc, fmu, duration=0.05)
+    T = 0.05
+    r = _run(sc, fmu, duration=T)
     q = r.array("charge")
-    C = r.array("capacitance")[-1]
-    expect = C * 4000.0 * (1 - math.exp(-0.04 / (1e9 * C)))  # the source is up from about 10 ms
-    ok = _finite(r, "stroke", "charge") and not r.stopped and 0.5 < q[-1] / expect < 1.5
-    return ok, f"charge {q[-1]:.3e} C after 50 ms (RC estimate {expect:.3e} C), max residual {r.max_residual:.1e}"
+    R = sum(sc.circuit["params"].values())
+    src = sc.circuit["sources"]["Vsrc"]
+    q_src = quad(src, 0.0, T, points=[src.p["t0"], src.p["t0"] + src.p["rise"]], epsabs=0.0, epsrel=1e-12)[0] / R
+    lower = q_src * (1.0 - T / (R * np.min(r.array("capacitance"))))
+    ok = _finite(r, "stroke", "charge") and not r.stopped and lower <= q[-1] <= q_src
+    return ok, (f"charge {q[-1]:.4e} C after 50 ms, within the circuit's bounds [{lower:.4e}, {q_src:.4e}] C; "
+                f"max residual {r.max_residual:.1e}")
 
 
 def stiff_mechanics(fmu):
