@@ -61,14 +61,21 @@ def _run(sc, fmu, **kw):
 
 
 def electrical_fast(fmu):
-    """Electrical time constant far below the macro step: 1 kOhm output, tau about 2 us, h = 1 ms."""
+    """Electrical time constant far below the macro step: 1 kOhm output, tau about 2 us, h = 1 ms. The circuit is
+    then resistive: at 30 ms the transducer's voltage must be the source's 4 kV less R i, with i = dq/dt from the
+    run's charge (backward difference over the last step), to 10% of that drop (the difference's own error at the
+    load's 5 Hz is about 2%)."""
     sc = _sc("actuator-step")
     sc.circuit["params"] = dict(Rout=1e3, Rel=10.0)
     r = _run(sc, fmu, duration=0.03)
-    v = r.array("voltage")
-    ok = _finite(r, "stroke", "charge", "voltage") and not r.stopped and abs(v[-1] / 4000.0 - 1) < 1e-3
-    return ok, f"voltage follows the source within one step: {v[-1]:.2f} V of 4000 V at 30 ms, " \
-               f"max residual {r.max_residual:.1e}, {np.mean(r.array('iterations')[1:]):.1f} passes/step"
+    v, q, t = r.array("voltage"), r.array("charge"), r.array("time")
+    R = sum(sc.circuit["params"].values())
+    drop = R * (q[-1] - q[-2]) / (t[-1] - t[-2])
+    expect = sc.circuit["sources"]["Vsrc"](t[-1]) - drop
+    ok = (_finite(r, "stroke", "charge", "voltage") and not r.stopped
+          and abs(v[-1] - expect) <= 0.1 * abs(drop) + 1e-9 * abs(expect))
+    return ok, (f"voltage {v[-1]:.4f} V at 30 ms, 4 kV less R dq/dt = {expect:.4f} V; max residual "
+                f"{r.max_residual:.1e}, {np.mean(r.array('iterations')[1:]):.1f} passes/step")
 
 
 def electrical_slow(fmu):
