@@ -61,26 +61,42 @@ def _run(sc, fmu, **kw):
 
 
 def electrical_fast(fmu):
-    """Electrical time constant far below the macro step: 1 kOhm output, tau about 2 us, h = 1 ms."""
+    """Electrical time constant far below the macro step: 1 kOhm output, tau about 2 us, h = 1 ms. The circuit is
+    then resistive: at 30 ms the transducer's voltage must be the source's 4 kV less R i, with i = dq/dt from the
+    run's charge (backward difference over the last step), to 10% of that drop (the difference's own error at the
+    load's 5 Hz is about 2%)."""
     sc = _sc("actuator-step")
     sc.circuit["params"] = dict(Rout=1e3, Rel=10.0)
     r = _run(sc, fmu, duration=0.03)
-    v = r.array("voltage")
-    ok = _finite(r, "stroke", "charge", "voltage") and not r.stopped and abs(v[-1] / 4000.0 - 1) < 1e-3
-    return ok, f"voltage follows the source within one step: {v[-1]:.2f} V of 4000 V at 30 ms, " \
-               f"max residual {r.max_residual:.1e}, {np.mean(r.array('iterations')[1:]):.1f} passes/step"
+    v, q, t = r.array("voltage"), r.array("charge"), r.array("time")
+    R = sum(sc.circuit["params"].values())
+    drop = R * (q[-1] - q[-2]) / (t[-1] - t[-2])
+    expect = sc.circuit["sources"]["Vsrc"](t[-1]) - drop
+    ok = (_finite(r, "stroke", "charge", "voltage") and not r.stopped
+          and abs(v[-1] - expect) <= 0.1 * abs(drop) + 1e-9 * abs(expect))
+    return ok, (f"voltage {v[-1]:.4f} V at 30 ms, 4 kV less R dq/dt = {expect:.4f} V; max residual "
+                f"{r.max_residual:.1e}, {np.mean(r.array('iterations')[1:]):.1f} passes/step")
 
 
 def electrical_slow(fmu):
-    """Electrical time constant far above the macro step: 1 GOhm output, tau about 2 s, h = 1 ms."""
+    """Electrical time constant far above the macro step: 1 GOhm output, tau about 2 s, h = 1 ms. The charge must
+    lie in the bounds the circuit equation dq/dt = (V_src - q/C)/R gives by itself: with Q_src = (1/R) times the
+    integral of the source over the run (quadrature of the waveform), Q_src (1 - T/(R C_min)) <= q(T) <= Q_src
+    (the transducer's voltage, at most Q_src/C_min, only slows the charging): a window of 2.5%."""
+    from scipy.integrate import quad
+
     sc = _sc("actuator-step")
     sc.circuit["params"] = dict(Rout=1e9, Rel=1e4)
-    r = _run(sc, fmu, duration=0.05)
+    T = 0.05
+    r = _run(sc, fmu, duration=T)
     q = r.array("charge")
-    C = r.array("capacitance")[-1]
-    expect = C * 4000.0 * (1 - math.exp(-0.04 / (1e9 * C)))  # the source is up from about 10 ms
-    ok = _finite(r, "stroke", "charge") and not r.stopped and 0.5 < q[-1] / expect < 1.5
-    return ok, f"charge {q[-1]:.3e} C after 50 ms (RC estimate {expect:.3e} C), max residual {r.max_residual:.1e}"
+    R = sum(sc.circuit["params"].values())
+    src = sc.circuit["sources"]["Vsrc"]
+    q_src = quad(src, 0.0, T, points=[src.p["t0"], src.p["t0"] + src.p["rise"]], epsabs=0.0, epsrel=1e-12)[0] / R
+    lower = q_src * (1.0 - T / (R * np.min(r.array("capacitance"))))
+    ok = _finite(r, "stroke", "charge") and not r.stopped and lower <= q[-1] <= q_src
+    return ok, (f"charge {q[-1]:.4e} C after 50 ms, within the circuit's bounds [{lower:.4e}, {q_src:.4e}] C; "
+                f"max residual {r.max_residual:.1e}")
 
 
 def stiff_mechanics(fmu):
@@ -115,7 +131,9 @@ def stiff_spring(fmu):
 
 
 def high_frequency_resonance(fmu):
-    """Excitation near the load's resonance and far above it (sine drive at 6 Hz and 200 Hz, 40 steps a period)."""
+    """Excitation near the load's resonance and far above it (sine drive at 6 Hz and 200 Hz, 40 steps a period,
+    four periods: still in the start-up transient, which ``sine-drive`` runs out): every step's coupling converges
+    (residual within the scenario's tolerance), results finite, no stop."""
     from .cosim.loads import Waveform
 
     sc = _sc("sine-drive")
@@ -125,8 +143,9 @@ def high_frequency_resonance(fmu):
     for f in (6.0, 200.0):
         src = Waveform("sine", dict(base.p, frequency=f))
         r = _run(sc, fmu, step=1 / f / 40, duration=4 / f, source_override={"Vsrc": src})
-        ok &= _finite(r, "stroke", "charge") and not r.stopped
-        out.append(f"{f:g} Hz: stroke amplitude {0.5 * np.ptp(r.array('stroke')[-40:]):.2e} m")
+        ok &= _finite(r, "stroke", "charge") and not r.stopped and r.max_residual <= sc.tolerance
+        out.append(f"{f:g} Hz: half the stroke range over the last period {0.5 * np.ptp(r.array('stroke')[-41:]):.2e} m, "
+                   f"max residual {r.max_residual:.1e}")
     return ok, "; ".join(out)
 
 

@@ -29,14 +29,14 @@ from .cosim.loads import SHAPES, MassSpring, Waveform
 from .errors import DetubeError
 from .paths import data_dir
 from . import units
+from .params import UNITS as PARAMETER_UNITS
 
 #: the scenarios folder and the folder that holds it with circuits/ (one definition for the CLI, the checks and
 #: the benchmarks)
 SCENARIOS = data_dir("scenarios")   # the checkout's scenarios/, or the installed package's copy
 REPO_ROOT = SCENARIOS.parent
 
-TUBE_UNITS = {"B": "m", "L": "m", "H": "m", "b": "m", "mu": "Pa", "eps_r": "1", "Jlim": "1",
-              "breakdown_field": "V/m", "breakdown_exponent": "1", "density": "kg/m3"}
+TUBE_UNITS = PARAMETER_UNITS   # the [tube] keys and their units: the parameters of detube.params
 WAVE_KEYS = {"shape": None, "value": "Y", "start": "Y", "end": "Y", "t0": "s", "t1": "s", "rise": "s",
              "offset": "Y", "amplitude": "Y", "frequency": "Hz", "phase": "1", "mean": "Y"}
 SECTIONS = {"scenario", "tube", "drive", "force", "circuit", "load", "sweep", "generator"}
@@ -194,8 +194,12 @@ def load_scenario(path):
                     required=("frequencies", "source"))
         freqs = [_positive(path, "sweep", "frequencies", _quantity(path, "sweep", "frequencies", f, "Hz"))
                  for f in sw["frequencies"]]
-        s.sweep = dict(frequencies=freqs, cycles=int(sw.get("cycles", 4)), source=sw["source"],
-                       max_cycles=int(sw.get("max_cycles", 200)),
+        for k in ("cycles", "max_cycles"):
+            v = sw.get(k, 1)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                _fail(path, "sweep", f"{k} = {v!r} must be a whole number >= 1")
+        s.sweep = dict(frequencies=freqs, cycles=sw.get("cycles", 4), source=sw["source"],
+                       max_cycles=sw.get("max_cycles", 200),
                        settle=_positive(path, "sweep", "settle", _quantity(path, "sweep", "settle",
                                                                            sw.get("settle", 0.01), "1")))
         if s.sweep["max_cycles"] < s.sweep["cycles"]:
