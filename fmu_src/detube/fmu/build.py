@@ -25,6 +25,8 @@ from xml.etree import ElementTree as ET
 from xml.dom.minidom import parseString
 
 from .. import __version__
+from ..params import POSITIVE
+from ..units import si_exponents
 from ..errors import DetubeError
 from .interface import (CALCULATED, DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, HIDDEN, INPUTS, MODEL_NAME, OUTPUTS,
                         PARAMETERS, VARIABLES)
@@ -32,13 +34,6 @@ from .interface import (CALCULATED, DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, HIDDE
 HERE = Path(__file__).resolve().parent
 PACKAGE_DIR = HERE.parent
 SHIPPED_PACKAGE = "_detube_" + __version__.replace(".", "_")
-
-#: SI base-unit exponents of every unit the interface uses
-UNITS = {
-    "m": dict(m=1), "N": dict(kg=1, m=1, s=-2), "V": dict(kg=1, m=2, s=-3, A=-1), "C": dict(s=1, A=1),
-    "F": dict(kg=-1, m=-2, s=4, A=2), "Pa": dict(kg=1, m=-1, s=-2), "V/m": dict(kg=1, m=1, s=-3, A=-1),
-    "m/N": dict(kg=-1, s=2), "kg/m3": dict(kg=1, m=-3), "kg": dict(kg=1), "J": dict(kg=1, m=2, s=-2),
-}
 
 
 class BuildError(DetubeError):
@@ -124,7 +119,7 @@ def _model_description(xml_bytes):
     units = ET.Element("UnitDefinitions")
     for u in used:
         e = ET.SubElement(units, "Unit", name=u)
-        ET.SubElement(e, "BaseUnit", {k: str(x) for k, x in UNITS[u].items()})
+        ET.SubElement(e, "BaseUnit", {k: str(x) for k, x in si_exponents(u).items()})
     cs = root.find("CoSimulation")
     cs.set("providesDirectionalDerivative", "true")
     root.insert(list(root).index(cs) + 1, units)
@@ -141,7 +136,7 @@ def _model_description(xml_bytes):
         typed = sv[0]  # the Real/Integer/Boolean/String element
         if v.type == "Real" and v.unit:
             typed.set("unit", v.unit)
-        if v.type == "Real" and v.name in ("force", "B", "L", "H", "b", "mu", "breakdown_field", "density"):
+        if v.type == "Real" and v.name in POSITIVE + ("force",):
             typed.set("min", "0")
         if v.causality == "calculatedParameter":
             sv.set("causality", "calculatedParameter")
