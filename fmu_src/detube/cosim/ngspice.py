@@ -24,19 +24,14 @@ ngspice is a process-wide singleton (PySpice ``new_instance``); one circuit at a
 """
 import math
 import os
-import re
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import DetubeError
+from .netlist import CircuitError, NetlistError, check_interface, load_netlist, param_pairs as _param_pairs
 
 LIBRARY_CANDIDATES = ("/usr/lib/x86_64-linux-gnu/libngspice.so.0", "/usr/lib/aarch64-linux-gnu/libngspice.so.0",
                       "/usr/lib/libngspice.so.0")
-
-
-class CircuitError(DetubeError):
-    """A netlist or ngspice failure; the message names the netlist and what failed."""
 
 
 _ENGINE = None
@@ -55,8 +50,10 @@ def _check():
         ok = True
     except Exception:
         ok = False
+    # ngspice reports most errors in the netlist ("Error on line ...", "unknown parameter", an unknown model) on its
+    # stderr and loads the circuit all the same; any of them is a rejection
     msgs = [m for m in ng.messages if m.startswith("stderr")]
-    print(json.dumps({"ok": ok, "messages": msgs}))
+    print(json.dumps({"ok": ok and not msgs, "messages": msgs}))
 
 
 def engine():
@@ -91,14 +88,38 @@ def engine():
             del self.messages[:-200]
             return 0
 
-    _ENGINE = _Engine.new_instance(send_data=False)
+    _ENGINE = _start(_Engine)
     return _ENGINE
 
 
-def _param_pairs(line):
-    """[(name, value text)] of a ``.param`` line, [] for any other line."""
-    m = re.match(r"^\s*\.param\s+(.*)$", line, flags=re.I)
-    return re.findall(r"(\w+)\s*=\s*([^\s=]+)", m.group(1)) if m else []
+def _start(cls):
+    """Start the shared library away from every file a user might not have chosen to run. At start-up ngspice
+    sources ``spinit`` (from its scripts folder) and then ``.spiceinit`` from the current folder, or else from the
+    home folder: command files whose ``shell`` runs any program, and one of them could sit in the scenario's folder
+    if a user runs detube from there. So the start-up happens in an empty private folder that is also HOME, with
+    ``SPICE_SCRIPTS`` pointing at it and an ``spinit`` there that does nothing: no user file is read, and
+    ngspice's "Note: can't find the initialization file spinit." (Debian's libngspice0 ships no spinit; it would
+    only load XSPICE code models, which detube does not use) is not printed. The folder is removed afterwards."""
+    import shutil
+    import tempfile
+
+    saved_env = {k: os.environ.get(k) for k in ("HOME", "SPICE_SCRIPTS")}
+    cwd = os.getcwd()
+    empty = tempfile.mkdtemp(prefix="detube-ngspice-")
+    try:
+        with open(os.path.join(empty, "spinit"), "w") as fh:
+            fh.write("* detube: nothing to initialise\n")
+        os.environ["HOME"] = os.environ["SPICE_SCRIPTS"] = empty
+        os.chdir(empty)
+        return cls.new_instance(send_data=False)
+    finally:
+        os.chdir(cwd)
+        for k, v in saved_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        shutil.rmtree(empty, ignore_errors=True)
 
 
 class Circuit:
@@ -111,40 +132,28 @@ class Circuit:
     """
 
     def __init__(self, netlist, params=None, sources=None, initial=None, transducer_node="t",
-                 capacitor_nodes=None, reltol=1e-9, points_per_step=20):
+                 capacitor_nodes=None, reltol=1e-9, points_per_step=20, roots=None):
+        # the text check first (netlist.py): only a checked text, with its includes in place, reaches ngspice.
+        # ``roots``: the folders the netlist and its includes may come from (default: its own and circuits/)
         self.path = Path(netlist)
-        if not self.path.is_file():
-            raise CircuitError(f"netlist {self.path} does not exist")
-        self.text = self.path.read_text()
+        checked = load_netlist(self.path, roots=roots)
+        self.text = checked.text
+        self.files = checked.files
         self.params = dict(params or {})
         self.sources = {k.lower(): v for k, v in (sources or {}).items()}
-        self.node = transducer_node
-        declared = {k for ln in self.text.splitlines() for k, _ in _param_pairs(ln)}
-        for k in self.params:
-            if k not in declared:
-                raise CircuitError(f"netlist {self.path}: parameter {k!r} is not declared by a .param line "
-                                   f"(declared: {sorted(declared)})")
-        for name in self.sources:
-            if not re.search(rf"^\s*{name}\s+\S+\s+\S+\s+external\s*$", self.text, flags=re.M | re.I):
-                raise CircuitError(f"netlist {self.path}: no external source {name!r} "
-                                   f"(a line '{name} n+ n- external')")
-        for need in (r"^\s*vcap\s+ccap\s+0\s+external", r"^\s*bt\s+tx\s+0\s+v\s*=", r"^\s*cq\s+qt\s+0\s"):
-            if not re.search(need, self.text, flags=re.M | re.I):
-                raise CircuitError(f"netlist {self.path}: the transducer block (Vsense, Bt, Fq, Cq, Rq, Vcap on "
-                                   "nodes t, tx, qt, ccap; see circuits/drive.cir) is incomplete")
-        nodes = list(capacitor_nodes or [transducer_node])
-        self.cap_nodes = [n for n in nodes if n != transducer_node] + ["qt"]
+        self.node = str(transducer_node).lower()
+        nodes = [str(n).lower() for n in (capacitor_nodes or [transducer_node])]
+        check_interface(checked, self.params, self.sources, self.node, nodes, initial or {})
+        self.cap_nodes = [n for n in nodes if n != self.node] + ["qt"]
         self.state = {n: 0.0 for n in self.cap_nodes}
         self.initial_voltage = 0.0
         self._complete = False
         for n, v in (initial or {}).items():
-            if n == transducer_node:
+            n = str(n).lower()
+            if n == self.node:
                 self.initial_voltage = float(v)
-            elif n in self.state:
-                self.state[n] = float(v)
             else:
-                raise CircuitError(f"netlist {self.path}: initial voltage given for {n!r}, which is not one of the "
-                                   f"charge-carrying nodes {nodes}")
+                self.state[n] = float(v)
         self.reltol = reltol
         self.points = points_per_step
         self._validate()
@@ -171,7 +180,7 @@ class Circuit:
         except (ValueError, IndexError):
             raise CircuitError(f"netlist {self.path}: the ngspice check failed to run: {p.stderr[-500:]}") from None
         if not verdict["ok"]:
-            raise CircuitError(f"ngspice rejects netlist {self.path}: " + " | ".join(verdict["messages"][-6:]))
+            raise NetlistError(f"ngspice rejects netlist {self.path}: " + " | ".join(verdict["messages"][-6:]))
         _VALIDATED.add(key)
 
     def _netlist(self, state):
@@ -247,6 +256,9 @@ class Circuit:
         if t.size < 2 or not math.isclose(t[-1], h, rel_tol=1e-6):
             raise CircuitError(f"ngspice stopped early for {self.path} at t = {t0 + (t[-1] if t.size else 0):.6g} s; "
                                f"last messages: {' | '.join(ng.messages[-5:])}")
+        if self.node not in nodes or "qt" not in nodes:
+            raise CircuitError(f"ngspice returned no voltage of node {self.node!r} for {self.path} "
+                               f"(nodes: {sorted(nodes)})")
         vt = nodes[self.node]
         qt = 1e-9 * nodes["qt"]
         w = float(np.sum(0.5 * (vt[1:] + vt[:-1]) * np.diff(qt)))
