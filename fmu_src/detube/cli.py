@@ -1,14 +1,23 @@
 """Command line: ``detube curve``, ``detube figures``, ``detube bench``.
 
-Bad arguments give a one-line error on stderr and exit status 2; a solver failure gives a one-line error and
-exit status 1.
+Exit status: 0 done; 1 a failure during a run (the solver, ngspice, the coupling), with a one-line error;
+2 bad input (an argument, a scenario file, a netlist, an FMU file, a results folder that cannot be written), with a
+one-line error naming the value, the limit and, for files, the file and key, before anything runs;
+3 (``detube run``) the run stopped at a limit of the model (the flag and its time in summary.json, the results up
+to then written). Never a traceback: an unexpected exception is one line too (``DETUBE_TRACEBACK=1`` shows it).
 """
 import argparse
 import json
+import os
 import sys
 import time
 
 from .errors import DetubeError, ParameterError, SolverError
+
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_MODEL_LIMIT = 0, 1, 2, 3
+#: --points: at most half the continuation's step budget (trace_curve's max_steps = 20000), so that a request is
+#: refused up front instead of failing after the whole budget is spent
+MAX_POINTS = 10_000
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,6 +43,26 @@ def _positive_int(text):
     if v < 1:
         raise argparse.ArgumentTypeError(f"{v} must be at least 1")
     return v
+
+
+def _points(text):
+    v = _positive_int(text)
+    if v > MAX_POINTS:
+        raise argparse.ArgumentTypeError(f"{v} is out of range: it must be <= {MAX_POINTS}")
+    return v
+
+
+def _nodes(text):
+    from .params import check_nodes
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    try:
+        return check_nodes(v, name="--nodes")
+    except ParameterError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def curve_summary(curve):
@@ -74,7 +103,7 @@ def cmd_curve(args):
     from .continuation import trace_curve
     from .tube import Tube, TubeSolver
 
-    solver = TubeSolver(Tube(args.aspect, args.prestretch, args.jlim), nodes=args.nodes)
+    solver = TubeSolver(Tube(args.aspect, args.prestretch, args.jlim), nodes=args.nodes or None)
     bd = None if args.breakdown is None else BreakdownStrength(args.breakdown, args.breakdown_exponent)
     curve = trace_curve(solver, args.force, breakdown_field=bd, gent_margin=args.gent_margin,
                         stop_at_snap_through=args.stop_at_snap_through, points=args.points,
@@ -105,7 +134,9 @@ def cmd_curve(args):
 
 def cmd_figures(args):
     from .paper import figures
+    from .report import prepare_outdir
 
+    prepare_outdir(args.outdir)
     t0 = time.perf_counter()
     figures(args.outdir, log=lambda m: print(m, flush=True))
     print(f"figures and claims written to {args.outdir} in {time.perf_counter() - t0:.1f} s")
@@ -114,8 +145,9 @@ def cmd_figures(args):
 
 def cmd_build_fmu(args):
     from .fmu.build import build_fmu
+    from .report import prepare_outdir
 
-    build_fmu(args.outdir)
+    build_fmu(prepare_outdir(args.outdir))
     return 0
 
 
@@ -132,16 +164,31 @@ def _scenario_path(name):
     return p
 
 
-def cmd_run(args):
-    import os
+def _run_outdir(args, sc):
+    """The results folder, checked before the run: writable, not over the run's inputs, and not the scenario's own
+    folder unless ``--out`` names it."""
+    from .report import OutputError, prepare_outdir
 
+    out = args.out if args.out is not None else os.path.join("out", sc.name)
+    if args.out is None and os.path.realpath(out) == os.path.realpath(sc.folder):
+        raise OutputError(f"the default results folder {out} is the scenario's own folder; give --out to write there")
+    inputs = [sc.path] + list((sc.circuit or {}).get("files", []))
+    return prepare_outdir(out, protect=inputs)
+
+
+def cmd_run(args):
+    from .cosim.fmu_driver import check_fmu
     from .cosim.runner import run_scenario
     from .fmu.build import cached_fmu
-    from .report import write
-    from .scenario import load_scenario
+    from .report import ReportError, write
+    from .scenario import check_step, load_scenario
 
     sc = load_scenario(_scenario_path(args.scenario))
-    out = args.out or os.path.join("out", sc.name)
+    if args.step is not None:
+        check_step(args.step, sc.duration, where="--step")
+    out = _run_outdir(args, sc)
+    if args.fmu is not None:
+        check_fmu(args.fmu)
     fmu = args.fmu or cached_fmu(log=lambda m: print(m, flush=True))
 
     def progress(i, n):
@@ -152,7 +199,10 @@ def cmd_run(args):
         results, summary = run_scenario(sc, fmu, step=args.step, coupling=args.coupling, progress=progress)
     except DetubeError as e:
         partial = getattr(e, "results", None)
-        write(out, partial, {"scenario": sc.name, "error": str(e)})
+        try:
+            write(out, partial, {"scenario": sc.name, "error": str(e)})
+        except ReportError:
+            pass  # the error that stopped the run is the one to report
         raise
     write(out, results, summary)
     if args.reference:
@@ -175,13 +225,19 @@ def cmd_run(args):
     if summary.get("stopped"):
         print(f"  {summary['stopped']}")
     print(f"results in {out}")
-    return 1 if summary.get("failed") else 0
+    if summary.get("failed"):
+        return EXIT_FAILURE
+    return EXIT_MODEL_LIMIT if summary.get("stopped") else EXIT_OK
 
 
 def cmd_check(args):
     from .check import run_checks
     from .fmu.build import cached_fmu
 
+    if args.fmu is not None:
+        from .cosim.fmu_driver import check_fmu
+
+        check_fmu(args.fmu)
     fmu = args.fmu or cached_fmu(log=lambda m: print(m, flush=True, file=sys.stderr))
 
     def log(row):
@@ -211,7 +267,7 @@ def build_parser():
     c.add_argument("--prestretch", type=_finite, required=True, help="b/B")
     c.add_argument("--force", type=_finite, required=True, help="P/(2 pi mu B H)")
     c.add_argument("--jlim", type=_finite, default=120.0, help="Gent constant (default 120)")
-    c.add_argument("--points", type=_positive_int, default=None, help="at least this many points")
+    c.add_argument("--points", type=_points, default=None, help=f"at least this many points (at most {MAX_POINTS})")
     c.add_argument("--breakdown", type=_finite, default=None,
                    help="normalised breakdown field E_b/sqrt(mu/eps) (default: none); with --breakdown-exponent "
                         "the strength of the unstretched film")
@@ -225,7 +281,8 @@ def build_parser():
     c.add_argument("--past-loss-of-tension", action="store_true",
                    help="continue through loss of tension with the wrinkled (tension-field) membrane to the next "
                         "limit, which end_reason names")
-    c.add_argument("--nodes", type=_positive_int, default=None, help="Chebyshev intervals (odd; default by L/B)")
+    c.add_argument("--nodes", type=_nodes, default=None,
+                   help="Chebyshev intervals: odd, 5 to 401, as the FMU's nodes (default or 0: by L/B)")
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.set_defaults(func=cmd_curve)
 
@@ -259,23 +316,44 @@ def build_parser():
     return p
 
 
+def _bad_input_errors():
+    """The errors that mean bad input (exit status 2)."""
+    from .cosim.fmu_driver import FmuFileError, FmuRefused
+    from .cosim.netlist import NetlistError
+    from .report import OutputError
+    from .scenario import ScenarioError
+
+    return (ParameterError, ScenarioError, NetlistError, FmuFileError, FmuRefused, OutputError)
+
+
+def _say(prefix, e):
+    """One line on stderr, whatever the message holds (a hostile file name may hold a newline)."""
+    text = " ".join(str(e).split()) or type(e).__name__
+    print(f"detube: {prefix}{text}", file=sys.stderr)
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ParameterError as e:
-        print(f"detube: error: {e}", file=sys.stderr)
-        return 2
     except DetubeError as e:
-        from .scenario import ScenarioError
-
-        if isinstance(e, ScenarioError):
-            print(f"detube: error: {e}", file=sys.stderr)
-            return 2
-        print(f"detube: {e}", file=sys.stderr)
-        return 1
-
+        if isinstance(e, _bad_input_errors()):
+            _say("error: ", e)
+            return EXIT_BAD_INPUT
+        _say("", e)
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        print("detube: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:  # a file system problem during the run (disk full, a folder removed under it)
+        _say("error: ", f"{e.strerror or e}: {e.filename}" if e.filename else e)
+        return EXIT_FAILURE
+    except Exception as e:  # a bug: still one line, with a way to see the traceback
+        if os.environ.get("DETUBE_TRACEBACK"):
+            raise
+        _say("internal error: ", f"{type(e).__name__}: {e} (DETUBE_TRACEBACK=1 shows the traceback)")
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import math
 
 from .breakdown import BreakdownStrength
 from .errors import ParameterError, check_range
-from .tube import Tube
+from .tube import FORCE_RANGE, MAX_NODES, Tube
 
 EPS0 = 8.8541878128e-12  # F/m, vacuum permittivity (CODATA 2018)
 
@@ -54,6 +54,20 @@ BUOY_ROLL = dict(VHB4910_TUBE, **{
 })
 
 
+def check_nodes(nodes, name="nodes"):
+    """The solver's number of Chebyshev intervals as the FMU takes it: 0 (chosen by L/B, refined as needed) or an
+    odd whole number from 5 to MAX_NODES (401, the finest grid the refinement goes to; an even number would put a
+    point at the middle, which the folded grid avoids). Returns it as an int; raises ParameterError otherwise.
+    The one definition for the command line, the scenario loader and the FMU."""
+    if isinstance(nodes, bool) or not isinstance(nodes, (int, float)) or nodes != nodes or nodes != int(nodes):
+        raise ParameterError(f"{name} = {nodes!r} is not a whole number")
+    n = int(nodes)
+    if n != 0 and (n < 5 or n > MAX_NODES or n % 2 == 0):
+        raise ParameterError(f"{name} = {n} is out of range: it must be 0 (automatic) or an odd number from 5 to "
+                             f"{MAX_NODES}")
+    return n
+
+
 @dataclass(frozen=True)
 class TubeDesign:
     """A dimensional tube transducer. Lengths in m, mu in Pa, breakdown field in V/m, density in kg/m^3."""
@@ -88,6 +102,20 @@ class TubeDesign:
         if unknown:
             raise ParameterError(f"unknown parameter(s) {sorted(unknown)}; known: {[f.name for f in fields(cls)]}")
         return cls(**values)
+
+    def normal_force(self, force, name="force"):
+        """The normalised force P/(2 pi mu B H) of an axial force in N; raises ParameterError, naming ``name``, the
+        value and the limits in N, if it is not finite or outside the range the solver is validated for
+        (tube.FORCE_RANGE; the membrane carries no compression, so it must be > 0)."""
+        F = check_range(f"{name} [N]", force)
+        lo, hi = FORCE_RANGE[0] * self.force_scale, FORCE_RANGE[1] * self.force_scale
+        if F <= 0.0:
+            raise ParameterError(f"{name} = {F:g} N is out of range: the membrane carries no compression, it must "
+                                 "be > 0 N")
+        if not lo <= F <= hi:
+            raise ParameterError(f"{name} = {F:g} N is out of range: it must lie in [{lo:.6g}, {hi:.6g}] N "
+                                 f"(P/(2 pi mu B H) in [{FORCE_RANGE[0]:g}, {FORCE_RANGE[1]:g}] for this tube)")
+        return F / self.force_scale
 
     def as_dict(self):
         return asdict(self)

@@ -1,28 +1,78 @@
 """Writing results: CSV time series, PNG plots and summary.json, into one folder per run.
 
 ``write`` is called on success and on failure alike (with what was computed), so partial results are kept.
+A number is never silently replaced: ``null`` in summary.json means "not computed" and is set on purpose (for
+instance ``energy_per_cycle_J`` before a full cycle); a NaN or infinity where a number was due is written as
+``null`` and named in ``non_finite``, and ``write`` then raises ReportError (exit status 1), after writing
+everything, so the results are kept and the failure is not missed.
 """
 import csv
 import json
 import math
 import os
+import tempfile
 
 import numpy as np
 
+from .errors import DetubeError
 
-def _clean(obj):
+#: the files ``write`` may create in a results folder
+OUTPUT_FILES = ("timeseries.csv", "timeseries.png", "summary.json", "loop.png", "response.csv", "response.png")
+
+
+class ReportError(DetubeError):
+    """A result that should be a number is not finite (it is named); the files are written all the same."""
+
+
+class OutputError(DetubeError, ValueError):
+    """The results folder cannot be used (bad input: exit status 2); the message names the folder and why."""
+
+
+def prepare_outdir(outdir, protect=()):
+    """Create the results folder ``outdir`` (and its parents) and check that files can be written in it, before a
+    run starts rather than after it. ``protect``: files the run reads (its scenario, its netlists); a results file
+    that would be one of them is refused. Returns the folder as given. Raises OutputError."""
+    d = str(outdir)
+    if not d.strip():
+        raise OutputError("the results folder is an empty name")
+    try:
+        os.makedirs(d, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=d, prefix=".detube-write-check-"):
+            pass
+    except OSError as e:
+        raise OutputError(f"cannot write results to {d}: {e.strerror or e}") from None
+    inputs = {os.path.realpath(p) for p in protect}
+    for f in OUTPUT_FILES:
+        if os.path.realpath(os.path.join(d, f)) in inputs:
+            raise OutputError(f"the results file {os.path.join(d, f)} would overwrite an input of the run; "
+                              "choose another --out")
+    return d
+
+
+def _clean(obj, where="", bad=None):
+    """JSON-ready copy of ``obj``; the paths of non-finite numbers go to ``bad`` (and become null)."""
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {k: _clean(v, f"{where}.{k}" if where else str(k), bad) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [_clean(v, f"{where}[{i}]", bad) for i, v in enumerate(obj)]
     if isinstance(obj, (np.floating, float)):
-        return float(obj) if math.isfinite(obj) else None
+        if math.isfinite(obj):
+            return float(obj)
+        if bad is not None:
+            bad.append(where)
+        return None
     if isinstance(obj, np.integer):
         return int(obj)
     return obj
 
 
+def _nonfinite_columns(columns):
+    return [k for k, v in columns.items() if len(v) and not np.all(np.isfinite(np.asarray(v, dtype=float)))]
+
+
 def write_csv(path, columns):
+    """Columns of numbers, 12 significant digits; a column may be shorter (its cells left empty). Returns the names
+    of the columns with a non-finite value (written as nan or inf)."""
     keys = list(columns)
     n = max((len(columns[k]) for k in keys), default=0)
     with open(path, "w", newline="") as fh:
@@ -30,6 +80,7 @@ def write_csv(path, columns):
         w.writerow(keys)
         for i in range(n):
             w.writerow([f"{columns[k][i]:.12g}" if i < len(columns[k]) else "" for k in keys])
+    return _nonfinite_columns(columns)
 
 
 def read_csv(path):
@@ -46,8 +97,9 @@ def write(outdir, results, summary):
     import matplotlib.pyplot as plt
 
     os.makedirs(outdir, exist_ok=True)
+    bad = []
     if results is not None and results.columns.get("time"):
-        write_csv(os.path.join(outdir, "timeseries.csv"), results.columns)
+        bad += [f"timeseries.csv:{k}" for k in write_csv(os.path.join(outdir, "timeseries.csv"), results.columns)]
         c = results.columns
         t = np.asarray(c["time"])
         fig, ax = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
@@ -89,7 +141,8 @@ def write(outdir, results, summary):
         plt.close(fig)
     if summary.get("sweep"):
         rows = summary["sweep"]
-        write_csv(os.path.join(outdir, "response.csv"), {k: [r[k] for r in rows] for k in rows[0]})
+        bad += [f"response.csv:{k}" for k in
+                write_csv(os.path.join(outdir, "response.csv"), {k: [r[k] for r in rows] for k in rows[0]})]
         fig, a = plt.subplots(figsize=(6, 4))
         a.loglog([r["frequency_Hz"] for r in rows], [r["stroke_amplitude_m"] * 1e3 for r in rows], "o-")
         a.set_xlabel("drive frequency [Hz]")
@@ -98,5 +151,11 @@ def write(outdir, results, summary):
         fig.tight_layout()
         fig.savefig(os.path.join(outdir, "response.png"), dpi=90)
         plt.close(fig)
+    clean = _clean(summary, bad=bad)
+    if bad:
+        clean["non_finite"] = bad
     with open(os.path.join(outdir, "summary.json"), "w") as fh:
-        json.dump(_clean(summary), fh, indent=2)
+        json.dump(clean, fh, indent=2, allow_nan=False)
+    if bad:
+        raise ReportError(f"{outdir}: not finite where a number was due: {', '.join(bad[:8])}"
+                          + (f" and {len(bad) - 8} more" if len(bad) > 8 else "") + " (null in summary.json)")

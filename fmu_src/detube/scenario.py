@@ -19,12 +19,15 @@ A waveform is a table with ``shape`` (constant, step, ramp, sine, cosine_cycle) 
 key, a value with the wrong unit, or a missing netlist is an error that names the file, the key and the value.
 """
 import difflib
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .cosim.loads import SHAPES, MassSpring, Waveform
-from .errors import DetubeError
+from .cosim.netlist import CIRCUITS, NetlistError, check_interface, load_netlist
+from .errors import DetubeError, ParameterError, check_finite
+from .params import TubeDesign
 from . import units
 
 TUBE_UNITS = {"B": "m", "L": "m", "H": "m", "b": "m", "mu": "Pa", "eps_r": "1", "Jlim": "1",
@@ -34,8 +37,8 @@ WAVE_KEYS = {"shape": None, "value": "Y", "start": "Y", "end": "Y", "t0": "s", "
 SECTIONS = {"scenario", "tube", "drive", "force", "circuit", "load", "sweep", "generator"}
 
 
-class ScenarioError(DetubeError):
-    pass
+class ScenarioError(DetubeError, ValueError):
+    """A scenario file detube refuses (bad input: exit status 2); the message names the file, key and value."""
 
 
 @dataclass
@@ -62,6 +65,8 @@ class Scenario:
 
 
 def _fail(path, where, msg):
+    if len(msg) > 400:  # a hostile value (a megabyte string) stays a readable one-line message
+        msg = msg[:397] + "..."
     raise ScenarioError(f"{path}: [{where}] {msg}")
 
 
@@ -88,7 +93,7 @@ def _quantity(path, where, key, value, unit):
 def _waveform(path, where, table, unit):
     _check_keys(path, where, table, WAVE_KEYS, required=("shape",))
     shape = table["shape"]
-    if shape not in SHAPES:
+    if not isinstance(shape, str) or shape not in SHAPES:
         _fail(path, where, f"shape = {shape!r} is not one of {sorted(SHAPES)}")
     p = {}
     for k, v in table.items():
@@ -101,6 +106,8 @@ def _waveform(path, where, table, unit):
             _fail(path, where, f"a {shape} waveform needs {k!r}")
     if shape == "ramp" and not p["t1"] > p["t0"]:
         _fail(path, where, f"t1 = {p['t1']:g} s must be after t0 = {p['t0']:g} s")
+    if p.get("rise", 0.0) < 0:
+        _fail(path, where, f"rise = {p['rise']:g} s must be >= 0")
     return Waveform(shape, p)
 
 
@@ -110,15 +117,85 @@ def _positive(path, where, key, v):
     return v
 
 
-def load_scenario(path):
-    """Read and check a scenario file; return a Scenario."""
-    path = Path(path)
-    if not path.is_file():
+def _text(path, where, key, v, pattern=None, what=""):
+    if not isinstance(v, str) or (pattern is not None and not pattern.match(v)):
+        _fail(path, where, f"{key} = {v!r} must be {what or 'a string'}")
+    return v
+
+
+def _count(path, where, key, v, lo, hi):
+    """A whole number in [lo, hi] (an integer, or a float with no fraction)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or v != int(v):
+        _fail(path, where, f"{key} = {v!r} must be a whole number")
+    if not lo <= v <= hi:
+        _fail(path, where, f"{key} = {v:g} is out of range: it must lie in [{lo}, {hi}]")
+    return int(v)
+
+
+def _table(path, where, v):
+    if not isinstance(v, dict):
+        _fail(path, where, f"must be a table, not {v!r}")
+    return v
+
+
+#: a scenario's name is the default results folder (out/NAME): one path component, no hidden or parent folder
+NAME = re.compile(r"^\w[\w.+-]{0,99}$")
+IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+#: the most macro steps one run may ask for (about half an hour at the usual 2 ms a step): a typo in a step or a
+#: duration gets a named error up front instead of a run that never ends
+MAX_STEPS = 1_000_000
+MAX_BYTES = 1_000_000
+TOLERANCE_RANGE = (1e-13, 0.1)   # below 1e-13 the loops cannot converge in double precision
+
+
+def check_step(step, duration, where="step"):
+    """The number of macro steps of ``duration`` [s] with ``step`` [s]: ``step`` must be > 0, no longer than the
+    duration, divide it (to 1e-6 of a step: the run is never silently shorter than asked) and give at most
+    MAX_STEPS steps. Raises ParameterError naming ``where``. The one check for a scenario's step and ``--step``."""
+    h = check_finite(f"{where} [s]", step)
+    if not h > 0:
+        raise ParameterError(f"{where} = {h:g} s is out of range: it must be > 0")
+    if h > duration * (1 + 1e-12):
+        raise ParameterError(f"{where} = {h:g} s is longer than the duration = {duration:g} s")
+    n = duration / h
+    if n > MAX_STEPS:
+        raise ParameterError(f"{where} = {h:g} s gives {n:.3g} steps over {duration:g} s: at most {MAX_STEPS} "
+                             "are allowed")
+    if abs(n - round(n)) > 1e-6:
+        raise ParameterError(f"{where} = {h:g} s does not divide the duration = {duration:g} s "
+                             f"({n:.6g} steps)")
+    return int(round(n))
+
+
+def _read(path):
+    if not path.exists():
         raise ScenarioError(f"{path}: no such scenario file")
+    if not path.is_file():
+        raise ScenarioError(f"{path}: not a regular file (a scenario is a .toml file, or a folder with scenario.toml)")
     try:
-        data = tomllib.loads(path.read_text())
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_BYTES + 1)
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read the scenario file: {e.strerror}") from None
+    if len(data) > MAX_BYTES:
+        raise ScenarioError(f"{path}: larger than {MAX_BYTES} bytes; not a scenario file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {e.start}); a scenario is a TOML file") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+
+
+def load_scenario(path):
+    """Read and check a scenario file; return a Scenario. Nothing in the file is run: it is TOML data, each value
+    checked against its key (unit, range, type), the tube's parameters by the same checks as the FMU's
+    (``params.TubeDesign``), the netlist by ``cosim.netlist`` (only from the scenario's folder or ``circuits/``).
+    Raises ScenarioError naming the file, the key and the value of the first problem."""
+    path = Path(path)
+    data = _read(path)
     for sec in data:
         if sec not in SECTIONS:
             close = difflib.get_close_matches(sec, list(SECTIONS), n=1)
@@ -128,45 +205,36 @@ def load_scenario(path):
     sc = data["scenario"]
     _check_keys(path, "scenario", sc, {"name", "description", "duration", "step", "coupling", "tolerance", "kind"},
                 required=("name", "description", "duration", "step"))
-    s = Scenario(path=path, name=str(sc["name"]), description=str(sc["description"]),
+    s = Scenario(path=path, name=_text(path, "scenario", "name", sc["name"], NAME,
+                                       "a name of letters, digits and . + - _ (it names the results folder)"),
+                 description=_text(path, "scenario", "description", sc["description"]),
                  duration=_positive(path, "scenario", "duration", _quantity(path, "scenario", "duration", sc["duration"], "s")),
                  step=_positive(path, "scenario", "step", _quantity(path, "scenario", "step", sc["step"], "s")))
     s.coupling = sc.get("coupling", "implicit")
     if s.coupling not in ("implicit", "explicit"):
         _fail(path, "scenario", f"coupling = {s.coupling!r} must be 'implicit' or 'explicit'")
-    s.tolerance = _positive(path, "scenario", "tolerance", _quantity(path, "scenario", "tolerance", sc.get("tolerance", 1e-9), "1"))
+    s.tolerance = _quantity(path, "scenario", "tolerance", sc.get("tolerance", 1e-9), "1")
+    if not TOLERANCE_RANGE[0] <= s.tolerance <= TOLERANCE_RANGE[1]:
+        _fail(path, "scenario", f"tolerance = {s.tolerance:g} is out of range: it must lie in "
+              f"[{TOLERANCE_RANGE[0]:g}, {TOLERANCE_RANGE[1]:g}]")
     s.kind = sc.get("kind", "transient")
     if s.kind not in ("transient", "frequency_sweep", "generator"):
         _fail(path, "scenario", f"kind = {s.kind!r} must be 'transient', 'frequency_sweep' or 'generator'")
     if s.step > s.duration:
         _fail(path, "scenario", f"step = {s.step:g} s is longer than duration = {s.duration:g} s")
+    _checked(path, "scenario", check_step, s.step, s.duration)
 
     if "tube" in data:
         _check_keys(path, "tube", data["tube"], TUBE_UNITS)
         s.tube = {k: _quantity(path, "tube", k, v, TUBE_UNITS[k]) for k, v in data["tube"].items()}
+    design = _checked(path, "tube", TubeDesign, **s.tube)
     if "drive" in data:
         _check_keys(path, "drive", data["drive"], {"voltage"}, required=("voltage",))
         s.drive = _waveform(path, "drive.voltage", data["drive"]["voltage"], "V")
     if "force" in data:
         s.force = _waveform(path, "force", data["force"], "N")
     if "circuit" in data:
-        c = data["circuit"]
-        _check_keys(path, "circuit", c, {"netlist", "node", "capacitor_nodes", "params", "sources", "initial"},
-                    required=("netlist",))
-        netlist = (path.parent / c["netlist"]).resolve()
-        if not netlist.is_file():
-            _fail(path, "circuit", f"netlist = {c['netlist']!r}: no such file ({netlist})")
-        params = {}
-        for k, v in c.get("params", {}).items():
-            try:
-                params[k] = units.parse_any(v)
-            except units.UnitError as e:
-                _fail(path, "circuit.params", f"{k} = {v!r}: {e}")
-        sources = {k: _waveform(path, f"circuit.sources.{k}", v, "V") for k, v in c.get("sources", {}).items()}
-        initial = {k: _quantity(path, "circuit.initial", k, v, "V") for k, v in c.get("initial", {}).items()}
-        node = c.get("node", "t")
-        s.circuit = dict(netlist=netlist, node=node, capacitor_nodes=list(c.get("capacitor_nodes", [node])),
-                         params=params, sources=sources, initial=initial)
+        s.circuit = _circuit(path, _table(path, "circuit", data["circuit"]))
     if "load" in data:
         ld = data["load"]
         _check_keys(path, "load", ld, {"mass", "stiffness", "damping", "tension", "excitation"},
@@ -175,6 +243,7 @@ def load_scenario(path):
              (("mass", "g"), ("stiffness", "N/m"), ("damping", "N s/m"), ("tension", "N"))}
         _positive(path, "load", "mass", q["mass"])
         _positive(path, "load", "tension", q["tension"])
+        _checked(path, "load", design.normal_force, q["tension"], name="tension")
         for k in ("stiffness", "damping"):
             if q[k] < 0:
                 _fail(path, "load", f"{k} = {q[k]:g} must be >= 0")
@@ -183,12 +252,19 @@ def load_scenario(path):
     if "sweep" in data:
         sw = data["sweep"]
         _check_keys(path, "sweep", sw, {"frequencies", "cycles", "source"}, required=("frequencies", "source"))
+        if not isinstance(sw["frequencies"], list) or not sw["frequencies"]:
+            _fail(path, "sweep", f"frequencies = {sw['frequencies']!r} must be a non-empty list of frequencies")
         freqs = [_positive(path, "sweep", "frequencies", _quantity(path, "sweep", "frequencies", f, "Hz"))
                  for f in sw["frequencies"]]
-        s.sweep = dict(frequencies=freqs, cycles=int(sw.get("cycles", 4)), source=sw["source"])
+        s.sweep = dict(frequencies=freqs, cycles=_count(path, "sweep", "cycles", sw.get("cycles", 4), 1, 10_000),
+                       source=_text(path, "sweep", "source", sw["source"]))
+        total = sum(s.sweep["cycles"] * max(40.0, 1.0 / (f * s.step)) for f in freqs)
+        if total > MAX_STEPS:
+            _fail(path, "sweep", f"{s.sweep['cycles']} cycles of these frequencies take {total:.3g} steps: at most "
+                  f"{MAX_STEPS} are allowed")
     if "generator" in data:
         _check_keys(path, "generator", data["generator"], {"cycles"}, required=("cycles",))
-        s.generator = dict(cycles=int(data["generator"]["cycles"]))
+        s.generator = dict(cycles=_count(path, "generator", "cycles", data["generator"]["cycles"], 1, 10_000))
 
     # what the parts need from each other
     if s.circuit is None and s.drive is None:
@@ -199,12 +275,70 @@ def load_scenario(path):
         raise ScenarioError(f"{path}: a scenario without [load] needs a prescribed [force]")
     if s.load is not None and s.force is not None:
         raise ScenarioError(f"{path}: [load] and [force] both set the force; keep one")
+    if s.force is not None:
+        # the master reads the prescribed force at the macro steps only: each must be one the tube can carry
+        n = check_step(s.step, s.duration)
+        for k in range(n + 1):
+            _checked(path, "force", design.normal_force, s.force(k * s.step), name=f"the force at t = {k * s.step:g} s")
     if s.kind == "frequency_sweep":
         if s.sweep is None or s.circuit is None:
             raise ScenarioError(f"{path}: kind = 'frequency_sweep' needs [sweep] and [circuit]")
         src = s.circuit["sources"].get(s.sweep["source"])
         if src is None or src.shape != "sine":
             _fail(path, "sweep", f"source = {s.sweep['source']!r} must name a sine source of [circuit.sources]")
-    if s.kind == "generator" and (s.generator is None or s.circuit is None):
-        raise ScenarioError(f"{path}: kind = 'generator' needs [generator] and [circuit]")
+    if s.kind == "generator":
+        if s.generator is None or s.circuit is None:
+            raise ScenarioError(f"{path}: kind = 'generator' needs [generator] and [circuit]")
+        exc = s.force if s.force is not None else s.load.excitation
+        f = exc.p.get("frequency") if exc is not None else None
+        if not f or not f > 0:
+            raise ScenarioError(f"{path}: a generator scenario needs a periodic force (a [force] or "
+                                "[load.excitation] with a frequency > 0) to define its cycle")
+        if s.generator["cycles"] > s.duration * f * (1 + 1e-9):
+            _fail(path, "generator", f"cycles = {s.generator['cycles']} at {f:g} Hz need a duration of "
+                  f"{s.generator['cycles'] / f:g} s; duration = {s.duration:g} s")
     return s
+
+
+def _checked(path, where, check, *args, **kw):
+    """``check(*args, **kw)``, a ParameterError turned into a ScenarioError naming the file and section."""
+    try:
+        return check(*args, **kw)
+    except ParameterError as e:
+        _fail(path, where, str(e))
+
+
+def _circuit(path, c):
+    _check_keys(path, "circuit", c, {"netlist", "node", "capacitor_nodes", "params", "sources", "initial"},
+                required=("netlist",))
+    name = _text(path, "circuit", "netlist", c["netlist"], re.compile(r"^[^\x00-\x1f\x7f]+$"),
+                 "a file name (no control characters)")
+    # only from the scenario's folder or the project's circuits/ (the same rule for the netlist's includes)
+    roots = [path.resolve().parent, CIRCUITS]
+    try:
+        checked = load_netlist(path.parent / name, roots=roots, where=f"{path}: [circuit] netlist = {name!r}")
+    except NetlistError as e:
+        if not Path(path.parent / name).is_file():
+            _fail(path, "circuit", f"netlist = {name!r}: no such file ({(path.parent / name).resolve()})")
+        raise ScenarioError(str(e) if str(e).startswith(str(path)) else
+                            f"{path}: [circuit] netlist = {name!r}: {e}") from None
+    params = {}
+    for k, v in _table(path, "circuit.params", c.get("params", {})).items():
+        try:
+            params[k] = units.parse_any(v)
+        except units.UnitError as e:
+            _fail(path, "circuit.params", f"{k} = {v!r}: {e}")
+    sources = {k: _waveform(path, f"circuit.sources.{k}", v, "V")
+               for k, v in _table(path, "circuit.sources", c.get("sources", {})).items()}
+    initial = {k: _quantity(path, "circuit.initial", k, v, "V")
+               for k, v in _table(path, "circuit.initial", c.get("initial", {})).items()}
+    node = _text(path, "circuit", "node", c.get("node", "t"), IDENT, "a node name")
+    cap = c.get("capacitor_nodes", [node])
+    if not isinstance(cap, list) or not all(isinstance(n, str) for n in cap):
+        _fail(path, "circuit", f"capacitor_nodes = {cap!r} must be a list of node names")
+    try:
+        check_interface(checked, params, sources, node, cap, initial)
+    except NetlistError as e:
+        _fail(path, e.key or "circuit", str(e))
+    return dict(netlist=checked.path, roots=roots, node=node, capacitor_nodes=list(cap), params=params,
+                sources=sources, initial=initial, files=checked.files)

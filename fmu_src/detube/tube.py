@@ -64,7 +64,11 @@ class Tube:
         check_range("aspect L/B", self.aspect, *ASPECT_RANGE)
         check_range("Jlim", self.jlim, lo=1.0)
         bmax = self.material.max_prestretch()
-        check_range("pre-stretch b/B", self.prestretch, lo=1.0, hi=bmax, hi_open=True)
+        try:
+            check_range("pre-stretch b/B", self.prestretch, lo=1.0, hi=bmax, hi_open=True)
+        except ParameterError as e:  # say where the upper limit comes from
+            raise ParameterError(f"{e} (the Gent limit of Jlim = {self.jlim:g}: b^2 + 2/b - 3 < Jlim)"
+                                 if "must be <" in str(e) else str(e)) from None
 
     @cached_property
     def material(self):

@@ -1,8 +1,11 @@
 """Quantities with units in scenario files: ``"4 kV"``, ``"20 ms"``, ``"100 N/m"``, or a bare number in SI.
 
 A value is checked against the unit its key expects; a wrong dimension is an error that names the value and the
-expected unit ("'4 kg' has the unit kg, expected V").
+expected unit ("'4 kg' has the unit kg, expected V"). A bare number (TOML ``0.3``, not the string ``"0.3"``) is
+taken in SI; a string needs its unit, so that ``"100"`` is never read as 100 of something unnamed. A value that is
+not finite (``nan``, ``inf``, ``"1e999 V"``) is an error.
 """
+import math
 import re
 
 # unit symbol -> (factor to SI, dimension as exponents of kg, m, s, A)
@@ -49,26 +52,35 @@ def parse(value, unit):
     if isinstance(value, bool):
         raise UnitError(f"{value!r} is not a quantity in {unit}")
     if isinstance(value, (int, float)):
-        return float(value)
+        return _finite(value, float(value))
     if not isinstance(value, str):
         raise UnitError(f"{value!r} is not a quantity in {unit}")
     m = _NUMBER.match(value)
     if not m:
         raise UnitError(f"{value!r} is not a number with a unit (expected {unit}, e.g. '1.5 {unit}')")
     num, sym = float(m.group(1)), m.group(2) or "1"
+    if not m.group(2) and want != _BASE["1"][1]:
+        raise UnitError(f"{value!r} has no unit: write '{value.strip()} {unit}' (a bare number, without quotes, is "
+                        "taken in SI)")
     factor, dim = _unit(sym)
     if dim != want:
         raise UnitError(f"{value!r} has the unit {sym}, expected {unit}")
-    return num * factor
+    return _finite(value, num * factor)
+
+
+def _finite(value, v):
+    if not math.isfinite(v):
+        raise UnitError(f"{value!r} is not finite")
+    return v
 
 
 def parse_any(value):
     """The SI value of a number or 'number unit' of any known unit (for SPICE parameters, whose units the netlist
     defines)."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
+        return _finite(value, float(value))
     if isinstance(value, str):
         m = _NUMBER.match(value)
         if m:
-            return float(m.group(1)) * _unit(m.group(2) or "1")[0]
+            return _finite(value, float(m.group(1)) * _unit(m.group(2) or "1")[0])
     raise UnitError(f"{value!r} is not a number with a unit")

@@ -1,11 +1,62 @@
-"""DielectricTube.fmu through FMPy's low-level FMU2Slave: set and get by name, steps, FMU state, log capture."""
+"""DielectricTube.fmu through FMPy's low-level FMU2Slave: set and get by name, steps, FMU state, log capture.
+
+Every message the FMU logs is kept with its status and category (``log``); when the FMU refuses (initialisation
+or a step), ``refusal()`` is its own explanation, not the generic text of the pythonfmu wrapper that follows it.
+"""
 from ctypes import byref
+import zipfile
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
+from ..errors import DetubeError
+
 OK, DISCARD = 0, 2
+ERROR, FATAL = 3, 4
+#: what the pythonfmu wrapper logs after the model's own message when a Python call raised
+_WRAPPER = ("Fatal py exception encountered", "Py exception encountered")
+#: the variables the master uses: an FMU without them is not a DielectricTube
+NEEDED = ("force", "voltage", "charge_in", "stroke", "charge", "capacitance", "terminal_voltage", "separation",
+          "compliance", "solver_status", "solver_message")
+
+
+class FmuFileError(DetubeError, ValueError):
+    """The file given as the FMU is not one (missing, not a zip, no model description, not this model)."""
+
+
+class FmuRefused(DetubeError, ValueError):
+    """The FMU refused to initialise with the given parameters and start inputs; the message is the FMU's own."""
+
+
+def check_fmu(path):
+    """The model description of the FMU at ``path``; raises FmuFileError naming the file and what is wrong."""
+    import os
+
+    p = str(path)
+    if not os.path.exists(p):
+        raise FmuFileError(f"FMU {p}: no such file")
+    if not os.path.isfile(p):
+        raise FmuFileError(f"FMU {p}: not a regular file")
+    if not zipfile.is_zipfile(p):
+        raise FmuFileError(f"FMU {p}: not an FMU (an FMU is a zip archive; this file is not one)")
+    try:
+        with zipfile.ZipFile(p) as z:
+            names = set(z.namelist())
+    except (OSError, zipfile.BadZipFile) as e:
+        raise FmuFileError(f"FMU {p}: cannot read the archive: {e}") from None
+    if "modelDescription.xml" not in names:
+        raise FmuFileError(f"FMU {p}: no modelDescription.xml in the archive: not an FMU")
+    try:
+        md = read_model_description(p)
+    except Exception as e:  # FMPy raises plain exceptions of several kinds for a malformed description
+        raise FmuFileError(f"FMU {p}: its modelDescription.xml cannot be read: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    if md.coSimulation is None:
+        raise FmuFileError(f"FMU {p}: not a co-simulation FMU")
+    missing = [n for n in NEEDED if n not in {v.name for v in md.modelVariables}]
+    if missing:
+        raise FmuFileError(f"FMU {p}: not a DielectricTube FMU (no variables {', '.join(missing)})")
+    return md
 
 
 class FmuTube:
@@ -13,14 +64,20 @@ class FmuTube:
     inputs too. ``init_error`` holds the exception if initialisation failed (the messages say why)."""
 
     def __init__(self, path, name="tube", params=None, start=None, unzip=None):
-        self.md = read_model_description(str(path))
+        self.md = check_fmu(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.kind = {v.name: v.type for v in self.md.modelVariables}
         self.unzip = unzip or extract(str(path))
         self.messages = []
+        self.log = []  # (status, category, message) of every message the FMU logged
+
+        def text(b):
+            return b.decode(errors="replace") if isinstance(b, bytes) else str(b)
 
         def logger(env, inst, status, cat, msg):
-            self.messages.append(msg.decode() if isinstance(msg, bytes) else str(msg))
+            m = text(msg)
+            self.messages.append(m)
+            self.log.append((int(status), text(cat), m))
 
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(logger)
@@ -82,7 +139,26 @@ class FmuTube:
         return OK
 
     def last_message(self):
+        """The FMU's own last message: the last one logged with category logStatusError, else the last of status
+        error or fatal, else the last one; pythonfmu's wrapper text ("Fatal py exception encountered ...") only if
+        there is nothing else."""
+        own = [e for e in self.log if not e[2].startswith(_WRAPPER)]
+        for pick in (lambda e: e[1] == "logStatusError", lambda e: e[0] >= ERROR, lambda e: True):
+            found = [e for e in own if pick(e)]
+            if found:
+                return found[-1][2]
         return self.messages[-1] if self.messages else ""
+
+    def refusal(self):
+        """Why initialisation failed, in the FMU's words (``solver_message`` when the instance can still be read,
+        that is, after fmi2Error; after fmi2Fatal it must not be called again, so the log is all there is)."""
+        msg = self.last_message()
+        if not msg and self.init_error is not None and getattr(self.init_error, "status", FATAL) == ERROR:
+            try:
+                msg = self.get("solver_message")
+            except Exception:
+                msg = ""
+        return " ".join((msg or str(self.init_error)).split())
 
     def close(self):
         self.s.terminate()

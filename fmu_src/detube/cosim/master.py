@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import DetubeError
-from .fmu_driver import FmuTube
+from .fmu_driver import FmuRefused, FmuTube
 
 OUTPUTS = ["stroke", "charge", "capacitance", "terminal_voltage", "separation", "compliance", "max_field",
            "ring_hoop_stress", "incremental_capacitance", "free_energy", "wrinkled_length"]
@@ -84,7 +84,7 @@ class Master:
             start["voltage"] = voltage(0.0)
         self.fmu = FmuTube(fmu_path, params=p, start=start)
         if self.fmu.init_error is not None:
-            raise DetubeError(f"the FMU did not initialise: {self.fmu.last_message() or self.fmu.init_error}")
+            raise FmuRefused(f"the FMU did not initialise: {self.fmu.refusal()}")
 
     # ------------------------------------------------------------------ one macro step
     def _tube(self, P, elec):

@@ -23,7 +23,7 @@ def _parts(sc, source_override=None):
             sources.update(source_override)
         circuit = Circuit(sc.circuit["netlist"], params=sc.circuit["params"], sources=sources,
                           initial=sc.circuit["initial"], transducer_node=sc.circuit["node"],
-                          capacitor_nodes=sc.circuit["capacitor_nodes"])
+                          capacitor_nodes=sc.circuit["capacitor_nodes"], roots=sc.circuit.get("roots"))
     return circuit
 
 
