@@ -198,6 +198,8 @@ def cmd_run(args):
     try:
         results, summary = run_scenario(sc, fmu, step=args.step, coupling=args.coupling, progress=progress)
     except DetubeError as e:
+        if isinstance(e, _bad_input_errors()):
+            raise  # refused before a step was taken (a netlist ngspice rejects, the FMU refusing the start)
         partial = getattr(e, "results", None)
         try:
             write(out, partial, {"scenario": sc.name, "error": str(e)})
