@@ -318,7 +318,7 @@ def _circuit(path, c):
     try:
         checked = load_netlist(path.parent / name, roots=roots, where=f"{path}: [circuit] netlist = {name!r}")
     except NetlistError as e:
-        if not Path(path.parent / name).is_file():
+        if not Path(path.parent / name).exists():
             _fail(path, "circuit", f"netlist = {name!r}: no such file ({(path.parent / name).resolve()})")
         raise ScenarioError(str(e) if str(e).startswith(str(path)) else
                             f"{path}: [circuit] netlist = {name!r}: {e}") from None
