@@ -69,6 +69,8 @@ CASES = [
     # scenario files: empty, not text, not TOML, duplicate keys, huge and unicode values
     ("empty-file", ("run", "SCEN", "--fmu", "FMU"), "", 2, "missing section [scenario]"),
     ("binary-file", ("run", "SCEN", "--fmu", "FMU"), b"\x89PNG\r\n\x1a\n\xff\xfe", 2, "not UTF-8"),
+    ("nested-arrays", ("run", "SCEN", "--fmu", "FMU"), "a = " + "[" * 100000 + "]" * 100000 + "\n", 2,
+     "nested too deeply"),
     ("duplicate-key", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, ACT_STEP, ACT_STEP + "\nstep = \"2 ms\""), 2,
      "not valid TOML"),
     ("duration-inf", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'duration = "3 ms"', "duration = 1e400"), 2,

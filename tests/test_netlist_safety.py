@@ -172,3 +172,20 @@ def test_the_checker_on_its_own(tmp_path):
 
     with pytest.raises(CircuitError, match=r"line 4"):
         Circuit(tmp_path / "b.cir")
+
+
+def test_netlists_that_are_not_text_or_not_a_circuit_are_named(tmp_path):
+    from detube.cosim.netlist import NetlistError, check_interface, load_netlist
+
+    (tmp_path / "bin.cir").write_bytes(b"R1 a 0 1k\n\xff\xfe\x00\n")
+    with pytest.raises(NetlistError, match=r"bin\.cir is not UTF-8 text"):
+        load_netlist(tmp_path / "bin.cir")
+    (tmp_path / "empty.cir").write_text("")
+    with pytest.raises(NetlistError, match=r"the transducer block .* is incomplete"):
+        check_interface(load_netlist(tmp_path / "empty.cir"))
+    (tmp_path / "big.cir").write_text("* x\n" * 300_000)
+    with pytest.raises(NetlistError, match=r"larger than 1000000 bytes"):
+        load_netlist(tmp_path / "big.cir")
+    os.mkfifo(tmp_path / "fifo.cir")
+    with pytest.raises(NetlistError, match=r"not a regular file"):
+        load_netlist(tmp_path / "fifo.cir")

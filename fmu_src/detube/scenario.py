@@ -187,6 +187,8 @@ def _read(path):
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: arrays or tables nested too deeply; not a scenario file") from None
 
 
 def load_scenario(path):
