@@ -28,6 +28,7 @@ SINE = scenario_text("sine-drive", "1 s")
 GEN = scenario_text("generator-cycle", "3 s")
 NOCIRCUIT = scenario_text("force-sweep", "10 ms")
 ACT_STEP = 'step = "1 ms"'
+RUN = ("run", "SCEN", "--fmu", "FMU")
 
 
 def edit(text, old, new):
@@ -64,76 +65,76 @@ CASES = [
     ("out-not-writable", ("run", "SCEN", "--out", "/dev/null/x", "--fmu", "FMU"), ACT, 2, "Not a directory"),
     ("figures-not-writable", ("figures", "/dev/null/x"), None, 2, "cannot write results"),
     ("build-fmu-not-writable", ("build-fmu", "/dev/null/x"), None, 2, "cannot write results"),
-    ("scenario-missing", ("run", "NOFILE"), None, 2, "no such scenario file"),
-    ("scenario-folder-without-toml", ("run", "DIR"), None, 2, "no such scenario file"),
+    ("scenario-missing", ("run", "NOFILE"), None, 2, "does not exist"),
+    ("scenario-folder-without-toml", ("run", "DIR"), None, 2, "folder/scenario.toml does not exist"),
     # scenario files: empty, not text, not TOML, duplicate keys, huge and unicode values
-    ("empty-file", ("run", "SCEN", "--fmu", "FMU"), "", 2, "missing section [scenario]"),
-    ("binary-file", ("run", "SCEN", "--fmu", "FMU"), b"\x89PNG\r\n\x1a\n\xff\xfe", 2, "not UTF-8"),
-    ("nested-arrays", ("run", "SCEN", "--fmu", "FMU"), "a = " + "[" * 100000 + "]" * 100000 + "\n", 2,
+    ("empty-file", RUN, "", 2, "missing section [scenario]"),
+    ("binary-file", RUN, b"\x89PNG\r\n\x1a\n\xff\xfe", 2, "is not UTF-8 text (byte 0)"),
+    ("nested-arrays", RUN, "a = " + "[" * 100000 + "]" * 100000 + "\n", 2,
      "nested too deeply"),
-    ("duplicate-key", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, ACT_STEP, ACT_STEP + "\nstep = \"2 ms\""), 2,
+    ("duplicate-key", RUN, edit(ACT, ACT_STEP, ACT_STEP + "\nstep = \"2 ms\""), 2,
      "not valid TOML"),
-    ("duration-inf", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'duration = "3 ms"', "duration = 1e400"), 2,
+    ("duration-inf", RUN, edit(ACT, 'duration = "3 ms"', "duration = 1e400"), 2,
      "not finite"),
-    ("duration-bare-string", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'duration = "3 ms"', 'duration = "100"'), 2,
+    ("duration-bare-string", RUN, edit(ACT, 'duration = "3 ms"', 'duration = "100"'), 2,
      "has no unit"),
-    ("unicode-unit", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'duration = "3 ms"', 'duration = "3 ſ"'), 2,
+    ("unicode-unit", RUN, edit(ACT, 'duration = "3 ms"', 'duration = "3 ſ"'), 2,
      "unknown unit"),
-    ("too-many-steps", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, ACT_STEP, 'step = "1 ns"'), 2, "at most 1000000"),
-    ("step-not-dividing-file", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, ACT_STEP, 'step = "0.7 ms"'), 2,
+    ("too-many-steps", RUN, edit(ACT, ACT_STEP, 'step = "1 ns"'), 2, "at most 1000000"),
+    ("step-not-dividing-file", RUN, edit(ACT, ACT_STEP, 'step = "0.7 ms"'), 2,
      "does not divide"),
-    ("tolerance-0", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, "tolerance = 1e-9", "tolerance = 0"), 2,
+    ("tolerance-0", RUN, edit(ACT, "tolerance = 1e-9", "tolerance = 0"), 2,
      "tolerance = 0 is out of range"),
-    ("name-empty", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'name = "actuator-step"', 'name = ""'), 2,
+    ("name-empty", RUN, edit(ACT, 'name = "actuator-step"', 'name = ""'), 2,
      "name = ''"),
-    ("name-escapes-out", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'name = "actuator-step"', 'name = "../../x"'),
+    ("name-escapes-out", RUN, edit(ACT, 'name = "actuator-step"', 'name = "../../x"'),
      2, "it names the results folder"),
-    ("description-not-text", ("run", "SCEN", "--fmu", "FMU"), re.sub(r'(?m)^description = .*$', 'description = 5', ACT),
+    ("description-not-text", RUN, re.sub(r'(?m)^description = .*$', 'description = 5', ACT),
      2, "description = 5"),
     # the tube: the FMU's own checks, before the FMU
-    ("B-negative", ("run", "SCEN", "--fmu", "FMU"), ACT + '[tube]\nB = "-1 cm"\n', 2, "B [m] = -0.01 is out of range"),
-    ("L-zero", ("run", "SCEN", "--fmu", "FMU"), ACT + '[tube]\nL = 0\n', 2, "L [m] = 0 is out of range"),
-    ("b-below-B", ("run", "SCEN", "--fmu", "FMU"), ACT + '[tube]\nb = "5 mm"\n', 2, "below the tube radius"),
-    ("Jlim-1", ("run", "SCEN", "--fmu", "FMU"), ACT + "[tube]\nJlim = 1\n", 2, "Jlim = 1"),
-    ("micro-sign", ("run", "SCEN", "--fmu", "FMU"), ACT + '[tube]\nL = "5 µm"\n', 2, "aspect L/B"),
+    ("B-negative", RUN, ACT + '[tube]\nB = "-1 cm"\n', 2, "B [m] = -0.01 is out of range"),
+    ("L-zero", RUN, ACT + '[tube]\nL = 0\n', 2, "L [m] = 0 is out of range"),
+    ("b-below-B", RUN, ACT + '[tube]\nb = "5 mm"\n', 2, "below the tube radius"),
+    ("Jlim-1", RUN, ACT + "[tube]\nJlim = 1\n", 2, "Jlim = 1"),
+    ("micro-sign", RUN, ACT + '[tube]\nL = "5 µm"\n', 2, "aspect L/B"),
     # loads and forces
-    ("tension-100N", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'tension = "1.5708 N"', 'tension = "100 N"'), 2,
+    ("tension-100N", RUN, edit(ACT, 'tension = "1.5708 N"', 'tension = "100 N"'), 2,
      "tension = 100 N is out of range"),
-    ("mass-inf", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'mass = "100 g"', "mass = inf"), 2, "not finite"),
-    ("mass-nan", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'mass = "100 g"', "mass = nan"), 2, "not finite"),
-    ("mass-huge-string", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'mass = "100 g"', 'mass = "1e999 g"'), 2,
+    ("mass-inf", RUN, edit(ACT, 'mass = "100 g"', "mass = inf"), 2, "not finite"),
+    ("mass-nan", RUN, edit(ACT, 'mass = "100 g"', "mass = nan"), 2, "not finite"),
+    ("mass-huge-string", RUN, edit(ACT, 'mass = "100 g"', 'mass = "1e999 g"'), 2,
      "not finite"),
-    ("force-negative-start", ("run", "SCEN", "--fmu", "FMU"), edit(NOCIRCUIT, 'start = "0.7854 N"', 'start = "-1 N"'),
+    ("force-negative-start", RUN, edit(NOCIRCUIT, 'start = "0.7854 N"', 'start = "-1 N"'),
      2, "carries no compression"),
-    ("force-too-large-later", ("run", "SCEN", "--fmu", "FMU"), edit(NOCIRCUIT, 'end = "4.7124 N"', 'end = "4 kN"'),
+    ("force-too-large-later", RUN, edit(NOCIRCUIT, 'end = "4.7124 N"', 'end = "4 kN"'),
      2, "the force at t = 0.005 s = 20.7815 N is out of range"),
-    ("drive-nan", ("run", "SCEN", "--fmu", "FMU"), edit(NOCIRCUIT, 'value = "3 kV"', "value = nan"), 2, "not finite"),
-    ("rise-negative", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'rise = "5 ms"', 'rise = "-5 ms"'), 2, "rise = -0.005 s"),
-    ("shape-a-list", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'shape = "step"', "shape = []"), 2, "shape = []"),
+    ("drive-nan", RUN, edit(NOCIRCUIT, 'value = "3 kV"', "value = nan"), 2, "not finite"),
+    ("rise-negative", RUN, edit(ACT, 'rise = "5 ms"', 'rise = "-5 ms"'), 2, "rise = -0.005 s"),
+    ("shape-a-list", RUN, edit(ACT, 'shape = "step"', "shape = []"), 2, "shape = []"),
     # the circuit
-    ("node-zz", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'node = "t"', 'node = "zz"'), 2, "node = 'zz'"),
-    ("Rout-negative", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'Rout = "10 MOhm"', 'Rout = "-10 MOhm"'), 2,
+    ("node-zz", RUN, edit(ACT, 'node = "t"', 'node = "zz"'), 2, "node = 'zz'"),
+    ("Rout-negative", RUN, edit(ACT, 'Rout = "10 MOhm"', 'Rout = "-10 MOhm"'), 2,
      "Rout = -1e+07 is out of range: it is the value of resistor Rout"),
-    ("param-undeclared", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, 'Rout = "10 MOhm"', 'Rbad = "10 MOhm"'), 2,
+    ("param-undeclared", RUN, edit(ACT, 'Rout = "10 MOhm"', 'Rbad = "10 MOhm"'), 2,
      "'Rbad' is not declared"),
-    ("netlist-a-folder", ("run", "SCEN", "--fmu", "FMU"),
+    ("netlist-a-folder", RUN,
      edit(ACT, os.path.join(ROOT, "circuits", "drive.cir"), os.path.join(ROOT, "circuits")), 2, "not a regular file"),
-    ("netlist-outside", ("run", "SCEN", "--fmu", "FMU"), edit(ACT, os.path.join(ROOT, "circuits", "drive.cir"),
+    ("netlist-outside", RUN, edit(ACT, os.path.join(ROOT, "circuits", "drive.cir"),
                                                              "/etc/passwd"), 2, "outside the folders"),
-    ("netlist-not-a-string", ("run", "SCEN", "--fmu", "FMU"),
+    ("netlist-not-a-string", RUN,
      edit(ACT, f'netlist = "{os.path.join(ROOT, "circuits", "drive.cir")}"', "netlist = 5"), 2, "netlist = 5"),
-    ("params-not-a-table", ("run", "SCEN", "--fmu", "FMU"),
+    ("params-not-a-table", RUN,
      edit(ACT, '[circuit.params]\nRout = "10 MOhm"\nRel = "10 kOhm"', "").replace('node = "t"', 'node = "t"\nparams = 3'),
      2, "[circuit.params] must be a table"),
     # sweeps and generators
-    ("frequencies-empty", ("run", "SCEN", "--fmu", "FMU"), SINE[:SINE.index("frequencies")] + "frequencies = []\n"
+    ("frequencies-empty", RUN, SINE[:SINE.index("frequencies")] + "frequencies = []\n"
      "cycles = 6\n", 2, "must be a non-empty list"),
-    ("cycles-0", ("run", "SCEN", "--fmu", "FMU"), edit(SINE, "cycles = 6", "cycles = 0"), 2, "cycles = 0 is out of range"),
-    ("cycles-fraction", ("run", "SCEN", "--fmu", "FMU"), edit(SINE, "cycles = 6", "cycles = 1.5"), 2,
+    ("cycles-0", RUN, edit(SINE, "cycles = 6", "cycles = 0"), 2, "cycles = 0 is out of range"),
+    ("cycles-fraction", RUN, edit(SINE, "cycles = 6", "cycles = 1.5"), 2,
      "must be a whole number"),
-    ("cycles-text", ("run", "SCEN", "--fmu", "FMU"), edit(GEN, "cycles = 3", 'cycles = "x"'), 2,
+    ("cycles-text", RUN, edit(GEN, "cycles = 3", 'cycles = "x"'), 2,
      "must be a whole number"),
-    ("generator-cycles-beyond-duration", ("run", "SCEN", "--fmu", "FMU"), edit(GEN, "cycles = 3", "cycles = 9"), 2,
+    ("generator-cycles-beyond-duration", RUN, edit(GEN, "cycles = 3", "cycles = 9"), 2,
      "need a duration of 9 s"),
     # results over the run's inputs, or into the scenario's folder uninvited
     ("out-over-netlist", ("run", "SCEN", "--out", "DIR", "--fmu", "FMU"), "NETLIST-IN-DIR", 2,
@@ -144,6 +145,12 @@ CASES = [
     ("drive-1-GV", ("run", "SCEN", "--out", "OUT", "--fmu", "FMU"), edit(NOCIRCUIT, 'value = "3 kV"', 'value = "1 GV"'),
      2, "the FMU did not initialise: voltage = 1e+09 V is past loss of tension"),
 ]
+
+
+def detube(*argv, cwd=None):
+    """The real command line, in a process of its own, on this tree's sources."""
+    return subprocess.run([sys.executable, "-m", "detube", *argv], capture_output=True, text=True, timeout=300,
+                          cwd=cwd, env=dict(os.environ, PYTHONPATH=os.path.join(ROOT, "fmu_src")))
 
 
 def _materialise(tmp_path, fmu, args, text):
@@ -175,8 +182,7 @@ def _materialise(tmp_path, fmu, args, text):
 @pytest.mark.parametrize("case,args,text,status,word", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_gets_a_named_one_line_error_and_its_status(tmp_path, fmu, case, args, text, status, word):
     argv, cwd = _materialise(tmp_path, fmu, args, text)
-    p = subprocess.run([sys.executable, "-m", "detube", *argv], capture_output=True, text=True, timeout=300, cwd=cwd,
-                       env=dict(os.environ, PYTHONPATH=os.path.join(ROOT, "fmu_src")))
+    p = detube(*argv, cwd=cwd)
     assert p.returncode == status, p.stdout + p.stderr
     assert "Traceback" not in p.stderr and "internal error" not in p.stderr, p.stderr
     if status == 2:
@@ -191,9 +197,7 @@ def test_a_run_stopped_at_a_model_limit_keeps_its_results_and_says_so(tmp_path, 
     """Exit 3 comes with the flag and its time in summary.json, and finite results up to then (a regression check
     of the past-lot case: an 8 kV step through 100 kOhm passes loss of tension within 30 ms)."""
     out = tmp_path / "r"
-    p = subprocess.run([sys.executable, "-m", "detube", "run", os.path.join(ROOT, "tests", "scenarios", "past-lot.toml"),
-                        "--out", str(out), "--fmu", str(fmu)], capture_output=True, text=True, timeout=300,
-                       env=dict(os.environ, PYTHONPATH=os.path.join(ROOT, "fmu_src")))
+    p = detube("run", os.path.join(ROOT, "tests", "scenarios", "past-lot.toml"), "--out", str(out), "--fmu", str(fmu))
     assert p.returncode == 3, p.stderr
     s = json.load(open(out / "summary.json"))
     assert s["stopped"] and s["flags"][0]["flag"] == "tension_lost" and not s["failed"]

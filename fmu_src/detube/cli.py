@@ -35,11 +35,15 @@ def _finite(text):
     return v
 
 
-def _positive_int(text):
+def _whole(text):
     try:
-        v = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def _positive_int(text):
+    v = _whole(text)
     if v < 1:
         raise argparse.ArgumentTypeError(f"{v} must be at least 1")
     return v
@@ -56,11 +60,7 @@ def _nodes(text):
     from .params import check_nodes
 
     try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    try:
-        return check_nodes(v, name="--nodes")
+        return check_nodes(_whole(text), name="--nodes")
     except ParameterError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 

@@ -51,3 +51,28 @@ class LimitExceeded(SolverError):
     def __init__(self, message, reason, value=None, limit=None):
         super().__init__(message, value=value, limit=limit)
         self.reason = reason
+
+
+def read_text(path, what, error, max_bytes=1_000_000, where=""):
+    """The UTF-8 text of a file a user brought (a scenario, a netlist); ``error`` (an exception class) names the
+    file and the problem in one line: missing, not a regular file (a folder, a FIFO, a device), unreadable, larger
+    than ``max_bytes`` (these files are a few kB; the bound keeps a hostile one from filling memory), not UTF-8.
+    ``what`` names the kind of file, ``where`` who named it."""
+    import os
+
+    pre = f"{where}: " if where else ""
+    if not os.path.exists(path):
+        raise error(f"{pre}{what} {path} does not exist")
+    if not os.path.isfile(path):
+        raise error(f"{pre}{what} {path} is not a regular file")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as e:
+        raise error(f"{pre}cannot read {what} {path}: {e.strerror}") from None
+    if len(data) > max_bytes:
+        raise error(f"{pre}{what} {path} is larger than {max_bytes} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error(f"{pre}{what} {path} is not UTF-8 text (byte {e.start})") from None

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from .cosim.loads import SHAPES, MassSpring, Waveform
 from .cosim.netlist import CIRCUITS, NetlistError, check_interface, load_netlist
-from .errors import DetubeError, ParameterError, check_finite
+from .errors import DetubeError, ParameterError, check_finite, read_text
 from .params import TubeDesign
 from . import units
 
@@ -168,21 +168,7 @@ def check_step(step, duration, where="step"):
 
 
 def _read(path):
-    if not path.exists():
-        raise ScenarioError(f"{path}: no such scenario file")
-    if not path.is_file():
-        raise ScenarioError(f"{path}: not a regular file (a scenario is a .toml file, or a folder with scenario.toml)")
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read(MAX_BYTES + 1)
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot read the scenario file: {e.strerror}") from None
-    if len(data) > MAX_BYTES:
-        raise ScenarioError(f"{path}: larger than {MAX_BYTES} bytes; not a scenario file")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte {e.start}); a scenario is a TOML file") from None
+    text = read_text(path, "scenario file", ScenarioError, MAX_BYTES)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -30,7 +30,7 @@ import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import DetubeError
+from ..errors import DetubeError, read_text
 
 
 class CircuitError(DetubeError):
@@ -79,28 +79,15 @@ def _inside(p, roots):
 
 def _read(path, roots, where):
     """The text of a netlist file that lies inside ``roots``; ``where`` says who named it (for the message)."""
+    pre = f"{where}: " if where else ""
     try:
         p = Path(path).resolve()
-    except (OSError, RuntimeError) as e:  # a symbolic-link loop
-        raise NetlistError(f"{where}: {path}: {e}") from None
+    except (OSError, RuntimeError, ValueError) as e:  # a symbolic-link loop, a NUL in the name
+        raise NetlistError(f"{pre}{path}: {e}") from None
     if not _inside(p, roots):
-        raise NetlistError(f"{where}: {path} resolves to {p}, outside the folders a netlist may use "
+        raise NetlistError(f"{pre}{path} resolves to {p}, outside the folders a netlist may use "
                            f"({', '.join(str(r) for r in roots)})")
-    if not p.exists():
-        raise NetlistError(f"{where}: netlist {path} does not exist")
-    if not p.is_file():
-        raise NetlistError(f"{where}: netlist {path} is not a regular file")
-    try:
-        with open(p, "rb") as fh:
-            data = fh.read(MAX_BYTES + 1)
-    except OSError as e:
-        raise NetlistError(f"{where}: cannot read netlist {path}: {e.strerror}") from None
-    if len(data) > MAX_BYTES:
-        raise NetlistError(f"{where}: netlist {path} is larger than {MAX_BYTES} bytes")
-    try:
-        return p, data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise NetlistError(f"{where}: netlist {path} is not UTF-8 text (byte {e.start})") from None
+    return p, read_text(p, "netlist", NetlistError, MAX_BYTES, where)
 
 
 def _bad_char(line):
@@ -222,7 +209,7 @@ def _expand(target, roots, stack, files, where, section=None):
         stack.pop()
 
 
-def load_netlist(path, roots=None, where="netlist"):
+def load_netlist(path, roots=None, where=""):
     """Read and check the netlist ``path``; return a CheckedNetlist whose text is what ngspice may load.
 
     ``roots``: the folders the netlist and its includes must lie in (resolved); default the netlist's own folder and
