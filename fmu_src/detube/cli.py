@@ -227,9 +227,11 @@ def cmd_run(args):
     if summary.get("stopped"):
         print(f"  {summary['stopped']}")
     print(f"results in {out}")
-    if summary.get("failed"):
-        return EXIT_FAILURE
-    return EXIT_MODEL_LIMIT if summary.get("stopped") else EXIT_OK
+    if not summary.get("stopped"):
+        return EXIT_OK
+    # a stop is a limit of the model when the FMU raised its flag (loss of tension, snap-through, breakdown);
+    # a step refused without one is a failure
+    return EXIT_FAILURE if summary.get("failed") or not summary.get("flags") else EXIT_MODEL_LIMIT
 
 
 def cmd_check(args):
