@@ -167,6 +167,14 @@ def test_the_checker_on_its_own(tmp_path):
     (tmp_path / "b.cir").write_text("R1 a 0 1k\n\n* fine\n.Endc\n")
     with pytest.raises(NetlistError, match=r"b\.cir, line 4: '\.Endc': a \.control block"):
         load_netlist(tmp_path / "b.cir")
+    # a byte-order mark is not part of the text; .end ends an included file too, and nothing may follow it
+    (tmp_path / "c.cir").write_bytes(b"\xef\xbb\xbfR2 a 0 2k\n.include d.cir\n")
+    (tmp_path / "d.cir").write_text("C2 a 0 2n\n.END\n\n")
+    assert load_netlist(tmp_path / "c.cir").text.splitlines()[1:] == ["R2 a 0 2k", "* include d.cir (from c.cir:2)",
+                                                                      "C2 a 0 2n", ".end"]
+    (tmp_path / "d.cir").write_text("C2 a 0 2n\n.end\nR3 a 0 1\n")
+    with pytest.raises(NetlistError, match=r"d\.cir, line 3: 'R3 a 0 1': text after \.end"):
+        load_netlist(tmp_path / "c.cir")
     # a Circuit built by hand gets the same check
     from detube.cosim.ngspice import Circuit, CircuitError
 

@@ -73,6 +73,6 @@ def read_text(path, what, error, max_bytes=1_000_000, where=""):
     if len(data) > max_bytes:
         raise error(f"{pre}{what} {path} is larger than {max_bytes} bytes")
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8-sig")  # a byte-order mark, which some editors write, is not part of the text
     except UnicodeDecodeError as e:
         raise error(f"{pre}{what} {path} is not UTF-8 text (byte {e.start})") from None

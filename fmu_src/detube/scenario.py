@@ -302,7 +302,7 @@ def _circuit(path, c):
     name = _text(path, "circuit", "netlist", c["netlist"], re.compile(r"^[^\x00-\x1f\x7f]+$"),
                  "a file name (no control characters)")
     # only from the scenario's folder or the project's circuits/ (the same rule for the netlist's includes)
-    roots = [path.resolve().parent, CIRCUITS]
+    roots = [path.parent.resolve(), CIRCUITS]   # the folder the scenario file is in, as named
     try:
         checked = load_netlist(path.parent / name, roots=roots, where=f"{path}: [circuit] netlist = {name!r}")
     except NetlistError as e:

@@ -9,7 +9,7 @@ line, against an allow-list, and only what passes reaches the shared library:
   code-model instance ``A``, nor the obsolete ``N`` and ``Y``), their continuation lines (``+``), comment lines
   (``*``, but not ``*#``) and blank lines;
 - the dot cards ``.param``, ``.model``, ``.subckt``/``.ends``, ``.options`` (``.option``, ``.opt``), ``.ic``,
-  ``.nodeset``, ``.end`` (nothing may follow it);
+  ``.nodeset``, ``.end`` (nothing may follow it in its file; the checked text gets one ``.end``, at its end);
 - ``.include FILE`` (``.inc``) and ``.lib FILE SECTION``, of a file inside the allowed folders only (the folder of
   the scenario and the project's ``circuits/``): the path is resolved (``..`` and symbolic links followed) before
   it is compared, it must be a regular file, and its text passes the same check, recursively. The included text is
@@ -128,10 +128,10 @@ def _lib_section(path, text, section, roots, stack, files):
         raise NetlistError(f"{path}: no section {section!r} (a line '.lib {section}' ... '.endl')")
     if inside:
         raise NetlistError(f"{path}, line {start}: section {section!r} has no '.endl'")
-    return _check_lines(path, out, roots, stack, files, library=True)
+    return _check_lines(path, out, roots, stack, files)
 
 
-def _check_lines(path, numbered, roots, stack, files, library=False):
+def _check_lines(path, numbered, roots, stack, files):
     """Check (line number, text) pairs of one file; return the lines that ngspice gets."""
     out, ended, card_seen = [], False, False
     for n, raw in numbered:
@@ -159,9 +159,7 @@ def _check_lines(path, numbered, roots, stack, files, library=False):
             name = re.match(r"\.(\S*)", low).group(1)
             rest = s[1 + len(name):]
             if name in DOT_CARDS:
-                if name == "end":
-                    if library:
-                        _refuse(path, n, line, ".end inside an included file")
+                if name == "end":  # the end of this file (of an included one too): nothing may follow it
                     ended = True
                     continue
                 card_seen = True
@@ -204,7 +202,7 @@ def _expand(target, roots, stack, files, where, section=None):
     try:
         if section is not None:
             return _lib_section(p, text, section, roots, stack, files)
-        return _check_lines(p, enumerate(text.split("\n"), 1), roots, stack, files, library=len(stack) > 1)
+        return _check_lines(p, enumerate(text.split("\n"), 1), roots, stack, files)
     finally:
         stack.pop()
 
