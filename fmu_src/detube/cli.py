@@ -1,4 +1,4 @@
-"""Command line: ``detube curve``, ``detube figures``, ``detube bench``.
+"""Command line: the subcommands of ``detube`` (``build_parser``; ``detube --help`` lists them with a line each).
 
 Exit status: 0 done; 1 a failure during a run (the solver, ngspice, the coupling), with a one-line error;
 2 bad input (an argument, a scenario file, a netlist, an FMU file, a results folder that cannot be written), with a
@@ -158,7 +158,9 @@ def _scenario_path(name):
     if p.is_dir():
         p = p / "scenario.toml"
     if not p.exists():
-        here = Path(__file__).resolve().parents[2] / "scenarios" / name / "scenario.toml"
+        from .scenario import SCENARIOS
+
+        here = SCENARIOS / name / "scenario.toml"
         if here.exists():
             p = here
     return p
@@ -180,7 +182,7 @@ def cmd_run(args):
     from .cosim.fmu_driver import check_fmu
     from .cosim.runner import run_scenario
     from .fmu.build import cached_fmu
-    from .report import ReportError, write
+    from .report import write
     from .scenario import check_step, load_scenario
 
     sc = load_scenario(_scenario_path(args.scenario))
@@ -197,14 +199,10 @@ def cmd_run(args):
     print(f"{sc.name}: {sc.description}", flush=True)
     try:
         results, summary = run_scenario(sc, fmu, step=args.step, coupling=args.coupling, progress=progress)
-    except DetubeError as e:
+    except DetubeError as e:  # the run could not start or go on (a limit reached is not an error: see summary)
         if isinstance(e, _bad_input_errors()):
             raise  # refused before a step was taken (a netlist ngspice rejects, the FMU refusing the start)
-        partial = getattr(e, "results", None)
-        try:
-            write(out, partial, {"scenario": sc.name, "error": str(e)})
-        except ReportError:
-            pass  # the error that stopped the run is the one to report
+        write(out, None, {"scenario": sc.name, "error": str(e)})
         raise
     write(out, results, summary)
     if args.reference:

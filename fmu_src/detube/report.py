@@ -1,6 +1,9 @@
 """Writing results: CSV time series, PNG plots and summary.json, into one folder per run.
 
-``write`` is called on success and on failure alike (with what was computed), so partial results are kept.
+``write`` takes the results of a run and its summary; a run stopped by a limit of the model returns the results
+up to then, which are written like any others (``detube run`` writes a summary with the error alone when a run
+cannot start).
+
 A number is never silently replaced: ``null`` in summary.json means "not computed" and is set on purpose (for
 instance ``energy_per_cycle_J`` before a full cycle); a NaN or infinity where a number was due is written as
 ``null`` and named in ``non_finite``, and ``write`` then raises ReportError (exit status 1), after writing
@@ -71,8 +74,9 @@ def _nonfinite_columns(columns):
 
 
 def write_csv(path, columns):
-    """Columns of numbers, 12 significant digits; a column may be shorter (its cells left empty). Returns the names
-    of the columns with a non-finite value (written as nan or inf)."""
+    """Write ``{name: sequence}`` as CSV with a header row, 12 significant digits; shorter columns end in empty
+    cells (``read_csv`` skips them). The one CSV writer of the project (time series, sweeps, figures). Returns the
+    names of the columns with a non-finite value (written as nan or inf)."""
     keys = list(columns)
     n = max((len(columns[k]) for k in keys), default=0)
     with open(path, "w", newline="") as fh:

@@ -11,7 +11,9 @@ needs: a scenario without ``[circuit]`` starts no ngspice, one without ``[load]`
                 .param values, with units), [circuit.sources.NAME] (waveforms of the external sources, in V),
                 [circuit.initial] (node voltages at t = 0)
     [load]      mass, stiffness, damping, tension (at rest), [load.excitation] (a waveform in N)
-    [sweep]     frequencies, cycles, source (the circuit source whose sine frequency is swept)
+    [sweep]     frequencies, source (the circuit source whose sine frequency is swept), cycles (at least this many
+                per frequency), settle (then on until the last two cycles' mean stroke and amplitude differ by
+                at most this fraction of the amplitude; default 0.01), max_cycles (default 200)
     [generator] cycles (number of force cycles; energy per cycle is taken from the last one)
 
 A waveform is a table with ``shape`` (constant, step, ramp, sine, cosine_cycle) and its values
@@ -19,6 +21,7 @@ A waveform is a table with ``shape`` (constant, step, ramp, sine, cosine_cycle) 
 key, a value with the wrong unit, or a missing netlist is an error that names the file, the key and the value.
 """
 import difflib
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -28,7 +31,13 @@ from .cosim.loads import SHAPES, MassSpring, Waveform
 from .cosim.netlist import CIRCUITS, NetlistError, check_interface, load_netlist
 from .errors import DetubeError, ParameterError, check_finite, read_text
 from .params import TubeDesign
+from .paths import data_dir
 from . import units
+
+#: the scenarios folder and the folder that holds it with circuits/ (one definition for the CLI, the checks and
+#: the benchmarks)
+SCENARIOS = data_dir("scenarios")   # the checkout's scenarios/, or the installed package's copy
+REPO_ROOT = SCENARIOS.parent
 
 TUBE_UNITS = {"B": "m", "L": "m", "H": "m", "b": "m", "mu": "Pa", "eps_r": "1", "Jlim": "1",
               "breakdown_field": "V/m", "breakdown_exponent": "1", "density": "kg/m3"}
@@ -167,6 +176,17 @@ def check_step(step, duration, where="step"):
     return int(round(n))
 
 
+def steps_per_cycle(frequency, step):
+    """Macro steps per cycle of a frequency sweep's run: the cycle in steps no longer than ``step``, and at least 40
+    (cosim.runner runs each frequency so)."""
+    return max(40, int(math.ceil(1.0 / (frequency * step) - 1e-9)))
+
+
+def sweep_steps(sweep, step):
+    """The most macro steps a frequency sweep can take: ``max_cycles`` cycles of each frequency."""
+    return sum(sweep["max_cycles"] * steps_per_cycle(f, step) for f in sweep["frequencies"])
+
+
 def _read(path):
     text = read_text(path, "scenario file", ScenarioError, MAX_BYTES)
     try:
@@ -239,17 +259,23 @@ def load_scenario(path):
         s.load = MassSpring(q["mass"], q["stiffness"], q["damping"], q["tension"], exc)
     if "sweep" in data:
         sw = data["sweep"]
-        _check_keys(path, "sweep", sw, {"frequencies", "cycles", "source"}, required=("frequencies", "source"))
+        _check_keys(path, "sweep", sw, {"frequencies", "cycles", "max_cycles", "settle", "source"},
+                    required=("frequencies", "source"))
         if not isinstance(sw["frequencies"], list) or not sw["frequencies"]:
             _fail(path, "sweep", f"frequencies = {sw['frequencies']!r} must be a non-empty list of frequencies")
         freqs = [_positive(path, "sweep", "frequencies", _quantity(path, "sweep", "frequencies", f, "Hz"))
                  for f in sw["frequencies"]]
         s.sweep = dict(frequencies=freqs, cycles=_count(path, "sweep", "cycles", sw.get("cycles", 4), 1, 10_000),
-                       source=_text(path, "sweep", "source", sw["source"]))
-        total = sum(s.sweep["cycles"] * max(40.0, 1.0 / (f * s.step)) for f in freqs)
+                       source=_text(path, "sweep", "source", sw["source"]),
+                       max_cycles=_count(path, "sweep", "max_cycles", sw.get("max_cycles", 200), 1, 10_000),
+                       settle=_positive(path, "sweep", "settle", _quantity(path, "sweep", "settle",
+                                                                           sw.get("settle", 0.01), "1")))
+        if s.sweep["max_cycles"] < s.sweep["cycles"]:
+            _fail(path, "sweep", f"max_cycles = {s.sweep['max_cycles']} must be >= cycles = {s.sweep['cycles']}")
+        total = sweep_steps(s.sweep, s.step)
         if total > MAX_STEPS:
-            _fail(path, "sweep", f"{s.sweep['cycles']} cycles of these frequencies take {total:.3g} steps: at most "
-                  f"{MAX_STEPS} are allowed")
+            _fail(path, "sweep", f"max_cycles = {s.sweep['max_cycles']} cycles of these frequencies can take "
+                  f"{total:.3g} steps: at most {MAX_STEPS} are allowed")
     if "generator" in data:
         _check_keys(path, "generator", data["generator"], {"cycles"}, required=("cycles",))
         s.generator = dict(cycles=_count(path, "generator", "cycles", data["generator"]["cycles"], 1, 10_000))

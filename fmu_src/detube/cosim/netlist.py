@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import DetubeError, read_text
+from ..paths import data_dir
 
 
 class CircuitError(DetubeError):
@@ -45,8 +46,8 @@ class NetlistError(CircuitError, ValueError):
         super().__init__(message)
         self.key = key
 
-#: the project's circuits/ folder, always allowed for ``.include``/``.lib``
-CIRCUITS = Path(__file__).resolve().parents[3] / "circuits"
+#: the project's circuits/ folder (of the checkout, or of the installed package), always allowed
+CIRCUITS = data_dir("circuits")
 ELEMENTS = frozenset("rclkvefghbdqjmzstopux")
 DOT_CARDS = frozenset({"param", "model", "subckt", "ends", "options", "option", "opt", "ic", "nodeset", "end"})
 INCLUDE_CARDS = frozenset({"include", "inc", "lib"})
