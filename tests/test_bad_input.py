@@ -216,6 +216,26 @@ def test_a_non_finite_summary_value_is_named_not_hidden(tmp_path):
     assert s["energy_per_cycle_J"] is None and s["peak_stroke_m"] == 1e-3   # a null set on purpose stays unnamed
 
 
+def test_the_fmu_refuses_with_the_same_words_as_the_loader(fmu):
+    """The FMU's own refusal, read back through the driver (the logged message, not pythonfmu's wrapper text), says
+    what the scenario loader's checks say for the same value."""
+    from detube.cosim.fmu_driver import FmuTube
+    from detube.errors import ParameterError
+    from detube.params import TubeDesign, check_nodes
+
+    for params, start, check in (({"H": -1e-3}, None, lambda: TubeDesign(H=-1e-3)),
+                                 (None, {"force": 100.0}, lambda: TubeDesign().normal_force(100.0)),
+                                 ({"nodes": 4}, None, lambda: check_nodes(4))):
+        t = FmuTube(fmu, params=params, start=start)
+        assert t.init_error is not None
+        with pytest.raises(ParameterError) as e:
+            check()
+        ours = str(e.value)
+        # nodes: the same rule; the bound 401 is the loader's addition until the FMU calls params.check_nodes
+        assert t.refusal() == ours or ours.startswith(t.refusal().split(" or an odd number")[0]), (t.refusal(), ours)
+        assert "Fatal py exception" not in t.refusal()
+
+
 def test_one_definition_of_each_check():
     """The checks the CLI and the scenario loader use are the FMU's: the same limits, the same words."""
     from detube.errors import ParameterError

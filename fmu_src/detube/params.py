@@ -105,7 +105,7 @@ class TubeDesign:
                                  "be > 0 N")
         if not lo <= F <= hi:
             raise ParameterError(f"{name} = {F:g} N is out of range: it must lie in [{lo:.6g}, {hi:.6g}] N "
-                                 f"(P/(2 pi mu B H) in [{FORCE_RANGE[0]:g}, {FORCE_RANGE[1]:g}] for this tube)")
+                                 f"(P/(2 pi mu B H) in [{FORCE_RANGE[0]:g}, {FORCE_RANGE[1]:g}])")
         return F / self.force_scale
 
     @property

@@ -158,7 +158,8 @@ class FmuTube:
                 msg = self.get("solver_message")
             except Exception:
                 msg = ""
-        return " ".join((msg or str(self.init_error)).split())
+        msg = " ".join((msg or str(self.init_error)).split())
+        return msg[len("initialisation failed: "):] if msg.startswith("initialisation failed: ") else msg
 
     def close(self):
         self.s.terminate()
