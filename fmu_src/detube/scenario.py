@@ -179,7 +179,7 @@ def check_step(step, duration, where="step"):
 def steps_per_cycle(frequency, step):
     """Macro steps per cycle of a frequency sweep's run: the cycle in steps no longer than ``step``, and at least 40
     (cosim.runner runs each frequency so)."""
-    return max(40, int(math.ceil(1.0 / (frequency * step) - 1e-9)))
+    return max(40, int(math.ceil((1.0 / frequency) / step - 1e-9)))
 
 
 def sweep_steps(sweep, step):
