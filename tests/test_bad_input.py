@@ -91,6 +91,8 @@ CASES = [
      2, "it names the results folder"),
     ("description-not-text", RUN, re.sub(r'(?m)^description = .*$', 'description = 5', ACT),
      2, "description = 5"),
+    ("description-escapes", RUN, re.sub(r'(?m)^description = .*$', r'description = "\\u001b]0;owned\\u0007"', ACT),
+     2, "no control characters"),
     # the tube: the FMU's own checks, before the FMU
     ("B-negative", RUN, ACT + '[tube]\nB = "-1 cm"\n', 2, "B [m] = -0.01 is out of range"),
     ("L-zero", RUN, ACT + '[tube]\nL = 0\n', 2, "L [m] = 0 is out of range"),

@@ -331,6 +331,7 @@ def _bad_input_errors():
 def _say(prefix, e):
     """One line on stderr, whatever the message holds (a hostile file name may hold a newline)."""
     text = " ".join(str(e).split()) or type(e).__name__
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)  # no terminal escape gets through
     print(f"detube: {prefix}{text}", file=sys.stderr)
 
 

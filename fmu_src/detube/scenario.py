@@ -150,6 +150,7 @@ def _table(path, where, v):
 #: a scenario's name is the default results folder (out/NAME): one path component, no hidden or parent folder
 NAME = re.compile(r"^\w[\w.+-]{0,99}$")
 IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+PRINTABLE = re.compile(r"^[^\x00-\x1f\x7f-\x9f]{0,1000}$")
 #: the most macro steps one run may ask for (about half an hour at the usual 2 ms a step): a typo in a step or a
 #: duration gets a named error up front instead of a run that never ends
 MAX_STEPS = 1_000_000
@@ -215,7 +216,8 @@ def load_scenario(path):
                 required=("name", "description", "duration", "step"))
     s = Scenario(path=path, name=_text(path, "scenario", "name", sc["name"], NAME,
                                        "a name of letters, digits and . + - _ (it names the results folder)"),
-                 description=_text(path, "scenario", "description", sc["description"]),
+                 description=_text(path, "scenario", "description", sc["description"], PRINTABLE,
+                                   "a line of text (it is printed: no control characters, at most 1000)"),
                  duration=_positive(path, "scenario", "duration", _quantity(path, "scenario", "duration", sc["duration"], "s")),
                  step=_positive(path, "scenario", "step", _quantity(path, "scenario", "step", sc["step"], "s")))
     s.coupling = sc.get("coupling", "implicit")
