@@ -17,8 +17,12 @@ needs: a scenario without ``[circuit]`` starts no ngspice, one without ``[load]`
     [generator] cycles (number of force cycles; energy per cycle is taken from the last one)
 
 A waveform is a table with ``shape`` (constant, step, ramp, sine, cosine_cycle) and its values
-(``detube.cosim.loads.Waveform``). Every value may carry its unit: ``"4 kV"``, ``"20 ms"``. A missing or unknown
-key, a value with the wrong unit, or a missing netlist is an error that names the file, the key and the value.
+(``detube.cosim.loads.Waveform``). Every value may carry its unit: ``"4 kV"``, ``"20 ms"``; a bare number is in SI.
+
+The file is data: nothing in it is evaluated or imported. Every value is checked before anything runs (type, unit,
+finite, range; the tube by ``params.TubeDesign``, forces by ``TubeDesign.normal_force``, the step by
+``check_step``, the netlist by ``cosim.netlist``), and the first problem raises ScenarioError naming the file, the
+section and key, and the value (exit status 2 from the command line).
 """
 import difflib
 import math
