@@ -120,6 +120,8 @@ CASES = [
     # sweeps and generators
     ("frequencies-empty", RUN, SINE[:SINE.index("frequencies")] + "frequencies = []\n"
      "cycles = 6\n", 2, "must be a non-empty list"),
+    ("sweep-max-cycles-huge", RUN, edit(SINE, "max_cycles = 200", "max_cycles = 10000"), 2,
+     "max_cycles = 10000 of each frequency can take 3.2e+06 steps"),
     ("cycles-0", RUN, edit(SINE, "cycles = 6", "cycles = 0"), 2, "cycles = 0 is out of range"),
     ("cycles-fraction", RUN, edit(SINE, "cycles = 6", "cycles = 1.5"), 2, "must be a whole number"),
     ("cycles-text", RUN, edit(GEN, "cycles = 3", 'cycles = "x"'), 2, "must be a whole number"),

@@ -187,7 +187,7 @@ def cmd_run(args):
 
     sc = load_scenario(_scenario_path(args.scenario))
     if args.step is not None:
-        check_step(args.step, sc.duration, where="--step")
+        check_step(sc, args.step, where="--step")
     out = _run_outdir(args, sc)
     if args.fmu is not None:
         check_fmu(args.fmu)

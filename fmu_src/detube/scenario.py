@@ -162,15 +162,24 @@ MAX_BYTES = 1_000_000
 TOLERANCE_RANGE = (1e-13, 0.1)   # below 1e-13 the loops cannot converge in double precision
 
 
-def check_step(step, duration, where="step"):
-    """The number of macro steps of ``duration`` [s] with ``step`` [s]: ``step`` must be > 0, no longer than the
-    duration, divide it (to 1e-6 of a step: the run is never silently shorter than asked) and give at most
-    MAX_STEPS steps. Raises ParameterError naming ``where``. The one check for a scenario's step and ``--step``."""
+def check_step(sc, step, where="step"):
+    """The number of macro steps of scenario ``sc`` with macro step ``step`` [s]: ``step`` must be > 0 and no
+    longer than the duration; a transient must divide its duration (to 1e-6 of a step: the run is never silently
+    shorter than asked) in at most MAX_STEPS steps; a frequency sweep (where the step is an upper bound, each cycle
+    taking at least 40) must need at most MAX_STEPS steps with ``max_cycles`` of every frequency. Raises
+    ParameterError naming ``where``. The one check of a scenario's step and of ``--step``."""
     h = check_finite(f"{where} [s]", step)
+    duration = sc.duration
     if not h > 0:
         raise ParameterError(f"{where} = {h:g} s is out of range: it must be > 0")
     if h > duration * (1 + 1e-12):
         raise ParameterError(f"{where} = {h:g} s is longer than the duration = {duration:g} s")
+    if sc.kind == "frequency_sweep" and sc.sweep is not None:
+        n = sweep_steps(sc.sweep, h)
+        if n > MAX_STEPS:
+            raise ParameterError(f"{where} = {h:g} s: max_cycles = {sc.sweep['max_cycles']} of each frequency can "
+                                 f"take {n:.3g} steps: at most {MAX_STEPS} are allowed")
+        return n
     n = duration / h
     if n > MAX_STEPS:
         raise ParameterError(f"{where} = {h:g} s gives {n:.3g} steps over {duration:g} s: at most {MAX_STEPS} "
@@ -236,7 +245,6 @@ def load_scenario(path):
         _fail(path, "scenario", f"kind = {s.kind!r} must be 'transient', 'frequency_sweep' or 'generator'")
     if s.step > s.duration:
         _fail(path, "scenario", f"step = {s.step:g} s is longer than duration = {s.duration:g} s")
-    _checked(path, "scenario", check_step, s.step, s.duration)
 
     if "tube" in data:
         _check_keys(path, "tube", data["tube"], TUBE_UNITS)
@@ -278,10 +286,6 @@ def load_scenario(path):
                                                                            sw.get("settle", 0.01), "1")))
         if s.sweep["max_cycles"] < s.sweep["cycles"]:
             _fail(path, "sweep", f"max_cycles = {s.sweep['max_cycles']} must be >= cycles = {s.sweep['cycles']}")
-        total = sweep_steps(s.sweep, s.step)
-        if total > MAX_STEPS:
-            _fail(path, "sweep", f"max_cycles = {s.sweep['max_cycles']} cycles of these frequencies can take "
-                  f"{total:.3g} steps: at most {MAX_STEPS} are allowed")
     if "generator" in data:
         _check_keys(path, "generator", data["generator"], {"cycles"}, required=("cycles",))
         s.generator = dict(cycles=_count(path, "generator", "cycles", data["generator"]["cycles"], 1, 10_000))
@@ -295,9 +299,9 @@ def load_scenario(path):
         raise ScenarioError(f"{path}: a scenario without [load] needs a prescribed [force]")
     if s.load is not None and s.force is not None:
         raise ScenarioError(f"{path}: [load] and [force] both set the force; keep one")
-    if s.force is not None:
+    n = _checked(path, "scenario", check_step, s, s.step)
+    if s.force is not None and s.kind != "frequency_sweep":
         # the master reads the prescribed force at the macro steps only: each must be one the tube can carry
-        n = check_step(s.step, s.duration)
         for k in range(n + 1):
             _checked(path, "force", design.normal_force, s.force(k * s.step), name=f"the force at t = {k * s.step:g} s")
     if s.kind == "frequency_sweep":
