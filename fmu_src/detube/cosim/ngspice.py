@@ -99,7 +99,9 @@ def _start(cls):
     if a user runs detube from there. So the start-up happens in an empty private folder that is also HOME, with
     ``SPICE_SCRIPTS`` pointing at it and an ``spinit`` there that does nothing: no user file is read, and
     ngspice's "Note: can't find the initialization file spinit." (Debian's libngspice0 ships no spinit; it would
-    only load XSPICE code models, which detube does not use) is not printed. The folder is removed afterwards."""
+    only load XSPICE code models, which detube does not use) is not printed. The folder is removed afterwards.
+    (Newer ngspice has ngSpice_nospiceinit() for this; Debian's libngspice0 39 does not export it.) os.chdir is
+    process-wide: this runs once, when the engine is first needed."""
     import shutil
     import tempfile
 
