@@ -178,7 +178,7 @@ def test_bad_input_gets_a_named_one_line_error_and_its_status(tmp_path, fmu, cas
     if status == 2:
         assert word in p.stderr, p.stderr
         assert len(p.stderr.strip().splitlines()) == 1, p.stderr
-        assert not (tmp_path / "case" / "results" / "summary.json").exists()
+        assert not (tmp_path / "case" / "results").exists()        # nothing written, no folder left
     else:
         assert word in p.stdout + p.stderr
 

@@ -150,7 +150,7 @@ def test_a_netlist_that_ngspice_rejects_is_bad_input_before_the_run(tmp_path, fm
     assert p.returncode == 2, p.stdout + p.stderr
     assert "ngspice rejects netlist" in p.stderr and "garbage" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
-    assert not (tmp_path / "results" / "summary.json").exists()
+    assert not (tmp_path / "results").exists()
 
 
 def test_the_checker_on_its_own(tmp_path):

@@ -188,9 +188,10 @@ def cmd_run(args):
     sc = load_scenario(_scenario_path(args.scenario))
     if args.step is not None:
         check_step(sc, args.step, where="--step")
-    out = _run_outdir(args, sc)
     if args.fmu is not None:
         check_fmu(args.fmu)
+    out_existed = os.path.isdir(args.out or os.path.join("out", sc.name))
+    out = _run_outdir(args, sc)
     fmu = args.fmu or cached_fmu(log=lambda m: print(m, flush=True))
 
     def progress(i, n):
@@ -201,7 +202,14 @@ def cmd_run(args):
         results, summary = run_scenario(sc, fmu, step=args.step, coupling=args.coupling, progress=progress)
     except DetubeError as e:  # the run could not start or go on (a limit reached is not an error: see summary)
         if isinstance(e, _bad_input_errors()):
-            raise  # refused before a step was taken (a netlist ngspice rejects, the FMU refusing the start)
+            # refused before a step was taken (a netlist ngspice rejects, the FMU refusing the start): nothing
+            # written, and the results folder made for the run removed again (if it is still empty)
+            if not out_existed:
+                try:
+                    os.rmdir(out)
+                except OSError:
+                    pass
+            raise
         write(out, None, {"scenario": sc.name, "error": str(e)})
         raise
     write(out, results, summary)
