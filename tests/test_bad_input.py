@@ -49,6 +49,7 @@ CASES = [
     ("jlim-names-gent", CURVE + ("--jlim", "5"), None, 2, "the Gent limit of Jlim = 5"),
     ("aspect-huge", ("curve", "--aspect", "1e308", "--prestretch", "3", "--force", "1"), None, 2, "aspect L/B"),
     ("force-overflow", ("curve", "--aspect", "6", "--prestretch", "3", "--force", "1e999"), None, 2, "not finite"),
+    ("jlim-huge", CURVE + ("--jlim", "1e300"), None, 2, "Jlim = 1e+300 is out of range: it must be <= 1e+08"),
     ("gent-margin", CURVE + ("--gent-margin", "2"), None, 2, "gent margin = 2"),
     # run: arguments
     ("step-0", ("run", "SCEN", "--step", "0", "--out", "OUT", "--fmu", "FMU"), ACT, 2, "--step = 0 s is out of range"),

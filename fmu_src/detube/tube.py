@@ -50,6 +50,9 @@ from . import membranes
 #: ranges that the solver is validated for (tests/test_range.py); outside them it refuses with ParameterError
 ASPECT_RANGE = (0.05, 20.0)
 FORCE_RANGE = (0.05, 5.0)
+#: Jlim: at least 1; at most 1e8, where the Gent law is the neo-Hookean one to 1e-7 at these stretches (and beyond
+#: which the bound on the pre-stretch, max_prestretch, can no longer be bracketed in double precision)
+JLIM_RANGE = (1.0, 1e8)
 
 
 @dataclass(frozen=True)
@@ -62,7 +65,7 @@ class Tube:
 
     def __post_init__(self):
         check_range("aspect L/B", self.aspect, *ASPECT_RANGE)
-        check_range("Jlim", self.jlim, lo=1.0)
+        check_range("Jlim", self.jlim, *JLIM_RANGE)
         bmax = self.material.max_prestretch()
         try:
             check_range("pre-stretch b/B", self.prestretch, lo=1.0, hi=bmax, hi_open=True)
