@@ -91,6 +91,10 @@ CASES = [
     ("L-zero", RUN, ACT + '[tube]\nL = 0\n', 2, "L [m] = 0 is out of range"),
     ("b-below-B", RUN, ACT + '[tube]\nb = "5 mm"\n', 2, "below the tube radius"),
     ("Jlim-1", RUN, ACT + "[tube]\nJlim = 1\n", 2, "Jlim = 1"),
+    ("tube-overflows", RUN, ACT + '[tube]\nB = "1e200 m"\nL = "2e200 m"\nb = "3e200 m"\nH = "5e198 m"\n', 2,
+     "force scale = inf is not a positive finite number"),
+    ("just-past-a-limit", RUN, ACT + "[tube]\nH = 1.0000000000000002e-3\n", 2,
+     "H/B (membrane thickness over radius) = 0.10000000000000002 is out of range: it must be <= 0.1"),
     ("micro-sign", RUN, ACT + '[tube]\nL = "5 µm"\n', 2, "aspect L/B"),
     # loads and forces
     ("tension-100N", RUN, edit(ACT, 'tension = "1.5708 N"', 'tension = "100 N"'), 2, "tension = 100 N is out of range"),

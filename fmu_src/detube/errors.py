@@ -25,11 +25,16 @@ def check_range(name, value, lo=None, hi=None, lo_open=False, hi_open=False):
     v = check_finite(name, value)
     if lo is not None and (v < lo or (lo_open and v == lo)):
         op = ">" if lo_open else ">="
-        raise ParameterError(f"{name} = {v:g} is out of range: it must be {op} {lo:g}")
+        raise ParameterError(f"{name} = {_shown(v, lo)} is out of range: it must be {op} {lo:g}")
     if hi is not None and (v > hi or (hi_open and v == hi)):
         op = "<" if hi_open else "<="
-        raise ParameterError(f"{name} = {v:g} is out of range: it must be {op} {hi:g}")
+        raise ParameterError(f"{name} = {_shown(v, hi)} is out of range: it must be {op} {hi:g}")
     return v
+
+
+def _shown(v, limit):
+    """``v`` to six digits, or to all of them where six would make it look equal to the limit it broke."""
+    return repr(v) if f"{v:g}" == f"{limit:g}" and v != limit else f"{v:g}"
 
 
 class SolverError(DetubeError, RuntimeError):

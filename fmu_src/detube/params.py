@@ -84,6 +84,11 @@ class TubeDesign:
                                  "the model needs a hoop pre-stretch b/B >= 1")
         self.breakdown  # validates the exponent
         self.tube  # validates aspect, pre-stretch and Jlim
+        for scale in ("force_scale", "voltage_scale", "charge_scale", "capacitance_scale", "mass"):
+            v = getattr(self, scale)
+            if not (math.isfinite(v) and v > 0):  # finite parameters whose products leave double precision
+                raise ParameterError(f"the design's {scale.replace('_', ' ')} = {v:g} is not a positive finite "
+                                     "number: its parameters are too large or too small for double precision")
 
     @classmethod
     def from_set(cls, pset=VHB4910_TUBE, **overrides):
