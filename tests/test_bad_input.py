@@ -247,3 +247,19 @@ def test_one_definition_of_each_check():
     for bad in (0.999 * lo, 1.001 * hi, 0.0, -1.0, float("inf")):
         with pytest.raises(ParameterError):
             d.normal_force(bad)
+
+
+def test_bad_input_and_failures_are_told_apart_by_their_class():
+    """The rule the command line's exit status (and a sweep's worker) relies on: errors.is_bad_input."""
+    from detube.cosim.fmu_driver import FmuFileError, FmuRefused
+    from detube.cosim.master import CosimError
+    from detube.cosim.netlist import CircuitError, NetlistError
+    from detube.errors import LimitExceeded, ParameterError, SolverError, is_bad_input
+    from detube.report import OutputError, ReportError
+    from detube.scenario import ScenarioError
+
+    for cls in (ParameterError, ScenarioError, NetlistError, FmuFileError, FmuRefused, OutputError):
+        assert is_bad_input(cls("x")), cls
+    for err in (SolverError("x"), LimitExceeded("x", "breakdown"), CircuitError("x"), CosimError("x"),
+                ReportError("x"), ValueError("x")):
+        assert not is_bad_input(err), err

@@ -12,7 +12,7 @@ import os
 import sys
 import time
 
-from .errors import DetubeError, ParameterError, SolverError
+from .errors import DetubeError, ParameterError, SolverError, is_bad_input
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_MODEL_LIMIT = 0, 1, 2, 3
 #: --points: at most half the continuation's step budget (trace_curve's max_steps = 20000), so that a request is
@@ -201,7 +201,7 @@ def cmd_run(args):
     try:
         results, summary = run_scenario(sc, fmu, step=args.step, coupling=args.coupling, progress=progress)
     except DetubeError as e:  # the run could not start or go on (a limit reached is not an error: see summary)
-        if isinstance(e, _bad_input_errors()):
+        if is_bad_input(e):
             # refused before a step was taken (a netlist ngspice rejects, the FMU refusing the start): nothing
             # written, and the results folder made for the run removed again (if it is still empty)
             if not out_existed:
@@ -326,16 +326,6 @@ def build_parser():
     return p
 
 
-def _bad_input_errors():
-    """The errors that mean bad input (exit status 2)."""
-    from .cosim.fmu_driver import FmuFileError, FmuRefused
-    from .cosim.netlist import NetlistError
-    from .report import OutputError
-    from .scenario import ScenarioError
-
-    return (ParameterError, ScenarioError, NetlistError, FmuFileError, FmuRefused, OutputError)
-
-
 def _say(prefix, e):
     """One line on stderr, whatever the message holds (a hostile file name may hold a newline)."""
     text = " ".join(str(e).split()) or type(e).__name__
@@ -349,7 +339,7 @@ def main(argv=None):
     try:
         return args.func(args)
     except DetubeError as e:
-        if isinstance(e, _bad_input_errors()):
+        if is_bad_input(e):
             _say("error: ", e)
             return EXIT_BAD_INPUT
         _say("", e)

@@ -1,8 +1,20 @@
-"""Errors raised by detube. Every one names the offending value and the limit it broke."""
+"""Errors raised by detube. Every one names the offending value and the limit it broke.
+
+Two kinds: bad input (a parameter, a scenario or netlist file, an FMU file, a results folder: ParameterError,
+scenario.ScenarioError, cosim.netlist.NetlistError, cosim.fmu_driver.FmuFileError and FmuRefused,
+report.OutputError), each a DetubeError that is also a ValueError, exit status 2 from the command line; and failures
+during a run (SolverError, LimitExceeded, CircuitError, CosimError, ReportError), exit status 1. ``is_bad_input``
+tells them apart, for the command line and for anything else that runs scenarios (a sweep's worker).
+"""
 
 
 class DetubeError(Exception):
     """Base class of every error detube raises on purpose."""
+
+
+def is_bad_input(error):
+    """True for an error that refuses an input (a DetubeError that is a ValueError), False for a failure."""
+    return isinstance(error, DetubeError) and isinstance(error, ValueError)
 
 
 class ParameterError(DetubeError, ValueError):
