@@ -41,8 +41,8 @@ import numpy as np
 
 from ..continuation import limit_margins, trace_curve
 from ..errors import DetubeError, LimitExceeded, ParameterError, SolverError
-from ..params import TubeDesign
-from ..tube import FORCE_RANGE, GENT_MARGIN, ChargeEquation, ResolutionError, TubeSolver, TubeState
+from ..params import TubeDesign, check_nodes
+from ..tube import GENT_MARGIN, ChargeEquation, ResolutionError, TubeSolver, TubeState
 from ..wrinkling import CylinderBranch, WrinkledCylinder, solve_cylinder
 from .interface import DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, INPUTS, PARAMETERS
 
@@ -54,14 +54,6 @@ _WARM_ITER = 8  # a warm start that needs more Newton iterations is not warm: th
 
 class InputError(DetubeError):
     pass
-
-
-def check_nodes(nodes):
-    """The solver grid parameter: 0 (automatic) or an odd number of Chebyshev intervals >= 5."""
-    n = int(nodes)
-    if n < 0 or (n and (n % 2 == 0 or n < 5)):
-        raise ParameterError(f"nodes = {n} is out of range: it must be 0 (automatic) or an odd number >= 5")
-    return n
 
 
 def is_wrinkled(state):
@@ -181,15 +173,7 @@ class TubeCoSim:
         return self.status
 
     def _normal_force(self, force):
-        d = self.design
-        F = _finite("force", force, "N")
-        lo, hi = FORCE_RANGE[0] * d.force_scale, FORCE_RANGE[1] * d.force_scale
-        if F <= 0.0:
-            raise InputError(f"force = {F:g} N is out of range: the membrane carries no compression, it must be > 0 N")
-        if not lo <= F <= hi:
-            raise InputError(f"force = {F:g} N is out of range: it must lie in [{lo:.6g}, {hi:.6g}] N "
-                             f"(P/(2 pi mu B H) in [{FORCE_RANGE[0]:g}, {FORCE_RANGE[1]:g}])")
-        return F / d.force_scale
+        return self.design.normal_force(force)
 
     # ------------------------------------------------------------------ solving
     def _key(self):
