@@ -1,0 +1,568 @@
+"""The envelope of allowable states of the tube as a generator, and its area: the most electrical energy one cycle
+can convert (Koh, Keplinger, Li, Bauer and Suo, IEEE/ASME Trans. Mechatronics 16, 33, 2011, applied to the
+inhomogeneous tube).
+
+What it computes
+----------------
+The quasi-static tube is set by two loads, the force f and the charge q (normalised as in ``tube``). A state is
+*allowable* when it is taut (the smallest hoop stress along the tube is positive; optionally, states past loss of
+tension that the relaxed membrane reaches continuously), below the breakdown strength at every point, inside the
+Gent margin, and its force lies in [f_min, f_max], the range the mechanical source can give. The region of these
+states is mapped into the (q, phi) plane and into the (l, f) plane; its area (the same in both) is the largest
+energy that one quasi-static cycle through allowable states converts, in units of 2 pi mu B^2 H.
+
+The construction, and why it is right
+-------------------------------------
+Parametrise the equilibria by (f, q). At each force, follow the curve from the rest state (q = 0) with the charge
+rising until the first limit, q_lim(f) (``continuation.trace_curve``; its events are located to solver
+precision). The allowable set is the parameter domain
+
+    D = {(f, q):  f_min <= f <= f_max,  0 <= q <= q_lim(f)}.
+
+(States past a first limit that come back inside every limit further along the curve are not counted: they
+cannot be reached from the rest state at that force without crossing a limit, and reaching them from another
+force would need q_lim(f) to be multivalued, which the construction reports if it sees it.)
+
+1. *D maps one-to-one onto the region in the (q, phi) plane.* The map (f, q) -> (q, phi(f, q)) keeps q, so two
+   points with the same image have the same q and differ in f; it is one-to-one if phi falls strictly with f at
+   fixed charge (d phi/d f |_q < 0: pulling a charged tube stretches it, raises its capacitance, lowers its
+   voltage) and if, for each q, the forces with (f, q) in D form an interval (q_lim monotone in f). Both are
+   checked on the computed states (``Envelope.injective``): d phi/d f |_q = -(dq/df|_phi)/(dq/dphi|_f) from the
+   Jacobian of the converged Newton iteration (``TubeState.sensitivities``).
+2. *Its boundary is the image of the boundary of D*, four pieces: the curve at f_max (q from 0 to q_lim(f_max)),
+   the limit curve (the states at the first limit as f goes from f_max to f_min), the curve at f_min back to
+   q = 0, and the edge q = 0, which maps to the single point q = phi = 0. So in the (q, phi) plane the region is
+   the curvilinear triangle of Koh et al.: the two force curves from the origin, closed by the limit curve. Where
+   the limit changes (breakdown at some forces, loss of tension at others) the limit curve has a corner; it is
+   split there (the switching force found by bisection to 1e-10 of the force range) and each part is smooth.
+3. *The area is the largest energy per cycle.* On the equilibrium manifold the free energy F (elastic energy +
+   q phi / 2) satisfies dF = f dl + phi dq, so around any closed path  loop(f dl) = -loop(phi dq): the mechanical
+   work taken in equals the electrical work given out. A quasi-static cycle through allowable states is a closed
+   curve in D; the electrical energy it gives out is the signed area it encloses in the (q, phi) plane, at most
+   the area of the region for a cycle that does not wind twice. The cycle along the boundary reaches it.
+4. *In the (l, f) plane* the same boundary maps to the rest curve (q = 0, from f_min to f_max), the horizontal
+   line at f_max, the limit curve, the horizontal line at f_min: a curvilinear quadrilateral of the same area
+   (one-to-one while the separation rises with the charge at fixed force, also checked).
+
+Both areas are computed, from independent data: loop(phi dq) from the charges and voltages, loop(f dl) from the
+forces and separations. Their agreement checks the quadrature, not the physics; the physics is checked by the
+tests against the flat membranes of the limiting cases.
+
+How accurate, and how it fails
+------------------------------
+Each piece of the boundary is sampled at Chebyshev-Lobatto points of its parameter (charge on the force curves,
+force on the limit and rest curves) and integrated exactly on the interpolating polynomial: the error falls
+geometrically with the number of points while the piece is analytic (the states are analytic in the loads while
+taut). The solver's own grid (``TubeSolver``, refined as needed) contributes its discretisation error, about
+1e-9 by default. ``detube bench envelope`` prints the error against run time for both resolutions.
+
+A force range with no taut rest state at one of its ends raises ``NoEquilibrium`` (a ParameterError: bad input);
+one whose rest states are all past a limit raises ``EmptyEnvelope``, naming the limit. A solver failure inside
+the range raises ``SolverError``.
+
+The relaxed option (``relaxed=True``) adds the wrinkled states that the curve reaches *continuously* past loss of
+tension (short tubes, below ``wrinkling.critical_aspect``: the whole tube becomes the wrinkled cylinder). Where
+the tube instead jumps to the wrinkled cylinder (a snap-through at fixed voltage, dissipative, not quasi-static),
+the region ends at loss of tension: the wrinkled cylinders beyond the jump are another sheet of equilibria,
+reachable from the rest state only through a snap.
+
+Limiting cases: ``ClampedMembrane`` and ``UnclampedMembrane`` are the homogeneous flat membranes (hoop stretch held
+at b; uniaxial tension), as a strip of reference length ``aspect`` B and width 2 pi B, so that their separations
+and charges are in the tube's units; a short tube tends to the clamped one.
+"""
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.polynomial import chebyshev as C
+from scipy.optimize import brentq
+
+from .breakdown import as_breakdown
+from .continuation import limit_margins, trace_curve
+from .errors import DetubeError, LimitExceeded, ParameterError, SolverError, check_range
+from .material import GENT_MARGIN
+from . import membranes
+
+#: what bounds each piece of the boundary, as the figure and the CLI name it
+LABELS = {"force_max": "largest force", "force_min": "smallest force", "rest": "no charge (rest)",
+          "loss_of_tension": "loss of tension", "breakdown": "electrical breakdown", "gent_limit": "Gent limit"}
+
+
+class NoEquilibrium(ParameterError):
+    """The force range holds no taut rest state at one of its ends (or not at all)."""
+
+
+class EmptyEnvelope(ParameterError):
+    """No state in the force range is allowable; ``reason`` is the limit that empties it."""
+
+    def __init__(self, message, reason):
+        super().__init__(message)
+        self.reason = reason
+
+
+# ----------------------------------------------------------------------------------------------- quadrature
+def cheb_points(a, b, n):
+    """n + 1 Chebyshev-Lobatto points on [a, b], ascending."""
+    x = -np.cos(np.pi * np.arange(n + 1) / n)
+    return a + 0.5 * (b - a) * (x + 1.0)
+
+
+def _fit(values):
+    """Chebyshev coefficients of the polynomial through ``values`` at ``cheb_points`` (on [-1, 1])."""
+    n = len(values) - 1
+    return C.chebfit(-np.cos(np.pi * np.arange(n + 1) / n), values, n)
+
+
+def line_integral(x, y):
+    """int y dx along a path sampled at Chebyshev-Lobatto points of its parameter (``cheb_points``), exactly on the
+    interpolating polynomials of x and y: geometric convergence for analytic paths."""
+    prim = C.chebint(C.chebmul(_fit(y), C.chebder(_fit(x))))
+    return float(C.chebval(1.0, prim) - C.chebval(-1.0, prim))
+
+
+# ----------------------------------------------------------------------------------------------- families
+@dataclass
+class FlatState:
+    """A homogeneous state of a flat membrane strip (normalised like ``TubeState``)."""
+
+    voltage: float
+    force: float
+    l1: float
+    l2: float
+    aspect: float
+
+    @property
+    def charge(self):
+        return self.voltage * self.aspect * (self.l1 * self.l2) ** 2
+
+    @property
+    def separation(self):
+        return self.aspect * self.l1
+
+    @property
+    def max_field(self):
+        return self.voltage * self.l1 * self.l2
+
+
+class _Flat:
+    """A homogeneous membrane: the state along its curve is a function of the axial stretch l1 alone."""
+
+    def __init__(self, mat, aspect=1.0, breakdown=None, gent_margin=GENT_MARGIN):
+        self.mat, self.aspect, self.bd, self.gent_margin = mat, float(aspect), as_breakdown(breakdown), gent_margin
+
+    def margins(self, st):
+        out = {"gent_limit": (1.0 - self.gent_margin) - float(self.mat.gent_fraction(st.l1, st.l2))}
+        if self.bd is not None:
+            out["breakdown"] = float(self.bd.at(st.l1, st.l2)) - st.max_field
+        return out
+
+    def rest(self, f):
+        return self.state(self.rest_stretch(f), f)
+
+    def limit(self, f):
+        """(reason, state) at the first limit along the curve at force f (scan in l1, then Brent)."""
+        lo = self.rest_stretch(f)
+        hi = self.top_stretch(f)
+        xs = np.geomspace(lo, hi, 400)[1:]
+        prev = lo
+        for x in xs:
+            g = self.margins(self.state(x, f))
+            bad = [k for k, v in g.items() if v <= 0]
+            if bad:
+                found = []
+                for k in bad:
+                    r = brentq(lambda a: self.margins(self.state(a, f))[k], prev, x, xtol=1e-15, rtol=1e-15)
+                    found.append((r, k))
+                r, k = min(found)
+                return _Limit(k, self.state(r, f))
+            prev = x
+        raise SolverError(f"no limit found along the flat membrane's curve at force {f:g}")
+
+    def at_charge(self, f, q, guess=None, upper=None):
+        lo = self.rest_stretch(f)
+        hi = upper.l1 if upper is not None else self.limit(f).state.l1
+        if q <= 0:
+            return self.state(lo, f)
+        return self.state(brentq(lambda a: self.state(a, f).charge - q, lo, hi, xtol=1e-15, rtol=1e-15), f)
+
+
+class ClampedMembrane(_Flat):
+    """The clamped flat membrane (hoop stretch held at b, s1 = f): phi(l1) in closed form; it loses tension where
+    s2 = 0 (``membranes.clamped_loss_of_tension_stretch``)."""
+
+    def __init__(self, mat, prestretch, **kw):
+        super().__init__(mat, **kw)
+        self.b = float(prestretch)
+
+    def rest_stretch(self, f):
+        return membranes.clamped_rest_stretch(self.mat, self.b, f)
+
+    def top_stretch(self, f):
+        return membranes.clamped_loss_of_tension_stretch(self.mat, self.b, f) * (1 + 1e-9)
+
+    def state(self, l1, f):
+        phi = membranes.clamped_voltage(self.mat, l1, self.b, f)
+        return FlatState(0.0 if not phi > 0 else float(phi), f, float(l1), self.b, self.aspect)
+
+    def margins(self, st):
+        out = super().margins(st)
+        out["loss_of_tension"] = float(self.mat.true_stresses(st.l1, st.l2, st.voltage)[1])
+        return out
+
+
+class UnclampedMembrane(_Flat):
+    """The unclamped flat membrane under uniaxial tension (s1 = f, s2 = 0; ``membranes.unclamped_state``): it has
+    no loss of tension; its curve ends at the Gent margin or at breakdown."""
+
+    def rest_stretch(self, f):
+        return membranes.unclamped_rest_stretch(self.mat, f)
+
+    def top_stretch(self, f):
+        return membranes.unclamped_gent_end(self.mat, f, self.gent_margin) * (1 + 1e-9)
+
+    def state(self, l1, f):
+        if l1 <= self.rest_stretch(f):
+            return FlatState(0.0, f, float(l1), float(l1) ** -0.5, self.aspect)
+        st = membranes.unclamped_state(self.mat, l1, f)
+        if st is None:
+            raise SolverError(f"no unclamped state at axial stretch {l1:g} under force {f:g}")
+        return FlatState(st[1], f, float(l1), st[0], self.aspect)
+
+
+@dataclass
+class _Limit:
+    reason: str
+    state: object
+    switch_charge: float = None   # charge where a relaxed curve passes from taut to wrinkled (continuously)
+    branch: object = None
+
+
+class TubeFamily:
+    """The tube's curves at fixed force, through the project's solver: ``trace_curve`` for the first limit,
+    ``TubeSolver.solve_charge`` (and the wrinkled ``CylinderBranch`` with ``relaxed``) for states in between."""
+
+    def __init__(self, solver, breakdown=None, gent_margin=GENT_MARGIN, relaxed=False):
+        self.solver, self.bd, self.gent_margin, self.relaxed = solver, as_breakdown(breakdown), gent_margin, relaxed
+        self.aspect = solver.tube.aspect
+        self._limits = {}
+
+    def margins(self, st):
+        return limit_margins(st, self.bd, self.gent_margin)
+
+    def rest(self, f):
+        st, self.solver = self.solver.solve_resolved(0.0, f)
+        return st
+
+    def limit(self, f):
+        f = float(f)
+        if f in self._limits:
+            return self._limits[f]
+        c = trace_curve(self.solver, f, breakdown_field=self.bd, gent_margin=self.gent_margin,
+                        past_loss_of_tension=self.relaxed)
+        if self.relaxed and c.onset is not None:
+            lot = c.states[c.lot_index]
+            if c.jump or c.end_reason == "no_relaxed_equilibrium" or not c.onset.cylinder:
+                out = _Limit("loss_of_tension", lot)   # a snap, not a quasi-static path: the region ends here
+            else:
+                from .wrinkling import CylinderBranch
+
+                out = _Limit(c.end_reason, c.end, switch_charge=lot.charge,
+                             branch=CylinderBranch(self.solver.tube, f, self.gent_margin))
+        else:
+            out = _Limit(c.end_reason, c.end)
+        if c.end_reason == "snap_through":  # cannot happen without stop_at_snap_through; guard the contract
+            raise SolverError(f"the curve at force {f:g} ended at a snap-through")
+        self._limits[f] = out
+        return out
+
+    def at_charge(self, f, q, guess=None, upper=None):
+        lim = self.limit(f)
+        if lim.switch_charge is not None and q > lim.switch_charge:
+            st = lim.branch.at_charge(q)
+            if st is None:
+                raise SolverError(f"no wrinkled cylinder holds charge {q:.6g} at force {f:g}")
+            return st
+        if guess is not None and not hasattr(guess, "solver"):
+            guess = None
+        solver = guess.solver if guess is not None else lim.state.solver if hasattr(lim.state, "solver") \
+            else self.solver
+        while True:
+            try:
+                return solver.solve_charge(q, f, guess=guess if guess is None or guess.solver is solver else
+                                           solver.transfer(guess))
+            except SolverError as e:
+                from .tube import ResolutionError
+
+                if not isinstance(e, ResolutionError):
+                    raise
+                solver = solver.refined()
+
+
+# ----------------------------------------------------------------------------------------------- the envelope
+@dataclass
+class Piece:
+    """One piece of the boundary: ``kind`` (force_max, force_min, rest, or the limit that bounds it), the force
+    interval (limit and rest pieces) or the charge interval (force pieces), and the states at the points."""
+
+    kind: str
+    f: np.ndarray
+    q: np.ndarray
+    phi: np.ndarray
+    l: np.ndarray
+    work_qphi: float = 0.0   # int phi dq along the piece, in the cycle's direction
+    work_lf: float = 0.0     # int f dl along the piece, in the cycle's direction
+
+    def as_dict(self):
+        return {"kind": self.kind, "label": LABELS.get(self.kind, self.kind), "force": self.f.tolist(),
+                "charge": self.q.tolist(), "voltage": self.phi.tolist(), "separation": self.l.tolist()}
+
+
+@dataclass
+class Envelope:
+    """The result of ``envelope``. ``area`` is the largest electrical energy per cycle in units of
+    2 pi mu B^2 H (= -loop(phi dq) around the boundary in the generating direction); ``area_lf`` the same from
+    loop(f dl); ``pieces`` the boundary in cycle order (f_max curve up, limit curve, f_min curve down, rest curve);
+    ``limits`` the (f_from, f_to, reason) parts of the limit curve; ``injective`` whether the checks of the
+    construction held (None where not checked), with ``max_dphi_df`` the largest d phi/d f|_q seen (< 0 needed)."""
+
+    f_min: float
+    f_max: float
+    area: float
+    area_lf: float
+    pieces: list
+    limits: list
+    injective: bool
+    max_dphi_df: float
+    runtime_s: float
+    resolution: dict = field(default_factory=dict)
+
+    @property
+    def quadrature_gap(self):
+        """|area - area_lf| / area: the two loop integrals' disagreement."""
+        return abs(self.area - self.area_lf) / abs(self.area)
+
+    def piece(self, kind):
+        return [p for p in self.pieces if p.kind == kind][0]
+
+    def limit_at(self, f):
+        """(q, phi, l) on the limit curve at force f, from the interpolating polynomials of its parts."""
+        for p in self.pieces:
+            if p.kind in ("force_max", "force_min", "rest"):
+                continue
+            a, b = p.f.min(), p.f.max()
+            if a - 1e-14 <= f <= b + 1e-14:
+                t = np.array([(2 * f - a - b) / (b - a)])
+                sl = slice(None, None, -1) if p.f[0] > p.f[-1] else slice(None)
+                return tuple(float(C.chebval(t, _fit(v[sl]))[0]) for v in (p.q, p.phi, p.l))
+        raise ParameterError(f"force {f:g} is outside the envelope's range [{self.f_min:g}, {self.f_max:g}]")
+
+    def si(self, design, ring_mass=None):
+        """The area in J, J per gram of elastomer and, with ``ring_mass`` (kg, both rings), per gram of elastomer
+        and rings, for a ``params.TubeDesign``."""
+        J = self.area * 2.0 * math.pi * design.mu * design.B ** 2 * design.H
+        out = {"energy_J": J, "elastomer_mass_g": design.mass * 1e3, "energy_J_per_g": J / (design.mass * 1e3),
+               "force_min_N": self.f_min * design.force_scale, "force_max_N": self.f_max * design.force_scale}
+        if ring_mass is not None:
+            m = check_range("ring mass [kg]", ring_mass, lo=0.0)
+            out["ring_mass_g"] = m * 1e3
+            out["energy_J_per_g_with_rings"] = J / ((design.mass + m) * 1e3)
+        return out
+
+    def summary(self):
+        return {"force_min": self.f_min, "force_max": self.f_max, "area": self.area, "area_from_l_f": self.area_lf,
+                "quadrature_gap": self.quadrature_gap,
+                "limits": [{"force_from": a, "force_to": b, "reason": r} for a, b, r in self.limits],
+                "corners": {k: {"charge": float(self.piece(k).q[-1 if k == "force_max" else 0]),
+                                "voltage": float(self.piece(k).phi[-1 if k == "force_max" else 0]),
+                                "separation": float(self.piece(k).l[-1 if k == "force_max" else 0])}
+                            for k in ("force_max", "force_min")},
+                "injective": self.injective, "max_dphi_df_at_fixed_charge": self.max_dphi_df,
+                "runtime_s": self.runtime_s, "resolution": self.resolution}
+
+
+def _check_rest(family, f, name):
+    """The rest state at force f, or NoEquilibrium / the limit it is past."""
+    try:
+        st = family.rest(f)
+    except ParameterError:
+        raise
+    except SolverError as e:
+        raise NoEquilibrium(f"{name} = {f:g}: no taut equilibrium at rest under this force ({e})") from None
+    return st
+
+
+def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
+    """The envelope of allowable states of ``family`` (a ``TubeFamily`` or a flat membrane) for forces in
+    [f_min, f_max] (normalised). ``n_curve`` Chebyshev intervals along each force curve (in charge), ``n_limit``
+    along each smooth part of the limit curve and ``n_rest`` along the rest curve (in force). Returns an
+    ``Envelope``; raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that has no allowable
+    state, SolverError when the solver fails inside it. See the module docstring for the construction."""
+    t0 = time.perf_counter()
+    f_min = check_range("force-min P/(2 pi mu B H)", f_min, lo=0.0, lo_open=True)
+    f_max = check_range("force-max P/(2 pi mu B H)", f_max, lo=0.0, lo_open=True)
+    if not f_min < f_max:
+        raise ParameterError(f"force-min = {f_min:g} is out of range: it must be < force-max = {f_max:g}")
+    for n, name in ((n_curve, "n_curve"), (n_limit, "n_limit"), (n_rest, "n_rest")):
+        if int(n) != n or n < 2:
+            raise ParameterError(f"{name} = {n!r} is out of range: it must be a whole number >= 2")
+
+    # the ends of the force range: a taut rest state inside every limit
+    bad = {}
+    for f, name in ((f_max, "force-max"), (f_min, "force-min")):
+        rest = _check_rest(family, f, name)
+        g = family.margins(rest)
+        past = [k for k, v in g.items() if v <= 0]
+        if past:
+            bad[name] = (f, past[0])
+    if len(bad) == 2:
+        raise EmptyEnvelope(f"the envelope is empty: at force-min = {f_min:g} and force-max = {f_max:g} the rest "
+                            f"state is already past the {bad['force-min'][1]} limit", bad["force-min"][1])
+    if bad:
+        name, (f, why) = next(iter(bad.items()))
+        edge = _rest_edge(family, f_min, f_max, why, inside_at_max=(name == "force-min"))
+        raise ParameterError(f"{name} = {f:g} is out of range: the rest state there is past the {why} limit; "
+                             f"it must be {'>' if name == 'force-min' else '<'} {edge:.8g}")
+
+    # the limit curve, split where its limit changes
+    nodes = cheb_points(f_min, f_max, n_limit)
+    reasons = [family.limit(f).reason for f in nodes]
+    cuts = [f_min]
+    for i in range(n_limit):
+        if reasons[i] != reasons[i + 1]:
+            cuts.append(_switch(family, nodes[i], nodes[i + 1], reasons[i], tol=1e-10 * (f_max - f_min)))
+    cuts.append(f_max)
+    parts = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        fs = cheb_points(a, b, n_limit)[::-1]     # in the cycle's direction, f_max -> f_min
+        lims = [family.limit(f) for f in fs]
+        kinds = {x.reason for x in lims[1:-1]} or {lims[0].reason}
+        if len(kinds) > 1:
+            raise SolverError(f"the limit changes more than once between forces {a:.6g} and {b:.6g}: "
+                              f"{sorted(kinds)}; use more points (n_limit)")
+        st = [x.state for x in lims]
+        parts.append(_piece(kinds.pop(), fs, st))
+    pieces_lim = parts[::-1]  # f_max first
+
+    # the force curves, in charge, and the rest curve, in force
+    legs = {}
+    for kind, f in (("force_max", f_max), ("force_min", f_min)):
+        legs[kind] = _force_curve(family, f, n_curve, kind)
+    fr = cheb_points(f_min, f_max, n_rest)
+    rest = _piece("rest", fr, [family.rest(f) for f in fr])
+    rest.work_lf = line_integral(rest.l, rest.f)
+
+    pm, pn = legs["force_max"], legs["force_min"]
+    pm.work_lf = f_max * (pm.l[-1] - pm.l[0])
+    pn.work_lf = f_min * (pn.l[-1] - pn.l[0])
+    pieces = [pm] + pieces_lim + [pn, rest]
+    W_q = sum(p.work_qphi for p in pieces)     # electrical work done on the tube around the cycle
+    W_l = sum(p.work_lf for p in pieces)       # mechanical work done on it
+    limits = [(float(p.f[0]), float(p.f[-1]), p.kind) for p in pieces_lim]
+    inj, dmax = _check_injective(family, pieces, cuts)
+    res = {"n_curve": n_curve, "n_limit": n_limit, "n_rest": n_rest}
+    grid = getattr(pm, "_grid", None)
+    if grid is not None:
+        res["tube_intervals"] = grid
+    return Envelope(f_min, f_max, -W_q, W_l, pieces, limits, inj, dmax, time.perf_counter() - t0, res)
+
+
+def _piece(kind, fs, states):
+    p = Piece(kind, np.asarray(fs, dtype=float), np.array([s.charge for s in states]),
+              np.array([s.voltage for s in states]), np.array([s.separation for s in states]))
+    p.states = states
+    if kind not in ("rest",):
+        p.work_qphi = line_integral(p.q, p.phi)
+        p.work_lf = line_integral(p.l, p.f) if kind not in ("force_max", "force_min") else 0.0
+    return p
+
+
+def _force_curve(family, f, n, kind):
+    """The curve at force f from q = 0 to the first limit (up for force_max, down for force_min), sampled at
+    Chebyshev points of the charge (two parts if a relaxed curve passes continuously into the wrinkled
+    cylinder: the curve has a corner there)."""
+    lim = family.limit(f)
+    qe = lim.state.charge
+    bounds = [0.0, qe] if lim.switch_charge is None else [0.0, lim.switch_charge, qe]
+    states, qs = [], []
+    guess = None
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        part = []
+        for q in cheb_points(a, b, n):
+            if q == qe:
+                st = lim.state
+            else:
+                st = family.at_charge(f, q, guess=guess, upper=lim.state)
+            part.append(st)
+            guess = st
+        states.append(part)
+        qs.append(cheb_points(a, b, n))
+    work = sum(line_integral(q, np.array([s.voltage for s in part])) for q, part in zip(qs, states))
+    allst = [s for part in states for s in part]
+    p = Piece(kind, np.full(len(allst), f), np.concatenate(qs), np.array([s.voltage for s in allst]),
+              np.array([s.separation for s in allst]))
+    p.states = allst
+    p.work_qphi = work
+    solver = getattr(lim.state, "solver", None)
+    if solver is not None:
+        p._grid = solver.grid.n
+    if kind == "force_min":   # traversed from the limit down to the rest state
+        for a in ("q", "phi", "l"):
+            setattr(p, a, getattr(p, a)[::-1])
+        p.states = p.states[::-1]
+        p.work_qphi = -work
+    return p
+
+
+def _switch(family, a, b, reason_a, tol):
+    """Force in (a, b) where the first limit changes from ``reason_a``, by bisection to ``tol``."""
+    while b - a > tol:
+        m = 0.5 * (a + b)
+        if family.limit(m).reason == reason_a:
+            a = m
+        else:
+            b = m
+    return 0.5 * (a + b)
+
+
+def _rest_edge(family, f_min, f_max, why, inside_at_max):
+    """Force where the rest state's margin ``why`` crosses zero, by bisection between the ends."""
+    a, b = (f_max, f_min) if inside_at_max else (f_min, f_max)  # a inside, b outside
+    while abs(b - a) > 1e-9 * abs(f_max):
+        m = 0.5 * (a + b)
+        try:
+            ok = family.margins(family.rest(m))[why] > 0
+        except SolverError:
+            ok = False
+        a, b = (m, b) if ok else (a, m)
+    return a
+
+
+def _check_injective(family, pieces, cuts):
+    """The two conditions of the construction (module docstring), on the computed states: d phi/d f|_q < 0 and
+    d l/d q|_f > 0 at every state with q > 0 that has sensitivities (tube states), and q_lim monotone in f along
+    the limit curve. Returns (held, largest d phi/d f|_q) or (None, None) where there was nothing to check."""
+    dmax, ok, seen = -np.inf, True, False
+    for p in pieces:
+        for st in getattr(p, "states", []):
+            if st.charge <= 1e-12 or not hasattr(st, "sensitivities") or getattr(st, "wrinkled", False):
+                continue
+            s = st.sensitivities()
+            if s["dq_dphi"] == 0:
+                continue
+            seen = True
+            d = -s["dq_df"] / s["dq_dphi"]
+            dmax = max(dmax, d)
+            ok &= d < 0 and s["dsep_dphi"] / s["dq_dphi"] > 0
+    qlim = np.concatenate([p.q for p in pieces if p.kind not in ("force_max", "force_min", "rest")])
+    mono = bool(np.all(np.diff(qlim) <= 0) or np.all(np.diff(qlim) >= 0))
+    if not seen:
+        return mono, None
+    return bool(ok and mono), float(dmax)
+
+
+def tube_envelope(tube, f_min, f_max, breakdown=None, gent_margin=GENT_MARGIN, relaxed=False, nodes=None, **kw):
+    """``envelope`` of a ``Tube`` (normalised breakdown: a number or ``BreakdownStrength``)."""
+    from .tube import TubeSolver
+
+    return envelope(TubeFamily(TubeSolver(tube, nodes=nodes), breakdown, gent_margin, relaxed), f_min, f_max, **kw)
