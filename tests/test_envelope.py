@@ -1,0 +1,218 @@
+"""The envelope of allowable states (detube.envelope) against independent computations.
+
+Every expected area here is computed in the test from the material law written out afresh (Gent elasticity,
+ideal dielectric) and scipy's quad/brentq, by a route the envelope does not take: in the (l, f) plane the region
+is {l_rest(f) <= l <= l_lim(f)}, so its area is int (l_lim - l_rest) df over the force range - the mechanical
+side only, with no charge or voltage in it. The envelope's area comes from loop(phi dq) around the boundary in
+the (q, phi) plane: agreement checks both the construction and the energy identity dF = f dl + phi dq.
+"""
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.optimize import brentq
+
+from detube.envelope import (ClampedMembrane, EmptyEnvelope, NoEquilibrium, TubeFamily, UnclampedMembrane,
+                             envelope, line_integral, cheb_points, tube_envelope)
+from detube.errors import ParameterError
+from detube.material import GentDielectric
+from detube.tube import Tube, TubeSolver
+
+JLIM, B = 120.0, 3.0
+MARGIN = 0.01
+
+
+# ------------------------------------------------------------------ the material law, written out here
+def G(l1, l2):
+    return 1.0 / (1.0 - (l1 ** 2 + l2 ** 2 + (l1 * l2) ** -2 - 3.0) / JLIM)
+
+
+def gent_frac(l1, l2):
+    return (l1 ** 2 + l2 ** 2 + (l1 * l2) ** -2 - 3.0) / JLIM
+
+
+def s1(l1, l2, phi):
+    return G(l1, l2) * (l1 - l1 ** -3 * l2 ** -2) - phi ** 2 * l1 * l2 ** 2
+
+
+def s2(l1, l2, phi):
+    return G(l1, l2) * (l2 - l1 ** -2 * l2 ** -3) - phi ** 2 * l1 ** 2 * l2
+
+
+# clamped membrane: l2 = b, s1 = f gives phi^2 in closed form
+def clamped_phi(l1, f):
+    return np.sqrt(max((G(l1, B) * (l1 - l1 ** -3 * B ** -2) - f) / (l1 * B * B), 0.0))
+
+
+def clamped_rest(f):
+    return brentq(lambda a: G(a, B) * (a - a ** -3 * B ** -2) - f, 0.5, 5.0, xtol=1e-15)
+
+
+def clamped_lot(f):
+    # s2 = 0 with phi from s1 = f
+    return brentq(lambda a: s2(a, B, clamped_phi(a, f)), clamped_rest(f) * 1.0001, 6.0, xtol=1e-15)
+
+
+def clamped_breakdown(f, Eb):
+    return brentq(lambda a: clamped_phi(a, f) * a * B - Eb, clamped_rest(f) * 1.0001, 6.0, xtol=1e-15)
+
+
+# unclamped membrane: two unknowns (l2, phi) from s1 = f, s2 = 0 at given l1, by Newton's method
+def unclamped_newton(l1, f, guess):
+    x = np.array(guess, dtype=float)
+    for _ in range(60):
+        def R(v):
+            return np.array([s1(l1, v[0], v[1]) - f, s2(l1, v[0], v[1])])
+        r = R(x)
+        J = np.empty((2, 2))
+        for j in range(2):
+            h = np.zeros(2)
+            h[j] = 1e-7 * max(1.0, abs(x[j]))
+            J[:, j] = (R(x + h) - R(x - h)) / (2 * h[j])
+        dx = np.linalg.solve(J, -r)
+        x += dx
+        if np.max(np.abs(dx)) < 1e-14:
+            return x
+    raise AssertionError("Newton did not converge")
+
+
+def unclamped_rest(f):
+    return brentq(lambda a: G(a, a ** -0.5) * (a - a ** -2) - f, 1.0, 10.0, xtol=1e-15)
+
+
+def unclamped_breakdown(f, Eb):
+    """Axial stretch where the field phi l1 l2 reaches Eb, following the state up from rest."""
+    l1 = unclamped_rest(f)
+    x = (l1 ** -0.5, 0.0)
+
+    def field(a):
+        nonlocal x
+        x = unclamped_newton(a, f, x)
+        return x[1] * a * x[0] - Eb
+
+    a, step = l1 * 1.01, 1.02
+    x = unclamped_newton(a, f, (a ** -0.5, 0.3))
+    while field(a * step) < 0:
+        a *= step
+    lo, hi = a, a * step
+    x = unclamped_newton(lo, f, x)
+    xs = x
+    return brentq(lambda v: (unclamped_newton(v, f, xs)[1] * v * unclamped_newton(v, f, xs)[0] - Eb), lo, hi,
+                  xtol=1e-14)
+
+
+MAT = GentDielectric(JLIM)
+
+
+# ------------------------------------------------------------------ quadrature
+def test_line_integral_is_exact_for_polynomials_and_geometric_for_analytic_paths():
+    t = cheb_points(0.0, 1.0, 6)
+    # int_0^1 y dx with x = t^2, y = t^3: int 2 t^4 dt = 2/5, exact on degree-6 polynomials
+    assert line_integral(t ** 2, t ** 3) == pytest.approx(0.4, abs=1e-14)
+    # a circle: loop(y dx) = -pi
+    errs = []
+    for n in (8, 16, 24):
+        s = cheb_points(0.0, 2 * np.pi, n)
+        errs.append(abs(line_integral(np.cos(s), np.sin(s)) + np.pi))
+    assert errs[2] < 1e-12 < errs[0]
+
+
+# ------------------------------------------------------------------ flat membranes
+def test_clamped_membrane_envelope_equals_its_mechanical_strip_integral():
+    fmin, fmax = 0.5, 2.0
+    e = envelope(ClampedMembrane(MAT, B), fmin, fmax)
+    expected = quad(lambda f: clamped_lot(f) - clamped_rest(f), fmin, fmax, epsabs=1e-13, epsrel=1e-13)[0]
+    assert [r for _, _, r in e.limits] == ["loss_of_tension"]
+    assert e.area == pytest.approx(expected, rel=1e-8)
+    assert e.area_lf == pytest.approx(expected, rel=1e-8)
+
+
+def test_clamped_membrane_with_breakdown_switches_limit_at_the_right_force():
+    fmin, fmax, Eb = 0.5, 2.0, 3.25
+    # the force where loss of tension and breakdown coincide, from the closed forms
+    fs = brentq(lambda f: clamped_lot(f) - clamped_breakdown(f, Eb), fmin, fmax, xtol=1e-14)
+    e = envelope(ClampedMembrane(MAT, B, breakdown=Eb), fmin, fmax)
+    reasons = {r: (a, b) for a, b, r in e.limits}
+    assert set(reasons) == {"loss_of_tension", "breakdown"}
+    assert reasons["breakdown"][1] == pytest.approx(fs, abs=1e-8)  # from f_max down to the switch
+
+    def lim(f):
+        return min(clamped_lot(f), clamped_breakdown(f, Eb)) - clamped_rest(f)
+
+    expected = quad(lim, fmin, fs, epsrel=1e-13)[0] + quad(lim, fs, fmax, epsrel=1e-13)[0]
+    assert e.area == pytest.approx(expected, rel=1e-8)
+
+
+def test_unclamped_membrane_envelope_from_a_two_unknown_newton():
+    fmin, fmax, Eb = 0.5, 2.0, 3.0
+    e = envelope(UnclampedMembrane(MAT, breakdown=Eb), fmin, fmax, n_limit=8)
+    assert [r for _, _, r in e.limits] == ["breakdown"]
+    expected = quad(lambda f: unclamped_breakdown(f, Eb) - unclamped_rest(f), fmin, fmax, epsrel=1e-12)[0]
+    assert e.area == pytest.approx(expected, rel=1e-7)
+
+
+# ------------------------------------------------------------------ the tube
+def test_tube_loops_agree_and_the_construction_holds():
+    e = tube_envelope(Tube(2.0, 3.0), 0.5, 2.0, n_curve=24, n_limit=10, n_rest=10)
+    assert e.quadrature_gap < 1e-8
+    assert e.injective is True and e.max_dphi_df < 0
+    # the corners: the curves at f_max and f_min end where trace_curve says the first limit is
+    from detube.continuation import trace_curve
+    for f, k in ((2.0, "force_max"), (0.5, "force_min")):
+        c = trace_curve(TubeSolver(Tube(2.0, 3.0)), f)
+        corner = e.summary()["corners"][k]
+        assert corner["charge"] == pytest.approx(c.end.charge, rel=1e-10)
+        assert corner["separation"] == pytest.approx(c.end.separation, rel=1e-10)
+
+
+def test_short_tube_approaches_the_clamped_membrane():
+    fmin, fmax = 0.5, 2.0
+    clamped = quad(lambda f: clamped_lot(f) - clamped_rest(f), fmin, fmax, epsrel=1e-13)[0]
+    errs = []
+    for a in (0.2, 0.1, 0.05):
+        e = tube_envelope(Tube(a, B), fmin, fmax, n_curve=16, n_limit=8, n_rest=8)
+        errs.append(abs(e.area / a / clamped - 1.0))
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 1e-3
+
+
+def test_envelope_converges_in_boundary_and_grid_resolution():
+    tube = Tube(2.0, 3.0)
+    ref = tube_envelope(tube, 0.5, 2.0, nodes=41, n_curve=40, n_limit=20, n_rest=20).area
+    errs = [abs(tube_envelope(tube, 0.5, 2.0, n_curve=n, n_limit=n, n_rest=n).area / ref - 1) for n in (4, 8, 16)]
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 1e-7
+    coarse = tube_envelope(tube, 0.5, 2.0, nodes=15, n_curve=40, n_limit=20, n_rest=20).area
+    assert abs(coarse / ref - 1) < 1e-4  # coarser tube grid (15 intervals): still within its resolution
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_force_ranges_are_named():
+    fam = ClampedMembrane(MAT, B)
+    with pytest.raises(ParameterError, match="force-min = 2 is out of range: it must be < force-max = 1"):
+        envelope(fam, 2.0, 1.0)
+    with pytest.raises(ParameterError, match="force-max"):
+        envelope(fam, 0.5, float("nan"))
+
+
+def test_a_force_range_without_a_taut_rest_state_is_an_error():
+    # b/B = 6 with a small force: the rest state passes the Gent margin (no taut rest state)
+    with pytest.raises(NoEquilibrium, match="force-max = 0.06: no taut equilibrium"):
+        tube_envelope(Tube(2.0, 6.0), 0.05, 0.06)
+
+
+def test_empty_envelope_names_the_failure_mode():
+    # a Gent margin of 0.95 (chains allowed to 5% of their extension): the pre-stretched rest state is past it at
+    # every force (its (I-3)/Jlim is 0.087 to 0.115 for b/B = 3 at these forces)
+    with pytest.raises(EmptyEnvelope, match="the envelope is empty.*gent_limit") as e:
+        tube_envelope(Tube(2.0, 3.0), 0.5, 2.0, gent_margin=0.95)
+    assert e.value.reason == "gent_limit"
+
+
+def test_a_force_range_partly_past_a_limit_at_rest_names_the_edge():
+    # margin 0.9: the rest state is inside it at f = 0.5 ((I-3)/Jlim = 0.089) and past it at f = 2 (0.115);
+    # the edge is where the rest state's (I-3)/Jlim = 0.1, checked here on the solver's rest state
+    with pytest.raises(ParameterError, match="force-max = 2 is out of range.*gent_limit.*must be <") as e:
+        tube_envelope(Tube(2.0, 3.0), 0.5, 2.0, gent_margin=0.9)
+    edge = float(str(e.value).split("<")[-1])
+    s = TubeSolver(Tube(2.0, 3.0))
+    assert s.solve(0.0, edge * (1 - 1e-6)).gent_fraction < 0.1 < s.solve(0.0, edge * (1 + 1e-6)).gent_fraction
