@@ -196,6 +196,12 @@ def cmd_check(args):
     return 0 if all(r["passed"] for r in rows) else 1
 
 
+def cmd_envelope(args):
+    from .envelope import cli_run
+
+    return cli_run(args, scenario_path=None if args.scenario is None else _scenario_path(args.scenario))
+
+
 def cmd_bench(args):
     from . import bench
 
@@ -251,6 +257,37 @@ def build_parser():
     k.add_argument("--json", action="store_true", help="print a list of {case, passed, detail}")
     k.add_argument("--fmu", default=None, help="use this FMU instead of building one")
     k.set_defaults(func=cmd_check)
+
+    e = sub.add_parser("envelope", help="the tube's envelope of allowable states as a generator: the largest "
+                                        "energy per cycle (normalised, and in J and J/g with a design)")
+    e.add_argument("--aspect", type=_finite, default=None, help="L/B")
+    e.add_argument("--prestretch", type=_finite, default=None, help="b/B")
+    e.add_argument("--force-max", type=_finite, default=None, help="largest force P/(2 pi mu B H)")
+    e.add_argument("--force-min", type=_finite, default=None, help="smallest force (default 0.05, the solver's least)")
+    e.add_argument("--force-max-newton", type=_finite, default=None, help="largest force in N (with a design)")
+    e.add_argument("--force-min-newton", type=_finite, default=None, help="smallest force in N (with a design)")
+    e.add_argument("--jlim", type=_finite, default=120.0, help="Gent constant (default 120)")
+    e.add_argument("--breakdown", type=_finite, default=None,
+                   help="normalised breakdown strength E_b/sqrt(mu/eps) of the unstretched film (default: none; "
+                        "with a design: the design's)")
+    e.add_argument("--breakdown-exponent", type=_finite, default=None,
+                   help="E_b = breakdown * (lambda1 lambda2)^n (default 0; Koh et al. 2011: 0.565)")
+    e.add_argument("--breakdown-koh2011", action="store_true",
+                   help="the cited fit E_b = 30.6 MV/m (lambda1 lambda2)^0.565 (detube.breakdown.KOH_2011), in the "
+                        "design's field unit (default film without a design)")
+    e.add_argument("--gent-margin", type=_finite, default=0.01, help="(I-3)/Jlim must stay below 1 - margin")
+    e.add_argument("--past-loss-of-tension", action="store_true",
+                   help="also allow the wrinkled states that the curves reach continuously past loss of tension")
+    e.add_argument("--scenario", default=None, help="take the design ([tube]) and force range from a scenario")
+    e.add_argument("--params", choices=["vhb4910", "buoy-roll"], default=None, help="take the design from a "
+                   "parameter set (detube.params)")
+    e.add_argument("--ring-mass", type=_finite, default=None, help="mass of both rings, kg (J/g with rings)")
+    e.add_argument("--boundary-points", type=_positive_int, default=32,
+                   help="Chebyshev intervals along each force curve (half as many along the limit and rest curves)")
+    e.add_argument("--nodes", type=_positive_int, default=None, help="Chebyshev intervals of the tube (odd)")
+    e.add_argument("--plot", default=None, help="write the figure of the region to this PNG")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.set_defaults(func=cmd_envelope)
 
     b = sub.add_parser("bench", help="print benchmark figures")
     b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling"])

@@ -34,7 +34,7 @@ force would need q_lim(f) to be multivalued, which the construction reports if i
    q = 0, and the edge q = 0, which maps to the single point q = phi = 0. So in the (q, phi) plane the region is
    the curvilinear triangle of Koh et al.: the two force curves from the origin, closed by the limit curve. Where
    the limit changes (breakdown at some forces, loss of tension at others) the limit curve has a corner; it is
-   split there (the switching force found by bisection to 1e-10 of the force range) and each part is smooth.
+   split there (the switching force found by bisection to 1e-7 of the force range) and each part is smooth.
 3. *The area is the largest energy per cycle.* On the equilibrium manifold the free energy F (elastic energy +
    q phi / 2) satisfies dF = f dl + phi dq, so around any closed path  loop(f dl) = -loop(phi dq): the mechanical
    work taken in equals the electrical work given out. A quasi-static cycle through allowable states is a closed
@@ -86,7 +86,8 @@ from . import membranes
 
 #: what bounds each piece of the boundary, as the figure and the CLI name it
 LABELS = {"force_max": "largest force", "force_min": "smallest force", "rest": "no charge (rest)",
-          "loss_of_tension": "loss of tension", "breakdown": "electrical breakdown", "gent_limit": "Gent limit"}
+          "loss_of_tension": "loss of tension", "breakdown": "electrical breakdown", "gent_limit": "Gent limit",
+          "breakdown_wrinkled": "electrical breakdown, wrinkled", "gent_limit_wrinkled": "Gent limit, wrinkled"}
 
 
 class NoEquilibrium(ParameterError):
@@ -247,6 +248,13 @@ class TubeFamily:
         self.aspect = solver.tube.aspect
         self._limits = {}
 
+    #: forces the tube solver is validated for (``tube.FORCE_RANGE``)
+    @property
+    def force_range(self):
+        from .tube import FORCE_RANGE
+
+        return FORCE_RANGE
+
     def margins(self, st):
         return limit_margins(st, self.bd, self.gent_margin)
 
@@ -267,7 +275,9 @@ class TubeFamily:
             else:
                 from .wrinkling import CylinderBranch
 
-                out = _Limit(c.end_reason, c.end, switch_charge=lot.charge,
+                # a limit met on the wrinkled branch is another piece of the limit curve than the same limit
+                # met while taut (the curve has a corner between them): named apart
+                out = _Limit(c.end_reason + "_wrinkled", c.end, switch_charge=lot.charge,
                              branch=CylinderBranch(self.solver.tube, f, self.gent_margin))
         else:
             out = _Limit(c.end_reason, c.end)
@@ -403,6 +413,10 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
     f_max = check_range("force-max P/(2 pi mu B H)", f_max, lo=0.0, lo_open=True)
     if not f_min < f_max:
         raise ParameterError(f"force-min = {f_min:g} is out of range: it must be < force-max = {f_max:g}")
+    rng = getattr(family, "force_range", None)
+    if rng is not None:
+        check_range("force-min P/(2 pi mu B H)", f_min, *rng)
+        check_range("force-max P/(2 pi mu B H)", f_max, *rng)
     for n, name in ((n_curve, "n_curve"), (n_limit, "n_limit"), (n_rest, "n_rest")):
         if int(n) != n or n < 2:
             raise ParameterError(f"{name} = {n!r} is out of range: it must be a whole number >= 2")
@@ -430,7 +444,15 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
     cuts = [f_min]
     for i in range(n_limit):
         if reasons[i] != reasons[i + 1]:
-            cuts.append(_switch(family, nodes[i], nodes[i + 1], reasons[i], tol=1e-10 * (f_max - f_min)))
+            # a corner of the limit curve: an error delta in its force costs O(delta^2) in the area
+            fs = _switch(family, nodes[i], nodes[i + 1], reasons[i], tol=1e-7 * (f_max - f_min))
+            qa, qb = (family.limit(fs + d * 1e-7 * (f_max - f_min)).state.charge for d in (-1, 1))
+            if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
+                raise SolverError(f"the limit curve is discontinuous at force {fs:.8g} (charge {qa:.6g} against "
+                                  f"{qb:.6g}): the relaxed region changes there between a continuous passage into "
+                                  "the wrinkled cylinder and a snap; compute the envelope on each side of it",
+                                  value=fs)
+            cuts.append(fs)
     cuts.append(f_max)
     parts = []
     for a, b in zip(cuts[:-1], cuts[1:]):
@@ -515,7 +537,31 @@ def _force_curve(family, f, n, kind):
 
 
 def _switch(family, a, b, reason_a, tol):
-    """Force in (a, b) where the first limit changes from ``reason_a``, by bisection to ``tol``."""
+    """Force in (a, b) where the first limit changes from ``reason_a`` (at a) to another (at b), to ``tol``.
+
+    At the switch both limits are met at once. So h(f) = (margin of the other limit at the state where the curve
+    meets its first limit), signed + while the first limit is ``reason_a`` and - after, is continuous and
+    vanishes there: Brent's method on h takes about 8 curves where bisection on the name takes 25. If a margin
+    cannot be evaluated (wrinkled states), bisection on the name."""
+    reason_b = family.limit(b).reason
+
+    def key(r):
+        return r.replace("_wrinkled", "")
+
+    def h(f):
+        lim = family.limit(f)
+        g = family.margins(lim.state)
+        if lim.reason == reason_a:
+            return g[key(reason_b)]
+        if lim.reason == reason_b:
+            return -g[key(reason_a)]
+        raise KeyError(lim.reason)
+
+    try:
+        if key(reason_a) != key(reason_b):
+            return brentq(h, a, b, xtol=tol, rtol=1e-15)
+    except (KeyError, ValueError, SolverError, AttributeError):
+        pass
     while b - a > tol:
         m = 0.5 * (a + b)
         if family.limit(m).reason == reason_a:
@@ -566,3 +612,186 @@ def tube_envelope(tube, f_min, f_max, breakdown=None, gent_margin=GENT_MARGIN, r
     from .tube import TubeSolver
 
     return envelope(TubeFamily(TubeSolver(tube, nodes=nodes), breakdown, gent_margin, relaxed), f_min, f_max, **kw)
+
+
+# ----------------------------------------------------------------------------------------------- figure
+COLOURS = {"force_max": "tab:blue", "force_min": "tab:green", "rest": "0.45", "loss_of_tension": "tab:red",
+           "breakdown": "tab:purple", "gent_limit": "tab:brown",
+           "breakdown_wrinkled": "tab:pink", "gent_limit_wrinkled": "tab:olive"}
+
+
+def plot(env, path, cycles=(), title=None):
+    """Draw the region in the (q, phi) and (l, f) planes, each piece of the boundary coloured and labelled by
+    what bounds it, with ``cycles`` (dicts with q, phi, l, f arrays and a label) inside it. Writes ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.6))
+    qs = np.concatenate([p.q for p in env.pieces])
+    ph = np.concatenate([p.phi for p in env.pieces])
+    ls = np.concatenate([p.l for p in env.pieces])
+    fs = np.concatenate([p.f for p in env.pieces])
+    a1.fill(qs, ph, color="0.92", zorder=0)
+    a2.fill(ls, fs, color="0.92", zorder=0)
+    seen = set()
+    for p in env.pieces:
+        lab = LABELS.get(p.kind, p.kind)
+        if p.kind == "force_max":
+            lab = f"{lab}, f = {env.f_max:g}"
+        elif p.kind == "force_min":
+            lab = f"{lab}, f = {env.f_min:g}"
+        show = lab if lab not in seen else None
+        seen.add(lab)
+        c = COLOURS.get(p.kind, "k")
+        if p.kind != "rest":
+            a1.plot(p.q, p.phi, color=c, lw=2, label=show)
+        a2.plot(p.l, p.f, color=c, lw=2, label=show if p.kind == "rest" else None)
+        i = len(p.q) // 2
+        if p.kind != "rest":
+            a1.annotate(LABELS.get(p.kind, p.kind), (p.q[i], p.phi[i]), fontsize=7, color=c,
+                        xytext=(4, 4), textcoords="offset points")
+        a2.annotate(LABELS.get(p.kind, p.kind), (p.l[i], p.f[i]), fontsize=7, color=c,
+                    xytext=(4, -10), textcoords="offset points")
+    for k, cyc in enumerate(cycles):
+        style = dict(ls="--", lw=1.2, color=f"C{k + 3}", label=cyc.get("label"))
+        a1.plot(cyc["q"], cyc["phi"], **style)
+        a2.plot(cyc["l"], cyc["f"], **style)
+    a1.set_xlabel("charge Q / (2 pi B^2 sqrt(mu eps))")
+    a1.set_ylabel("voltage Phi / (H sqrt(mu/eps))")
+    a2.set_xlabel("separation l / B")
+    a2.set_ylabel("force P / (2 pi mu B H)")
+    a1.set_title(f"area {env.area:.6g} (2 pi mu B^2 H)", fontsize=9)
+    a2.set_title(f"the same region in (l, P): area {env.area_lf:.6g}", fontsize=9)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------------------------- command line
+def scenario_force_range(sc):
+    """(P_min, P_max) in N that a scenario's mechanical source gives: the extremes of its [force] waveform over
+    its duration, or, with a [load], the tension at rest plus and minus the excitation's extremes (quasi-static:
+    the mass's inertia is not counted). None if it has neither."""
+    if sc.force is not None:
+        w = [sc.force(t) for t in np.linspace(0.0, sc.duration, 4001)]
+        return min(w), max(w)
+    if sc.load is not None:
+        ex = sc.load.excitation
+        w = [0.0] if ex is None else [ex(t) for t in np.linspace(0.0, sc.duration, 4001)]
+        return sc.load.tension + min(w), sc.load.tension + max(w)
+    return None
+
+
+def _breakdown_arg(args, design):
+    """The normalised breakdown law of the command line: --breakdown [--breakdown-exponent] (normalised),
+    --breakdown-koh2011 (the cited fit, scaled by the design's field unit or the default film's), or the design's
+    own (its breakdown_field and breakdown_exponent), or none."""
+    from .breakdown import KOH_2011, BreakdownStrength
+    from .params import TubeDesign
+
+    if args.breakdown is not None and args.breakdown_koh2011:
+        raise ParameterError("give --breakdown or --breakdown-koh2011, not both")
+    if args.breakdown is not None:
+        return BreakdownStrength(args.breakdown, args.breakdown_exponent or 0.0)
+    if args.breakdown_exponent is not None:
+        raise ParameterError("--breakdown-exponent needs --breakdown (the strength of the unstretched film)")
+    if args.breakdown_koh2011:
+        return KOH_2011.scaled((design or TubeDesign()).field_scale)
+    return None if design is None else design.breakdown_normalised
+
+
+def cli_run(args, scenario_path=None):
+    """``detube envelope``: the envelope for the arguments (see ``cli``); prints text or JSON, writes the figure
+    with ``--plot``. Returns the exit status."""
+    import json
+
+    from .breakdown import BreakdownStrength
+    from .params import VHB4910_TUBE, TubeDesign
+    from .tube import Tube
+
+    from .params import BUOY_ROLL
+
+    design, note, sc = None, None, None
+    if scenario_path is not None:
+        from .scenario import load_scenario
+
+        sc = load_scenario(scenario_path)
+        design = TubeDesign.from_set(VHB4910_TUBE, **sc.tube)
+        note = f"scenario {sc.name}"
+    elif args.params is not None:
+        design = TubeDesign.from_set({"vhb4910": VHB4910_TUBE, "buoy-roll": BUOY_ROLL}[args.params])
+        note = f"parameter set {args.params}"
+    if args.ring_mass is not None and design is None:
+        raise ParameterError("--ring-mass needs a design in SI: give --scenario or --params")
+    if design is not None:
+        tube = design.tube
+        if sc is not None and args.force_max is None:
+            rng = scenario_force_range(sc)
+            if rng is None:
+                raise ParameterError(f"{scenario_path}: the scenario has no [force] or [load]; give --force-max")
+            args.force_max = rng[1] / design.force_scale
+            if args.force_min is None:
+                args.force_min = rng[0] / design.force_scale
+            note += f", forces {rng[0]:.6g} N to {rng[1]:.6g} N from its {'[force]' if sc.force else '[load]'}"
+        elif args.force_max_newton is not None:
+            args.force_max = args.force_max_newton / design.force_scale
+            if args.force_min is None and args.force_min_newton is not None:
+                args.force_min = args.force_min_newton / design.force_scale
+    else:
+        for name in ("aspect", "prestretch", "force_max"):
+            if getattr(args, name) is None:
+                raise ParameterError(f"--{name.replace('_', '-')} is required (or give --scenario)")
+        tube = Tube(args.aspect, args.prestretch, args.jlim)
+    bd = _breakdown_arg(args, design)
+    if args.force_max is None:
+        raise ParameterError("--force-max is required")
+    f_min = args.force_min if args.force_min is not None else 0.05
+    from .tube import TubeSolver
+
+    fam = TubeFamily(TubeSolver(tube, nodes=args.nodes), bd, args.gent_margin, args.past_loss_of_tension)
+    env = envelope(fam, f_min, args.force_max, n_curve=args.boundary_points, n_limit=max(4, args.boundary_points // 2),
+                   n_rest=max(4, args.boundary_points // 2))
+    out = {"aspect": tube.aspect, "prestretch": tube.prestretch, "jlim": tube.jlim,
+           "breakdown": None if bd is None else {"reference": bd.reference, "exponent": bd.exponent},
+           "gent_margin": args.gent_margin, "relaxed": bool(args.past_loss_of_tension), **env.summary()}
+    if design is not None:
+        out["si"] = env.si(design, ring_mass=args.ring_mass)
+    if args.plot:
+        plot(env, args.plot, title=f"L/B = {tube.aspect:g}, b/B = {tube.prestretch:g}" + (f" ({note})" if note else ""))
+        out["plot"] = args.plot
+    if args.json:
+        out["boundary"] = [p.as_dict() for p in env.pieces]
+        print(json.dumps(out))
+        return 0
+    print(f"L/B = {tube.aspect:g}, b/B = {tube.prestretch:g}, Jlim = {tube.jlim:g}, forces P/(2 pi mu B H) in "
+          f"[{env.f_min:.6g}, {env.f_max:.6g}]" + (f"; {note}" if note else ""))
+    print(f"breakdown                        {'none' if bd is None else bd.describe('sqrt(mu/eps)')}")
+    print(f"largest energy per cycle / (2 pi mu B^2 H)   {env.area:.10g}   (loop of V dQ)")
+    print(f"                                             {env.area_lf:.10g}   (loop of P dl; gap "
+          f"{env.quadrature_gap:.1e})")
+    print("limit curve: " + "; ".join(f"{LABELS[r]} from f = {a:.6g} to {b:.6g}" for a, b, r in env.limits))
+    for k, lab in (("force_max", "at the largest force"), ("force_min", "at the smallest force")):
+        c = out["corners"][k]
+        print(f"corner {lab:<22} charge {c['charge']:.6g}, voltage {c['voltage']:.6g}, separation "
+              f"{c['separation']:.6g}")
+    if not env.injective:
+        print("warning: the construction's one-to-one check failed (see the module docstring): the area may "
+              "count part of the region twice")
+    if design is not None:
+        s = out["si"]
+        print(f"in SI: {s['energy_J']:.6g} J per cycle, {s['elastomer_mass_g']:.4g} g of elastomer: "
+              f"{s['energy_J_per_g']:.6g} J/g" + (f"; with {s['ring_mass_g']:.4g} g of rings "
+                                                  f"{s['energy_J_per_g_with_rings']:.6g} J/g"
+                                                  if "ring_mass_g" in s else ""))
+    if args.plot:
+        print(f"figure: {args.plot}")
+    print(f"{env.runtime_s:.2f} s")
+    return 0
