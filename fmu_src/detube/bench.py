@@ -374,6 +374,45 @@ def wrinkling_bench(quick=False, out=print):
     return rows
 
 
+def envelope_bench(quick=False, out=print):
+    """The envelope's area (``detube.envelope``): relative error against a fine reference (61 tube intervals, 48
+    Chebyshev intervals along the force curves, 24 along the limit and rest curves) and run time, first in the
+    boundary resolution at the default tube grid, then in the tube grid at a fine boundary; for L/B = 2 (limit:
+    loss of tension) and L/B = 0.5 with the Koh 2011 breakdown law (the limit switches to breakdown: a corner)."""
+    from .breakdown import KOH_2011
+    from .envelope import tube_envelope
+    from .params import TubeDesign
+
+    koh = KOH_2011.scaled(TubeDesign().field_scale)
+    cases = [("L/B = 2, b/B = 3, f in [0.5, 2]", Tube(2.0, 3.0), None)]
+    if not quick:
+        cases.append(("L/B = 0.5, b/B = 3, f in [0.5, 2], Koh 2011 breakdown", Tube(0.5, 3.0), koh))
+    rows = []
+    for label, tube, bd in cases:
+        def area(nodes=None, n=32):
+            t0 = time.perf_counter()
+            e = tube_envelope(tube, 0.5, 2.0, breakdown=bd, nodes=nodes, n_curve=n, n_limit=max(4, n // 2),
+                              n_rest=max(4, n // 2))
+            return e, time.perf_counter() - t0
+
+        ref, _ = area(nodes=61, n=48)
+        out(f"\n{label}: reference area {ref.area:.12f} (2 pi mu B^2 H), limits "
+            + ", ".join(r for _, _, r in ref.limits))
+        out(f"{'varied':<10}{'setting':>9}{'rel err':>11}{'loop gap':>11}{'run s':>8}")
+        for n in ((4, 8, 16) if quick else (4, 8, 16, 24, 32)):
+            e, dt = area(n=n)
+            rows.append(dict(case=label, varied="boundary", setting=n, err=abs(e.area / ref.area - 1),
+                             gap=e.quadrature_gap, seconds=dt))
+            out(f"{'boundary':<10}{n:>9d}{rows[-1]['err']:>11.1e}{e.quadrature_gap:>11.1e}{dt:>8.2f}")
+        for nodes in ((15, 21) if quick else (11, 15, 21, 31, 41)):
+            e, dt = area(nodes=nodes, n=48)
+            rows.append(dict(case=label, varied="tube grid", setting=nodes, err=abs(e.area / ref.area - 1),
+                             gap=e.quadrature_gap, seconds=dt))
+            out(f"{'tube grid':<10}{nodes:>9d}{rows[-1]['err']:>11.1e}{e.quadrature_gap:>11.1e}{dt:>8.2f}")
+    out(f"machine: {machine()}")
+    return rows
+
+
 def run(what, quick=False):
     if what == "solver":
         rows = solver_bench(quick=quick)
@@ -387,5 +426,8 @@ def run(what, quick=False):
         return 0
     if what == "wrinkling":
         print("\nJSON " + json.dumps(wrinkling_bench(quick=quick)))
+        return 0
+    if what == "envelope":
+        print("\nJSON " + json.dumps(envelope_bench(quick=quick)))
         return 0
     raise ValueError(what)

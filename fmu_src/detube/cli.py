@@ -290,7 +290,7 @@ def build_parser():
     e.set_defaults(func=cmd_envelope)
 
     b = sub.add_parser("bench", help="print benchmark figures")
-    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling"])
+    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling", "envelope"])
     b.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     b.set_defaults(func=cmd_bench)
     return p
