@@ -216,3 +216,83 @@ def test_a_force_range_partly_past_a_limit_at_rest_names_the_edge():
     edge = float(str(e.value).split("<")[-1])
     s = TubeSolver(Tube(2.0, 3.0))
     assert s.solve(0.0, edge * (1 - 1e-6)).gent_fraction < 0.1 < s.solve(0.0, edge * (1 + 1e-6)).gent_fraction
+
+
+# ------------------------------------------------------------------ cycles through the real FMU
+@pytest.fixture(scope="module")
+def cycles():
+    from detube.envelope import CYCLES, design_envelope, fmu_cycle
+    from detube.fmu.build import cached_fmu
+    from detube.params import TubeDesign
+
+    d = TubeDesign()      # the default film and tube: L/B = 2, b/B = 3, 200 MV/m
+    env = design_envelope(d, 0.5, 2.0, n_curve=24, n_limit=10, n_rest=10)
+    fmu = cached_fmu(log=lambda m: None)
+    return d, env, {k: fmu_cycle(env, d, fmu, k, n=16) for k in CYCLES}
+
+
+def test_fmu_cycles_loop_integrals_agree_and_stay_inside_the_envelope(cycles):
+    _, _, res = cycles
+    for c in res.values():
+        assert c.gap < 1e-6, c.name
+        assert 0 < c.fraction <= 1.0, c.name
+    # the boundary cycle reaches the envelope (its limits shrunk by 1e-6); the others stay inside it
+    assert res["boundary"].fraction == pytest.approx(1.0, abs=1e-5)
+    assert res["constant_charge"].fraction < res["constant_voltage"].fraction < res["constant_field"].fraction < 1
+
+
+def test_fmu_constant_charge_cycle_against_the_solver(cycles):
+    # -loop(V dQ) of the constant-charge cycle = int_0^q1 (phi(f_min, q) - phi(f_max, q)) dq: the two charge
+    # legs, by scipy's adaptive quadrature on the solver under charge control (the FMU is not used here)
+    d, env, res = cycles
+    q1 = env.piece("force_min").q[0] * (1 - 1e-6)
+    s = TubeSolver(d.tube, nodes=41)   # fine enough for every state of the cycle (no refinement on the way)
+
+    def phi(f, q):
+        return s.solve_charge(q, f).voltage
+
+    w = quad(lambda q: phi(0.5, q) - phi(2.0, q), 0.0, q1, epsabs=1e-11, epsrel=1e-11)[0]
+    J = w * 2 * np.pi * d.mu * d.B ** 2 * d.H
+    assert res["constant_charge"].energy_vdq == pytest.approx(J, rel=1e-7)
+
+
+# ------------------------------------------------------------------ command line
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "detube", "envelope", *args], capture_output=True, text=True)
+
+
+def test_cli_envelope_json_and_si_units_from_a_scenario():
+    import json
+
+    p = _cli("--scenario", "buoy-roll", "--ring-mass", "0.5", "--json")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    # buoy-roll: B = 5 cm, L = 20 cm, H = 1 mm, mu = 50 kPa, 960 kg/m3; forces 23.562 N -+ 12 N
+    scale = 2 * np.pi * 50e3 * 0.05 * 1e-3
+    assert out["force_min"] == pytest.approx(11.562 / scale, rel=1e-9)
+    assert out["force_max"] == pytest.approx(35.562 / scale, rel=1e-9)
+    J = out["area"] * 2 * np.pi * 50e3 * 0.05 ** 2 * 1e-3
+    grams = 960 * 2 * np.pi * 0.05 * 0.2 * 1e-3 * 1e3
+    assert out["si"]["energy_J"] == pytest.approx(J, rel=1e-12)
+    assert out["si"]["energy_J_per_g"] == pytest.approx(J / grams, rel=1e-12)
+    assert out["si"]["energy_J_per_g_with_rings"] == pytest.approx(J / (grams + 500), rel=1e-12)
+    assert out["area_from_l_f"] == pytest.approx(out["area"], rel=1e-8)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--aspect", "2", "--prestretch", "3", "--force-max", "0.5", "--force-min", "2"],
+     "force-min = 2 is out of range: it must be < force-max = 0.5"),
+    (["--aspect", "2", "--prestretch", "3", "--force-max", "2", "--breakdown", "0"],
+     "breakdown field = 0 is out of range: it must be > 0"),
+    (["--aspect", "2", "--prestretch", "3", "--force-max", "nan"], "is not finite"),
+    (["--aspect", "2", "--prestretch", "3", "--force-max", "9"], "force-max P/(2 pi mu B H) = 9 is out of range"),
+    (["--aspect", "2", "--prestretch", "3", "--force-max", "2", "--force-min", "0.5", "--gent-margin", "0.95"],
+     "the envelope is empty"),
+])
+def test_cli_envelope_bad_input_exits_2_with_one_line(args, needle):
+    p = _cli(*args)
+    assert p.returncode == 2
+    assert needle in p.stderr and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
