@@ -296,3 +296,27 @@ def test_cli_envelope_bad_input_exits_2_with_one_line(args, needle):
     p = _cli(*args)
     assert p.returncode == 2
     assert needle in p.stderr and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+
+
+def test_harvest_envelope_scenario_matches_its_reference_result():
+    """Regression check against the scenario's stored output (scenarios/harvest-envelope/reference-summary.json,
+    written by `detube envelope --scenario harvest-envelope --cycles --ring-mass 0.5 --json`), without the FMU
+    cycles (the cycle tests above run the FMU)."""
+    import json
+    import os
+
+    from detube.params import VHB4910_TUBE, TubeDesign
+    from detube.scenario import load_scenario
+
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenarios", "harvest-envelope")
+    ref = json.load(open(os.path.join(root, "reference-summary.json")))
+    sc = load_scenario(os.path.join(root, "scenario.toml"))
+    d = TubeDesign.from_set(VHB4910_TUBE, **sc.tube)
+    from detube.envelope import design_envelope
+
+    e = design_envelope(d, ref["force_min"], ref["force_max"])
+    assert e.area == pytest.approx(ref["area"], rel=1e-8)
+    assert e.si(d, ring_mass=0.5)["energy_J_per_g"] == pytest.approx(ref["si"]["energy_J_per_g"], rel=1e-8)
+    assert [r for _, _, r in e.limits] == [x["reason"] for x in ref["limits"]]
+    for fname in ("README.md", "reference.png", "design-map.md", "design-map.png"):
+        assert os.path.getsize(os.path.join(root, fname)) > 0

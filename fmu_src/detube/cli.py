@@ -287,6 +287,8 @@ def build_parser():
     e.add_argument("--nodes", type=_positive_int, default=None, help="Chebyshev intervals of the tube (odd)")
     e.add_argument("--cycles", action="store_true",
                    help="also run the ideal cycles (constant charge, voltage, field; the boundary) through the FMU")
+    e.add_argument("--design-map", default=None, metavar="OUTDIR",
+                   help="instead: the envelope's maximum in J/g over L/B, b/B and the force (table and figure)")
     e.add_argument("--plot", default=None, help="write the figure of the region to this PNG")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_envelope)

@@ -731,16 +731,38 @@ def run_cycles(env, tube, bd, design, args, n=24):
     return [fmu_cycle(env, design, fmu, kind, n=n) for kind in CYCLES]
 
 
+def _cli_design_map(args, design=None):
+    """``detube envelope --design-map OUTDIR``: the map for the film of the design (default film without one)."""
+    from .params import TubeDesign
+
+    d = design or TubeDesign()
+    bd = _breakdown_arg(args, design)
+    forces = MAP_FORCES if args.force_max is None else (args.force_max,)
+    ratio = MAP_FORCE_RATIO if args.force_min is None or args.force_max is None else args.force_min / args.force_max
+
+    def log(r):
+        v = "-" if r["J_per_g"] is None else f"{r['J_per_g']:.4g} J/g ({r['limits']})"
+        print(f"  L/B = {r['aspect']:<5g} b/B = {r['prestretch']:<4g} f in [{r['force_min']:.4g}, "
+              f"{r['force_max']:.4g}]: {v}" + (f"  {r['error']}" if r["error"] else ""), flush=True)
+
+    rows = design_map(bd, d.mu, d.density, jlim=d.Jlim, forces=forces, ratio=ratio, log=log)
+    title = (f"film mu = {d.mu:g} Pa, density {d.density:g} kg/m3, Jlim {d.Jlim:g}; breakdown "
+             f"{'none' if bd is None else bd.describe('sqrt(mu/eps)')}")
+    best = write_design_map(rows, args.design_map, title=title)
+    if best:
+        print(f"best: L/B = {best['aspect']:g}, b/B = {best['prestretch']:g}, f in [{best['force_min']:.4g}, "
+              f"{best['force_max']:.4g}]: {best['J_per_g']:.4g} J/g")
+    print(f"design map in {args.design_map}")
+    return 0
+
+
 def cli_run(args, scenario_path=None):
     """``detube envelope``: the envelope for the arguments (see ``cli``); prints text or JSON, writes the figure
     with ``--plot``. Returns the exit status."""
     import json
 
-    from .breakdown import BreakdownStrength
-    from .params import VHB4910_TUBE, TubeDesign
-    from .tube import Tube
-
-    from .params import BUOY_ROLL
+    from .params import BUOY_ROLL, VHB4910_TUBE, TubeDesign
+    from .tube import Tube, TubeSolver
 
     design, note, sc = None, None, None
     if scenario_path is not None:
@@ -754,6 +776,8 @@ def cli_run(args, scenario_path=None):
         note = f"parameter set {args.params}"
     if args.ring_mass is not None and design is None:
         raise ParameterError("--ring-mass needs a design in SI: give --scenario or --params")
+    if args.design_map:
+        return _cli_design_map(args, design)
     if design is not None:
         tube = design.tube
         if sc is not None and args.force_max is None:
@@ -777,8 +801,6 @@ def cli_run(args, scenario_path=None):
     if args.force_max is None:
         raise ParameterError("--force-max is required")
     f_min = args.force_min if args.force_min is not None else 0.05
-    from .tube import TubeSolver
-
     fam = TubeFamily(TubeSolver(tube, nodes=args.nodes), bd, args.gent_margin, args.past_loss_of_tension)
     env = envelope(fam, f_min, args.force_max, n_curve=args.boundary_points, n_limit=max(4, args.boundary_points // 2),
                    n_rest=max(4, args.boundary_points // 2))
@@ -1001,3 +1023,117 @@ def design_envelope(design, f_min, f_max, **kw):
     """``envelope`` of a ``params.TubeDesign`` with its own breakdown law and the default Gent margin (what the
     FMU checks), forces normalised."""
     return tube_envelope(design.tube, f_min, f_max, breakdown=design.breakdown_normalised, **kw)
+
+
+# ----------------------------------------------------------------------------------------------- design map
+#: the design map's default grid: aspect L/B, pre-stretch b/B, and the largest force (the smallest is
+#: MAP_FORCE_RATIO of it: the buoy's waves pull between 11.6 N and 35.6 N)
+MAP_ASPECTS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+MAP_PRESTRETCHES = (1.5, 2.0, 3.0, 4.0, 5.0)
+MAP_FORCES = (1.0, 2.26395, 4.0)
+MAP_FORCE_RATIO = 11.562 / 35.562
+
+
+def specific_energy(area, aspect, mu, density):
+    """J per gram of elastomer for a normalised area: J = area 2 pi mu B^2 H over the mass 2 pi B L H density, so
+    J/kg = area mu / (density L/B), whatever B and H are (the film thickness sets the normalised force)."""
+    return area * mu / (density * aspect) / 1e3
+
+
+def design_map(breakdown, mu, density, jlim=120.0, aspects=MAP_ASPECTS, prestretches=MAP_PRESTRETCHES,
+               forces=MAP_FORCES, ratio=MAP_FORCE_RATIO, n=12, log=None):
+    """The envelope's maximum in J/g over aspect, pre-stretch and force (f_min = ratio f_max), serially. A cell
+    whose force range has no allowable state keeps the reason (``error``) instead of a value. Returns rows."""
+    from .tube import Tube
+
+    rows = []
+    for fmax in forces:
+        for a in aspects:
+            for b in prestretches:
+                row = {"aspect": a, "prestretch": b, "force_min": ratio * fmax, "force_max": fmax}
+                try:
+                    e = tube_envelope(Tube(a, b, jlim), ratio * fmax, fmax, breakdown=breakdown, n_curve=n,
+                                      n_limit=max(4, n // 2), n_rest=max(4, n // 2))
+                    row.update(area=e.area, J_per_g=specific_energy(e.area, a, mu, density),
+                               limits="+".join(dict.fromkeys(r for _, _, r in e.limits)), error=None,
+                               runtime_s=e.runtime_s)
+                except DetubeError as ex:
+                    row.update(area=None, J_per_g=None, limits=None, error=str(ex).split(":")[0][:80],
+                               runtime_s=None)
+                rows.append(row)
+                if log:
+                    log(row)
+    return rows
+
+
+def write_design_map(rows, outdir, title=""):
+    """design-map.csv, design-map.md (a table per force, the best design in bold) and design-map.png."""
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import csv
+
+    os.makedirs(outdir, exist_ok=True)
+    keys = ["aspect", "prestretch", "force_min", "force_max", "area", "J_per_g", "limits", "error"]
+    with open(os.path.join(outdir, "design-map.csv"), "w", newline="") as fh:   # text columns: not report.write_csv
+        w = csv.writer(fh)
+        w.writerow(keys)
+        for r in rows:
+            w.writerow(["" if r[k] is None else f"{r[k]:.12g}" if isinstance(r[k], float) else r[k] for k in keys])
+    ok = [r for r in rows if r["J_per_g"] is not None]
+    best = max(ok, key=lambda r: r["J_per_g"]) if ok else None
+    forces = sorted({r["force_max"] for r in rows})
+    aspects = sorted({r["aspect"] for r in rows})
+    pres = sorted({r["prestretch"] for r in rows})
+    lines = [f"# Design map: largest energy per cycle, J per gram of elastomer\n", title, ""]
+    if best:
+        lines.append(f"Best: L/B = {best['aspect']:g}, b/B = {best['prestretch']:g}, P/(2 pi mu B H) from "
+                     f"{best['force_min']:.4g} to {best['force_max']:.4g}: **{best['J_per_g']:.4g} J/g** "
+                     f"(limit: {best['limits']}).\n")
+    for f in forces:
+        lines.append(f"\nP_max/(2 pi mu B H) = {f:g} (P_min = {f * MAP_FORCE_RATIO:.4g}); rows L/B, columns b/B; "
+                     "J/g, and what bounds the envelope (lot: loss of tension, bd: breakdown, gent: Gent limit)\n")
+        lines.append("| L/B | " + " | ".join(f"b/B = {b:g}" for b in pres) + " |")
+        lines.append("|---" * (len(pres) + 1) + "|")
+        for a in aspects:
+            cells = []
+            for b in pres:
+                r = next(x for x in rows if x["aspect"] == a and x["prestretch"] == b and x["force_max"] == f)
+                if r["J_per_g"] is None:
+                    cells.append("-")
+                else:
+                    short = r["limits"].replace("loss_of_tension", "lot").replace("breakdown", "bd") \
+                        .replace("gent_limit", "gent")
+                    txt = f"{r['J_per_g']:.3g} ({short})"
+                    cells.append(f"**{txt}**" if r is best else txt)
+            lines.append(f"| {a:g} | " + " | ".join(cells) + " |")
+    with open(os.path.join(outdir, "design-map.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    fig, axes = plt.subplots(1, len(forces), figsize=(4.2 * len(forces), 3.8), squeeze=False)
+    vmax = max((r["J_per_g"] for r in ok), default=1.0)
+    for ax, f in zip(axes[0], forces):
+        Z = np.full((len(aspects), len(pres)), np.nan)
+        for r in rows:
+            if r["force_max"] == f and r["J_per_g"] is not None:
+                Z[aspects.index(r["aspect"]), pres.index(r["prestretch"])] = r["J_per_g"]
+        im = ax.imshow(Z, origin="lower", aspect="auto", vmin=0, vmax=vmax, cmap="viridis")
+        ax.set_xticks(range(len(pres)), [f"{b:g}" for b in pres])
+        ax.set_yticks(range(len(aspects)), [f"{a:g}" for a in aspects])
+        ax.set_xlabel("b/B")
+        ax.set_ylabel("L/B")
+        ax.set_title(f"P_max/(2 pi mu B H) = {f:g}", fontsize=9)
+        for i in range(len(aspects)):
+            for j in range(len(pres)):
+                if np.isfinite(Z[i, j]):
+                    ax.text(j, i, f"{Z[i, j]:.2g}", ha="center", va="center", fontsize=7, color="w")
+        if best and best["force_max"] == f:
+            ax.plot(pres.index(best["prestretch"]), aspects.index(best["aspect"]), "r*", ms=16, mfc="none")
+    fig.colorbar(im, ax=axes[0].tolist(), label="J/g per cycle")
+    fig.suptitle(title or "design map", fontsize=9)
+    fig.savefig(os.path.join(outdir, "design-map.png"), dpi=100)
+    plt.close(fig)
+    return best
