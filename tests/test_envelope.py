@@ -320,3 +320,36 @@ def test_harvest_envelope_scenario_matches_its_reference_result():
     assert [r for _, _, r in e.limits] == [x["reason"] for x in ref["limits"]]
     for fname in ("README.md", "reference.png", "design-map.md", "design-map.png"):
         assert os.path.getsize(os.path.join(root, fname)) > 0
+
+
+# ------------------------------------------------------------------ a metered harvesting circuit (real ngspice)
+def test_metered_charge_pump_balance_closes_and_its_load_meter_matches_the_series():
+    """buoy-harvest for one wave period (the real FMU, real ngspice): the circuit's energy meters close the balance
+    E_prime = W_el + losses + E_load + dE_store to 1e-3, and the load meter agrees with int v(store)^2 / R dt
+    integrated here from the recorded store voltage (trapezoid at the 10 ms macro steps)."""
+    import os
+
+    from detube.cosim.runner import run_scenario
+    from detube.envelope import circuit_balance
+    from detube.fmu.build import cached_fmu
+    from detube.params import VHB4910_TUBE, TubeDesign
+    from detube.scenario import load_scenario
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sc = load_scenario(os.path.join(root, "scenarios", "buoy-harvest", "scenario.toml"))
+    sc.duration = 2.0
+    res, _ = run_scenario(sc, cached_fmu(log=lambda m: None))
+    cols = {k: np.asarray(v) for k, v in res.columns.items()}
+    d = TubeDesign.from_set(VHB4910_TUBE, **sc.tube)
+    out = circuit_balance(cols, sc.circuit["params"]["Cstore"], 2.0, d)
+    assert out["balance_error"] < 1e-3
+    assert all(v > 0 for v in out["losses_J"].values())
+    assert 0 < out["converted_fraction_of_envelope"] < 1
+    R = sc.circuit["params"]["Rload"]
+    t, v = cols["time"], cols["v(store)"]
+    assert out["load_J"] == pytest.approx(np.trapezoid(v * v / R, t), rel=1e-5)
+    # regression check against the stored reference run (its first cycle is this run's)
+    import json
+
+    ref = json.load(open(os.path.join(root, "scenarios", "buoy-harvest", "reference-summary.json")))
+    assert out["converted_by_tube_J"] == pytest.approx(ref["energy_by_cycle_J"][0], rel=1e-6)

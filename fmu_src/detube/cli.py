@@ -289,6 +289,9 @@ def build_parser():
                    help="also run the ideal cycles (constant charge, voltage, field; the boundary) through the FMU")
     e.add_argument("--design-map", default=None, metavar="OUTDIR",
                    help="instead: the envelope's maximum in J/g over L/B, b/B and the force (table and figure)")
+    e.add_argument("--balance", default=None, metavar="RUNDIR",
+                   help="with --scenario: the energy balance of a run of a metered harvesting circuit, against "
+                        "the envelope at the run's force range (writes RUNDIR/balance.json)")
     e.add_argument("--plot", default=None, help="write the figure of the region to this PNG")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_envelope)

@@ -756,6 +756,44 @@ def _cli_design_map(args, design=None):
     return 0
 
 
+def _cli_balance(args, sc, design):
+    """``detube envelope --scenario NAME --balance RUNDIR``: the metered circuit's energy balance of a run."""
+    import json
+    import os
+
+    from .report import read_csv
+
+    if sc is None or sc.circuit is None or "Cstore" not in sc.circuit["params"]:
+        raise ParameterError("--balance needs --scenario with a metered harvesting circuit (a Cstore parameter)")
+    path = os.path.join(args.balance, "timeseries.csv")
+    if not os.path.isfile(path):
+        raise ParameterError(f"--balance {args.balance}: no timeseries.csv there (run `detube run {sc.name}` first)")
+    wave = sc.force if sc.force is not None else sc.load.excitation if sc.load is not None else None
+    if wave is None or not wave.p.get("frequency"):
+        raise ParameterError(f"{sc.path}: a periodic force (a frequency) is needed to define a cycle")
+    out = circuit_balance(read_csv(path), sc.circuit["params"]["Cstore"], 1.0 / wave.p["frequency"], design)
+    with open(os.path.join(args.balance, "balance.json"), "w") as fh:
+        json.dump(out, fh, indent=1)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"{sc.name}, cycle {out['cycle']} ({out['from_s']:g} s to {out['to_s']:g} s), forces "
+          f"{out['force_min_N']:.4g} N to {out['force_max_N']:.4g} N")
+    print(f"  converted by the tube (-int V dQ)   {out['converted_by_tube_J']:.6g} J "
+          f"({out['converted_J_per_g']:.4g} J/g)")
+    print(f"  {METERS['e_prime']:<34}{out['priming_J']:.6g} J")
+    for k, v in out["losses_J"].items():
+        print(f"  {METERS[k]:<34}{v:.6g} J")
+    print(f"  {METERS['e_load']:<34}{out['load_J']:.6g} J")
+    print(f"  {'change of the store':<34}{out['store_change_J']:.6g} J")
+    print(f"  net harvest (load + store - prime)  {out['net_harvest_J']:.6g} J ({out['net_harvest_J_per_g']:.4g} J/g)")
+    print(f"  balance error                       {out['balance_error']:.2e}")
+    print(f"  envelope at these forces            {out['envelope_J']:.6g} J ({out['envelope_J_per_g']:.4g} J/g; "
+          f"{'+'.join(out['envelope_limits'])}): converted {out['converted_fraction_of_envelope']:.3f}, net "
+          f"{out['net_fraction_of_envelope']:.3f} of it")
+    return 0
+
+
 def cli_run(args, scenario_path=None):
     """``detube envelope``: the envelope for the arguments (see ``cli``); prints text or JSON, writes the figure
     with ``--plot``. Returns the exit status."""
@@ -778,6 +816,8 @@ def cli_run(args, scenario_path=None):
         raise ParameterError("--ring-mass needs a design in SI: give --scenario or --params")
     if args.design_map:
         return _cli_design_map(args, design)
+    if args.balance:
+        return _cli_balance(args, sc, design)
     if design is not None:
         tube = design.tube
         if sc is not None and args.force_max is None:
@@ -1137,3 +1177,59 @@ def write_design_map(rows, outdir, title=""):
     fig.savefig(os.path.join(outdir, "design-map.png"), dpi=100)
     plt.close(fig)
     return best
+
+
+# ----------------------------------------------------------------------------------------------- a metered circuit
+#: the energy meters of circuits/harvest-metered.cir: node -> what it integrates
+METERS = {"e_prime": "delivered by the priming source", "e_rs": "lost in the series resistors",
+          "e_d1": "lost in the priming diode D1", "e_d2": "lost in the harvesting diode D2",
+          "e_leak": "lost in the store's leakage", "e_load": "into the load"}
+
+
+def circuit_balance(columns, cstore, period, design):
+    """The energy balance of a run of a metered harvesting circuit (``circuits/harvest-metered.cir``) over its last
+    full cycle, from the results' columns (``report.read_csv`` of ``timeseries.csv``): what the priming source gave,
+    what the tube converted (-int V dQ at its terminals, the master's ``work_el``), each loss, the load, the
+    change of the store's energy (1/2) C v(store)^2, and the relative mismatch of
+
+        E_prime = W_el + losses + E_load + dE_store           (W_el: electrical work into the tube)
+
+    The net harvest is E_load + dE_store - E_prime = -W_el - losses. Also the envelope of the tube at the cycle's
+    own force range (its extremes over the cycle), and the fractions of it. Returns a dict (J, J/g)."""
+    t = np.asarray(columns["time"])
+    n = int(math.floor(t[-1] / period + 1e-9))
+    if n < 1:
+        raise ParameterError(f"the run lasts {t[-1]:g} s, less than one cycle of {period:g} s")
+    a, b = (n - 1) * period, n * period
+
+    def delta(col):
+        return float(np.interp(b, t, columns[col]) - np.interp(a, t, columns[col]))
+
+    missing = [f"v({k})" for k in METERS if f"v({k})" not in columns]
+    if missing:
+        raise ParameterError(f"the results have no energy meters {missing}: run a scenario with "
+                             "circuits/harvest-metered.cir and its meter nodes in capacitor_nodes")
+    E = {k: delta(f"v({k})") for k in METERS}
+    vs = np.asarray(columns["v(store)"])
+    va, vb = np.interp(a, t, vs), np.interp(b, t, vs)
+    dstore = 0.5 * cstore * (vb * vb - va * va)
+    w_el = delta("work_el")
+    losses = E["e_rs"] + E["e_d1"] + E["e_d2"] + E["e_leak"]
+    rhs = w_el + losses + E["e_load"] + dstore
+    scale = max(abs(E["e_prime"]), abs(w_el), abs(E["e_load"]), abs(dstore))
+    cyc = (t >= a - 1e-12) & (t <= b + 1e-12)
+    P = np.asarray(columns["force"])[cyc]
+    grams = design.mass * 1e3
+    out = {"cycle": n, "from_s": a, "to_s": b, "priming_J": E["e_prime"], "converted_by_tube_J": -w_el,
+           "losses_J": {k: E[k] for k in ("e_rs", "e_d1", "e_d2", "e_leak")}, "load_J": E["e_load"],
+           "store_change_J": dstore, "net_harvest_J": E["e_load"] + dstore - E["e_prime"],
+           "balance_error": abs(E["e_prime"] - rhs) / scale,
+           "force_min_N": float(P.min()), "force_max_N": float(P.max())}
+    out["net_harvest_J_per_g"] = out["net_harvest_J"] / grams
+    out["converted_J_per_g"] = -w_el / grams
+    env = design_envelope(design, P.min() / design.force_scale, P.max() / design.force_scale)
+    eJ = env.si(design)["energy_J"]
+    out.update(envelope_J=eJ, envelope_J_per_g=eJ / grams, converted_fraction_of_envelope=-w_el / eJ,
+               net_fraction_of_envelope=out["net_harvest_J"] / eJ,
+               envelope_limits=[r for _, _, r in env.limits])
+    return out
