@@ -353,3 +353,18 @@ def test_metered_charge_pump_balance_closes_and_its_load_meter_matches_the_serie
 
     ref = json.load(open(os.path.join(root, "scenarios", "buoy-harvest", "reference-summary.json")))
     assert out["converted_by_tube_J"] == pytest.approx(ref["energy_by_cycle_J"][0], rel=1e-6)
+
+
+def test_short_tube_past_loss_of_tension_approaches_the_relaxed_clamped_membrane():
+    """With --past-loss-of-tension a short tube (L/B = 0.05, below the critical length: it passes continuously
+    into the wrinkled cylinder) goes on to breakdown on the wrinkled branch, where it IS the unclamped membrane
+    (s1 = f, s2 = 0; the two-unknown Newton above). Its area per unit length is then int (l1_bd - l1_rest) df with
+    l1_rest the clamped membrane's rest stretch: both computed here."""
+    fmin, fmax, Eb, a = 0.5, 2.0, 4.0, 0.05
+    e = tube_envelope(Tube(a, B), fmin, fmax, breakdown=Eb, relaxed=True, n_curve=16, n_limit=8, n_rest=8)
+    assert [r for _, _, r in e.limits] == ["breakdown_wrinkled"]
+    expected = quad(lambda f: unclamped_breakdown(f, Eb) - clamped_rest(f), fmin, fmax, epsrel=1e-12)[0]
+    assert e.area / a == pytest.approx(expected, rel=3e-4)
+    assert e.area_lf / a == pytest.approx(expected, rel=3e-4)
+    # the taut envelope of the same tube ends at loss of tension, well inside
+    assert tube_envelope(Tube(a, B), fmin, fmax, breakdown=Eb, n_curve=16, n_limit=8, n_rest=8).area < 0.9 * e.area
