@@ -66,6 +66,11 @@ the tube instead jumps to the wrinkled cylinder (a snap-through at fixed voltage
 the region ends at loss of tension: the wrinkled cylinders beyond the jump are another sheet of equilibria,
 reachable from the rest state only through a snap.
 
+Also here: ``fmu_cycle``, the ideal cycles (constant charge, voltage, field; the boundary) through the FMU with
+their loop integrals; ``design_map``, the envelope's maximum in J/g over aspect, pre-stretch and force;
+``circuit_balance``, the energy balance of a run of the metered harvesting circuit against the envelope; and
+``cli_run``, ``detube envelope``.
+
 Limiting cases: ``ClampedMembrane`` and ``UnclampedMembrane`` are the homogeneous flat membranes (hoop stretch held
 at b; uniaxial tension), as a strip of reference length ``aspect`` B and width 2 pi B, so that their separations
 and charges are in the tube's units; a short tube tends to the clamped one.
@@ -1153,7 +1158,8 @@ def write_design_map(rows, outdir, title=""):
             lines.append(f"| {a:g} | " + " | ".join(cells) + " |")
     with open(os.path.join(outdir, "design-map.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
-    fig, axes = plt.subplots(1, len(forces), figsize=(4.2 * len(forces), 3.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(forces), figsize=(4.4 * len(forces), 4.0), squeeze=False,
+                             constrained_layout=True)
     vmax = max((r["J_per_g"] for r in ok), default=1.0)
     for ax, f in zip(axes[0], forces):
         Z = np.full((len(aspects), len(pres)), np.nan)
@@ -1169,7 +1175,8 @@ def write_design_map(rows, outdir, title=""):
         for i in range(len(aspects)):
             for j in range(len(pres)):
                 if np.isfinite(Z[i, j]):
-                    ax.text(j, i, f"{Z[i, j]:.2g}", ha="center", va="center", fontsize=7, color="w")
+                    ax.text(j, i, f"{Z[i, j]:.2g}", ha="center", va="center", fontsize=7,
+                            color="k" if Z[i, j] > 0.6 * vmax else "w")
         if best and best["force_max"] == f:
             ax.plot(pres.index(best["prestretch"]), aspects.index(best["aspect"]), "r*", ms=16, mfc="none")
     fig.colorbar(im, ax=axes[0].tolist(), label="J/g per cycle")
