@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-from detube.envelope import (ClampedMembrane, EmptyEnvelope, NoEquilibrium, TubeFamily, UnclampedMembrane,
+from detube.envelope import (ClampedMembrane, EmptyEnvelope, NoEquilibrium, UnclampedMembrane,
                              envelope, line_integral, cheb_points, tube_envelope)
 from detube.errors import ParameterError
 from detube.material import GentDielectric
@@ -291,6 +291,12 @@ def test_cli_envelope_json_and_si_units_from_a_scenario():
     (["--aspect", "2", "--prestretch", "3", "--force-max", "9"], "force-max P/(2 pi mu B H) = 9 is out of range"),
     (["--aspect", "2", "--prestretch", "3", "--force-max", "2", "--force-min", "0.5", "--gent-margin", "0.95"],
      "the envelope is empty"),
+    (["--aspect", "2", "--prestretch", "3", "--force-max", "2", "--ring-mass", "0.5"], "--ring-mass needs a design"),
+    (["--aspect", "2", "--prestretch", "3", "--force-max", "2", "--breakdown-exponent", "0.5"],
+     "--breakdown-exponent needs --breakdown"),
+    (["--aspect", "2", "--prestretch", "3", "--force-max", "2", "--cycles", "--past-loss-of-tension"],
+     "--cycles runs the FMU"),
+    (["--scenario", "buoy-roll", "--balance", "/nonexistent"], "no timeseries.csv there"),
 ])
 def test_cli_envelope_bad_input_exits_2_with_one_line(args, needle):
     p = _cli(*args)

@@ -85,7 +85,7 @@ from scipy.optimize import brentq
 
 from .breakdown import as_breakdown
 from .continuation import limit_margins, trace_curve
-from .errors import DetubeError, LimitExceeded, ParameterError, SolverError, check_range
+from .errors import DetubeError, ParameterError, SolverError, check_range
 from .material import GENT_MARGIN
 from . import membranes
 
@@ -714,6 +714,12 @@ def _breakdown_arg(args, design):
     return None if design is None else design.breakdown_normalised
 
 
+def _check_cycle_args(args):
+    if args.gent_margin != GENT_MARGIN or args.past_loss_of_tension:
+        raise ParameterError(f"--cycles runs the FMU, which holds the taut tube to the Gent margin {GENT_MARGIN:g}: "
+                             "give neither --gent-margin nor --past-loss-of-tension with it")
+
+
 def run_cycles(env, tube, bd, design, args, n=24):
     """The four ideal cycles of ``fmu_cycle`` through the FMU for the command line. The FMU checks the design's
     breakdown law and the default Gent margin on the taut tube, so the envelope must be the same: the design
@@ -724,9 +730,7 @@ def run_cycles(env, tube, bd, design, args, n=24):
     from .fmu.build import cached_fmu
     from .params import TubeDesign
 
-    if args.gent_margin != GENT_MARGIN or args.past_loss_of_tension:
-        raise ParameterError(f"--cycles runs the FMU, which holds the taut tube to the Gent margin {GENT_MARGIN:g}: "
-                             "give neither --gent-margin nor --past-loss-of-tension with it")
+    _check_cycle_args(args)
     if design is None:
         d0 = TubeDesign()
         design = TubeDesign.from_set(L=tube.aspect * d0.B, b=tube.prestretch * d0.B, Jlim=tube.jlim)
@@ -823,6 +827,8 @@ def cli_run(args, scenario_path=None):
         return _cli_design_map(args, design)
     if args.balance:
         return _cli_balance(args, sc, design)
+    if args.cycles:
+        _check_cycle_args(args)   # before the envelope is computed
     if design is not None:
         tube = design.tube
         if sc is not None and args.force_max is None:
@@ -937,7 +943,8 @@ def fmu_cycle(env, design, fmu_path, kind, n=16, shrink=1e-6):
     electrical port:
 
     * ``constant_charge``: charge 0 -> q1 at f_max; open circuit (charge held) from f_max to f_min; charge q1 -> 0
-      at f_min; no charge back to f_max. q1 = q_lim(f_min): the largest charge the open-circuit leg can hold.
+      at f_min; no charge back to f_max. q1 = the smallest charge on the limit curve (q_lim(f_min) where it
+      rises with the force): the largest charge the open-circuit leg can hold at every force.
     * ``constant_voltage``: voltage 0 -> V1 at f_max; V1 held from f_max to f_min; V1 -> 0 at f_min; back at V = 0.
       V1 = the smallest voltage on the limit curve (the leg must stay inside it at every force).
     * ``constant_field``: as constant_voltage, holding the largest field along the tube at E1 (the voltage set
@@ -986,7 +993,8 @@ def fmu_cycle(env, design, fmu_path, kind, n=16, shrink=1e-6):
     up_f = cheb_points(fmin, fmax, n)
     try:
         if control == 1:
-            q_top = (env.piece("force_max").q[-1] if kind == "boundary" else env.piece("force_min").q[0]) * k
+            q_top = k * (env.piece("force_max").q[-1] if kind == "boundary"
+                         else min(float(np.min(p.q)) for p in lim))
             legs.append(run([{"force": fmax * fs, "charge_in": q * qs} for q in cheb_points(0.0, q_top, n)]))
             if kind == "boundary":
                 legs.append(run([{"force": f * fs, "charge_in": env.limit_at(f)[0] * k * qs}
