@@ -808,7 +808,7 @@ def cli_run(args, scenario_path=None):
     with ``--plot``. Returns the exit status."""
     import json
 
-    from .params import BUOY_ROLL, VHB4910_TUBE, TubeDesign
+    from .params import VHB4910_TUBE, TubeDesign
     from .tube import Tube, TubeSolver
 
     design, note, sc = None, None, None
@@ -819,7 +819,7 @@ def cli_run(args, scenario_path=None):
         design = TubeDesign.from_set(VHB4910_TUBE, **sc.tube)
         note = f"scenario {sc.name}"
     elif args.params is not None:
-        design = TubeDesign.from_set({"vhb4910": VHB4910_TUBE, "buoy-roll": BUOY_ROLL}[args.params])
+        design = TubeDesign.from_set({"vhb4910": VHB4910_TUBE}[args.params])
         note = f"parameter set {args.params}"
     if args.ring_mass is not None and design is None:
         raise ParameterError("--ring-mass needs a design in SI: give --scenario or --params")
@@ -1128,15 +1128,11 @@ def write_design_map(rows, outdir, title=""):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import csv
+    from .report import write_csv
 
     os.makedirs(outdir, exist_ok=True)
     keys = ["aspect", "prestretch", "force_min", "force_max", "area", "J_per_g", "limits", "error"]
-    with open(os.path.join(outdir, "design-map.csv"), "w", newline="") as fh:   # text columns: not report.write_csv
-        w = csv.writer(fh)
-        w.writerow(keys)
-        for r in rows:
-            w.writerow(["" if r[k] is None else f"{r[k]:.12g}" if isinstance(r[k], float) else r[k] for k in keys])
+    write_csv(os.path.join(outdir, "design-map.csv"), {k: [r[k] for r in rows] for k in keys})
     ok = [r for r in rows if r["J_per_g"] is not None]
     best = max(ok, key=lambda r: r["J_per_g"]) if ok else None
     forces = sorted({r["force_max"] for r in rows})

@@ -1,6 +1,8 @@
 """Writing results: CSV time series, PNG plots and summary.json, into one folder per run.
 
-``write`` is called on success and on failure alike (with what was computed), so partial results are kept.
+``write`` takes the results of a run and its summary; a run stopped by a limit of the model returns the results
+up to then, which are written like any others (``detube run`` writes a summary with the error alone when a run
+cannot start).
 """
 import csv
 import json
@@ -23,13 +25,20 @@ def _clean(obj):
 
 
 def write_csv(path, columns):
+    """Write ``{name: sequence}`` as CSV with a header row, 12 significant digits; shorter columns end in empty
+    cells (``read_csv`` skips them). The one CSV writer of the project (time series, sweeps, figures)."""
     keys = list(columns)
     n = max((len(columns[k]) for k in keys), default=0)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(keys)
         for i in range(n):
-            w.writerow([f"{columns[k][i]:.12g}" if i < len(columns[k]) else "" for k in keys])
+            w.writerow([_cell(columns[k][i]) if i < len(columns[k]) else "" for k in keys])
+
+
+def _cell(v):
+    """A number to 12 significant digits; text (a column of names) as it is; None as an empty cell."""
+    return "" if v is None else v if isinstance(v, str) else f"{v:.12g}"
 
 
 def read_csv(path):
