@@ -186,6 +186,8 @@ class _Flat:
         raise SolverError(f"no limit found along the flat membrane's curve at force {f:g}")
 
     def at_charge(self, f, q, guess=None, upper=None):
+        """The state holding charge q at force f, by Brent's method in l1 between the rest and the first limit
+        (``upper``, or found), to 1e-15; the charge rises with l1 along the curve."""
         lo = self.rest_stretch(f)
         hi = upper.l1 if upper is not None else self.limit(f).state.l1
         if q <= 0:
@@ -268,6 +270,10 @@ class TubeFamily:
         return st
 
     def limit(self, f):
+        """The first limit along the curve at force f (``trace_curve``: located to solver precision), cached per
+        force. With ``relaxed``, a curve that passes continuously into the wrinkled cylinder goes on to the next
+        limit there (named ``<limit>_wrinkled``); one that would snap ends at loss of tension. Raises SolverError
+        (from the tracer) if the curve cannot be followed."""
         f = float(f)
         if f in self._limits:
             return self._limits[f]
@@ -292,6 +298,9 @@ class TubeFamily:
         return out
 
     def at_charge(self, f, q, guess=None, upper=None):
+        """The state holding charge q at force f on the curve below its first limit: ``solve_charge`` (warm from
+        ``guess``, on finer grids while the discretisation error estimate asks), or the wrinkled cylinder past a
+        continuous loss of tension. Raises SolverError if there is none."""
         lim = self.limit(f)
         if lim.switch_charge is not None and q > lim.switch_charge:
             st = lim.branch.at_charge(q)
