@@ -892,6 +892,9 @@ def cli_run(args, scenario_path=None):
         c = out["corners"][k]
         print(f"corner {lab:<22} charge {c['charge']:.6g}, voltage {c['voltage']:.6g}, separation "
               f"{c['separation']:.6g}")
+    if env.quadrature_gap > 1e-6:
+        print(f"warning: the two loop integrals differ by {env.quadrature_gap:.1e} (steep curves near a limit): "
+              "raise --boundary-points")
     if not env.injective:
         print("warning: the construction's one-to-one check failed (see the module docstring): the area may "
               "count part of the region twice")
