@@ -70,7 +70,10 @@ def _clean(obj, where="", bad=None):
 
 
 def _nonfinite_columns(columns):
-    return [k for k, v in columns.items() if len(v) and not np.all(np.isfinite(np.asarray(v, dtype=float)))]
+    def bad(v):
+        nums = [x for x in v if x is not None and not isinstance(x, str)]  # text cells (names) are not numbers
+        return bool(nums) and not np.all(np.isfinite(np.asarray(nums, dtype=float)))
+    return [k for k, v in columns.items() if bad(v)]
 
 
 def write_csv(path, columns):
@@ -83,8 +86,13 @@ def write_csv(path, columns):
         w = csv.writer(fh)
         w.writerow(keys)
         for i in range(n):
-            w.writerow([f"{columns[k][i]:.12g}" if i < len(columns[k]) else "" for k in keys])
+            w.writerow([_cell(columns[k][i]) if i < len(columns[k]) else "" for k in keys])
     return _nonfinite_columns(columns)
+
+
+def _cell(v):
+    """A number to 12 significant digits; text (a column of names) as it is; None as an empty cell."""
+    return "" if v is None else v if isinstance(v, str) else f"{v:.12g}"
 
 
 def read_csv(path):
