@@ -39,6 +39,7 @@ def edit(text, old, new):
 # (id, arguments (SCEN: the scenario file, OUT: a results folder, FMU: the built FMU), scenario text, status, word)
 CASES = [
     # curve: the FMU's rule for nodes, limits up front, where a limit comes from
+    ("scenario-name-typo", ("run", "actuator-stpe"), None, 2, "did you mean 'actuator-step'?"),
     ("nodes-even", CURVE + ("--nodes", "4"), None, 2, "odd number from 5 to 401"),
     ("nodes-1", CURVE + ("--nodes", "1"), None, 2, "--nodes = 1 is out of range"),
     ("nodes-3", CURVE + ("--nodes", "3"), None, 2, "--nodes = 3 is out of range"),

@@ -158,11 +158,19 @@ def _scenario_path(name):
     if p.is_dir():
         p = p / "scenario.toml"
     if not p.exists():
-        from .scenario import SCENARIOS
+        from .scenario import SCENARIOS, ScenarioError
 
         here = SCENARIOS / name / "scenario.toml"
         if here.exists():
             p = here
+        elif "/" not in name and not name.endswith(".toml"):
+            import difflib
+
+            known = sorted(d.name for d in SCENARIOS.iterdir() if (d / "scenario.toml").is_file())
+            near = difflib.get_close_matches(name, known, n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise ScenarioError(f"no scenario {name!r}: {hint}the scenarios that come with detube are "
+                                f"{', '.join(known)} (or give the path of a .toml file)")
     return p
 
 

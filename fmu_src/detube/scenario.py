@@ -139,7 +139,7 @@ def _text(path, where, key, v, pattern=None, what=""):
 def _count(path, where, key, v, lo, hi):
     """A whole number in [lo, hi] (an integer, or a float with no fraction)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or v != int(v):
-        _fail(path, where, f"{key} = {v!r} must be a whole number")
+        _fail(path, where, f"{key} = {v!r} must be a whole number >= {lo}")
     if not lo <= v <= hi:
         _fail(path, where, f"{key} = {v:g} is out of range: it must lie in [{lo}, {hi}]")
     return int(v)
