@@ -150,10 +150,11 @@ def test_bad_geometry_is_refused(kw, match):
         Tube(**kw)
 
 
-def test_unresolvable_boundary_layer_is_reported_not_returned():
-    # a weak force against a large hoop pre-stretch turns the meridian radial in a thin layer at the rings
-    with pytest.raises(SolverError, match=r"boundary layer at the rings is too thin to resolve with 401"):
-        TubeSolver(Tube(0.5, 6.0)).solve_resolved(0.0, 0.05)
+def test_refinement_past_the_largest_grid_is_reported_not_returned():
+    # past MAX_NODES intervals the solver names the limit instead of returning a poor answer (the layers that
+    # used to end there are resolved with a layer map: tests/test_range.py)
+    with pytest.raises(SolverError, match=r"too thin to resolve with 401 Chebyshev intervals"):
+        TubeSolver(Tube(20.0, 3.0), nodes=301).refined()
 
 
 def test_a_warm_start_on_a_too_coarse_grid_reports_the_resolution_not_a_failure():

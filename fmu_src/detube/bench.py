@@ -54,7 +54,82 @@ def machine():
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
 
 
+CURVE_BVP_TOLS = (1e-6, 1e-7, 1e-8)
+
+
+def curve_bench(quick=False, out=print, points=400):
+    """Whole voltage-strain curves (b/B = 3, f = 1, from zero voltage to loss of tension), cost per point at equal
+    error: this solver's ``trace_curve(..., points=400)`` (pseudo-arclength, default grid; run time of the whole
+    call, including its first coarse pass, over the number of states) against a plain ``solve_bvp``
+    continuation through the same voltages, each solve started from the previous voltage's solution. Errors:
+    largest relative error of separation and charge at 12 voltages along the curve against 201 intervals
+    (xtol 1e-13). The speed-up is the cost per point of the cheapest solve_bvp tolerance whose error is at most
+    the collocation's, over the collocation's. Times are process CPU times (on a shared machine wall time
+    measures the neighbours), medians of three runs for the collocation, one for solve_bvp (hundreds of
+    solves), run in turn."""
+    rows = []
+    aspects = (6.0,) if quick else ASPECTS
+    tols = (1e-6, 1e-8) if quick else CURVE_BVP_TOLS
+    out(f"\nWhole curves, b/B = 3, f = 1, zero voltage to loss of tension, {points} points asked")
+    out(f"{'L/B':>5}{'method':>13}{'setting':>12}{'points':>8}{'ms/point':>10}{'max error':>11}{'speed-up':>10}")
+    for a in aspects:
+        tube = Tube(a, 3.0)
+        per, c = [], None
+        for _ in range(1 if quick else 3):
+            t0 = time.process_time()
+            c = trace_curve(TubeSolver(tube), 1.0, points=points)
+            per.append((time.process_time() - t0) / len(c.states))
+        per_point = float(np.median(per))
+        volts = np.array([st.voltage for st in c.states])
+        pick = np.unique(np.linspace(1, len(volts) - 1, 12).astype(int))
+        ref_solver = TubeSolver(tube, nodes=201, xtol=1e-13, max_resolution_error=None)
+        ref, prev = {}, None
+        for i in pick:
+            prev = ref_solver.solve(volts[i], 1.0, guess=prev)
+            ref[i] = (prev.separation, prev.charge)
+
+        def error(values):
+            return max(max(_rel(values[i][0], ref[i][0]), _rel(values[i][1], ref[i][1])) for i in pick)
+
+        err = error({i: (c.states[i].separation, c.states[i].charge) for i in pick})
+        row = dict(aspect=a, method="collocation", setting=f"N={c.end.solver.grid.n}", points=len(c.states),
+                   ms_per_point=1e3 * per_point, error=err, end_reason=c.end_reason)
+        rows.append(row)
+        out(f"{a:>5g}{'collocation':>13}{row['setting']:>12}{row['points']:>8d}{row['ms_per_point']:>10.3f}"
+            f"{err:>11.1e}")
+        bvp_rows = []
+        for tol in tols:
+            t0 = time.process_time()
+            guess, vals = None, {}
+            try:
+                for i, v in enumerate(volts):
+                    r = shooting.bvp(tube, v, 1.0, tol=tol, guess=guess)
+                    guess = (r["sol"].x, r["sol"].y)
+                    vals[i] = (r["separation"], r["charge"])
+            except Exception as e:  # a baseline's failure is a result to print, not a crash
+                out(f"{a:>5g}{'solve_bvp':>13}{f'tol={tol:.0e}':>12}  failed: {str(e)[:60]}")
+                continue
+            dt = time.process_time() - t0
+            b = dict(aspect=a, method="solve_bvp", setting=f"tol={tol:.0e}", points=len(volts),
+                     ms_per_point=1e3 * dt / len(volts), error=error(vals))
+            bvp_rows.append(b)
+            rows.append(b)
+            out(f"{a:>5g}{'solve_bvp':>13}{b['setting']:>12}{b['points']:>8d}{b['ms_per_point']:>10.3f}"
+                f"{b['error']:>11.1e}{b['ms_per_point'] / row['ms_per_point']:>9.1f}x")
+        ok = [b for b in bvp_rows if b["error"] <= err]
+        if ok:
+            best = min(ok, key=lambda b: b["ms_per_point"])
+            row["speedup"] = best["ms_per_point"] / row["ms_per_point"]
+            out(f"  L/B = {a:g}: at equal error (solve_bvp {best['setting']}, {best['error']:.1e} <= {err:.1e}) the "
+                f"curve costs {row['speedup']:.0f}x less a point (target >= 30x)")
+        else:
+            row["speedup"] = None
+            out(f"  L/B = {a:g}: no solve_bvp tolerance reached the collocation's error {err:.1e}")
+    return rows
+
+
 def solver_bench(quick=False, out=print):
+    rows = curve_bench(quick=quick, out=out)
     ramp_n = 100 if quick else 1000
     repeat = 1 if quick else 3
     rows = []
@@ -131,6 +206,7 @@ def _speedup(rows, out):
     out("\ntarget: warm step <= 0.5 ms at errors <= 1e-6, >= 20x faster than solve_bvp at equal error")
     for a in ASPECTS:
         ok = [r for r in rows if r["aspect"] == a and r["method"] == "collocation" and "failed" not in r
+              and "err_sep" in r
               and max(r["err_sep"], r["err_charge"]) <= 1e-6]
         if not ok:
             out(f"L/B = {a:g}: no collocation setting reached 1e-6")
@@ -138,7 +214,7 @@ def _speedup(rows, out):
         best = min(ok, key=lambda r: r["warm_ms"])
         err = max(best["err_sep"], best["err_charge"])
         bv = [r for r in rows if r["aspect"] == a and r["method"] == "solve_bvp" and "failed" not in r
-              and max(r["err_sep"], r["err_charge"]) <= max(err, 1e-6)]
+              and "err_sep" in r and max(r["err_sep"], r["err_charge"]) <= max(err, 1e-6)]
         if bv:
             b = min(bv, key=lambda r: r["warm_ms"])
             out(f"L/B = {a:g}: collocation {best['setting']} warm {best['warm_ms']:.3f} ms at error {err:.1e}; "

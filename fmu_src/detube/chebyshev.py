@@ -1,12 +1,18 @@
-"""Chebyshev collocation on [-1, 1] reduced to one half by parity.
+"""Chebyshev collocation on [-1, 1] reduced to one half by parity, optionally on a mapped coordinate.
 
 The tube is symmetric about its middle: r, lambda1 and the stresses are even in Z, theta - pi/2 and z are odd.
-With an odd number N of Chebyshev intervals the N + 1 Gauss-Lobatto points x_j = cos(j pi / N) come in mirror pairs
-and none lies at x = 0. A function of known parity is fixed by its values at the M = (N + 1)/2 points with x > 0,
+With an odd number N of Chebyshev intervals the N + 1 Gauss-Lobatto points s_j = cos(j pi / N) come in mirror pairs
+and none lies at s = 0. A function of known parity is fixed by its values at the M = (N + 1)/2 points with s > 0,
 and differentiation, integration and interpolation fold onto those M values. Two consequences matter:
 
 * the symmetry conditions (theta(0) = pi/2, z(0) = 0) hold exactly by construction, not as equations;
-* the points cluster only at x = 1, the clamped ring, where the boundary layer of a long tube sits.
+* the points cluster only at s = 1, the clamped ring.
+
+The tube's coordinate x = 2Z/L need not be the Chebyshev variable s itself: with a ``LayerMap`` the points sit at
+x_j = x(s_j) for an odd, increasing map, which puts a share of them in a layer inside the tube (where a weak force
+against a large hoop tension folds the meridian from radial to axial over a length ~ f/s2; see ``tube``). The
+operators below are all with respect to x; the map only moves the points. A function smooth in x stays smooth in s
+(the map is analytic), so the convergence stays geometric, at a rate set by the layer's width relative to the map's.
 """
 from functools import lru_cache
 
@@ -44,28 +50,97 @@ def _full(n):
     return x, D, w, bw
 
 
+class LayerMap:
+    """An odd, increasing map of [-1, 1] onto itself that crowds points at layers x = +-x_k of widths e_k.
+
+    Given through its inverse, s(x) = c (x + sum_k a_k [asinh((x - x_k)/e_k) + asinh((x + x_k)/e_k)]), with the
+    a_k chosen so that the layers together take ``share`` of the Chebyshev variable's range, in equal parts (c
+    normalises s(1) = 1). s'(x) peaks at each +-x_k and falls like 1/|x - x_k| outside it, so the density of
+    points (Chebyshev in s) is raised there (doubled within e_k of x_k for one layer of share 0.5 at 101
+    intervals) and stays Chebyshev-like elsewhere; the map is
+    analytic off x = +-x_k +- i e_k, so a solution with a layer of width ~ e_k converges geometrically in s.
+    A centre 0 is a layer at the middle of the tube (its two terms coincide), 1 one at the ring. ``layers`` is a
+    sequence of (centre, width). x(s) is found by Newton's method (s is increasing, so it converges from x = s),
+    to round-off.
+    """
+
+    def __init__(self, layers, share=0.5):
+        layers = tuple((float(c), float(e)) for c, e in layers)
+        if not layers or not 0.0 < share < 1.0 or any(not (0.0 <= c <= 1.0 and e > 0.0) for c, e in layers):
+            raise ValueError(f"layer map: centres must lie in [0, 1], widths be > 0, share in (0, 1): {layers}, "
+                             f"{share}")
+        self.layers, self.share = layers, float(share)
+        self._x0 = np.array([c for c, _ in layers])[:, None]
+        self._e = np.array([e for _, e in layers])[:, None]
+        jump = (np.arcsinh((1.0 - self._x0) / self._e) + np.arcsinh((1.0 + self._x0) / self._e))
+        # each layer's a_k * jump_k is share / ((1 - share) * K) of the linear part's range 1
+        self._a = share / ((1.0 - share) * len(layers) * jump)
+        self.c = 1.0 / (1.0 + float(np.sum(self._a * jump)))
+
+    @property
+    def width(self):
+        """The narrowest layer's width."""
+        return min(e for _, e in self.layers)
+
+    def s(self, x):
+        x = np.asarray(x, dtype=float)
+        x0, e = self._x0, self._e
+        return self.c * (x + np.sum(self._a * (np.arcsinh((x - x0) / e) + np.arcsinh((x + x0) / e)), axis=0))
+
+    def ds(self, x):
+        x = np.asarray(x, dtype=float)
+        x0, e = self._x0, self._e
+        return self.c * (1.0 + np.sum(self._a * (1.0 / np.sqrt((x - x0) ** 2 + e * e)
+                                                 + 1.0 / np.sqrt((x + x0) ** 2 + e * e)), axis=0))
+
+    def x(self, s):
+        s = np.asarray(s, dtype=float)
+        x = s.copy()
+        for _ in range(200):
+            dx = (self.s(x) - s) / self.ds(x)
+            x = np.clip(x - dx, -1.0, 1.0)
+            if np.max(np.abs(dx)) < 1e-15:
+                break
+        return x
+
+    def __repr__(self):
+        return "LayerMap(" + ", ".join(f"{c:.6g}+-{e:.3g}" for c, e in self.layers) + f"; share {self.share:g})"
+
+
 class HalfGrid:
     """Parity-folded Chebyshev operators on the M = (N+1)/2 points x_j > 0 (x_0 = 1 is the ring).
 
-    Attributes: ``x`` (points), ``D_even``/``D_odd`` (derivative of an even/odd function, as values at the points),
-    ``w`` (weights so that sum(w * u) = integral_0^1 u dx for even u), ``D_odd_inv`` (integration of an even
-    function to the odd one that vanishes at 0).
+    Attributes: ``x`` (points, in the tube's coordinate x = 2Z/L), ``D_even``/``D_odd`` (d/dx of an even/odd
+    function, as values at the points), ``w`` (weights so that sum(w * u) = integral_0^1 u dx for even u),
+    ``D_odd_inv`` (integration of an even function to the odd one that vanishes at 0), ``tail`` (the four highest
+    Chebyshev coefficients, in the Chebyshev variable s, of an even function from its values), ``map`` (None or the
+    ``LayerMap``).
     """
 
-    def __init__(self, n):
+    def __init__(self, n, map=None):
         if n < 3 or n % 2 == 0:
             raise ValueError(f"the number of Chebyshev intervals must be odd and >= 3, not {n}")
-        x, D, w, bw = _full(n)
+        s, D, w, bw = _full(n)
         m = (n + 1) // 2
-        self.n, self.m = n, m
-        self.x = x[:m].copy()
+        self.n, self.m, self.map = n, m, map
+        self.s = s[:m].copy()
         mirror = D[:m, ::-1][:, :m]
-        self.D_even = D[:m, :m] + mirror
-        self.D_odd = D[:m, :m] - mirror
+        D_even = D[:m, :m] + mirror
+        D_odd = D[:m, :m] - mirror
+        w = w[:m].copy()
+        if map is None:
+            self.x = self.s
+            self.D_even, self.D_odd, self.w = D_even, D_odd, w
+        else:
+            self.x = map.x(self.s)
+            self.x[0] = 1.0
+            dsdx = map.ds(self.x)
+            self.D_even = dsdx[:, None] * D_even   # d/dx = (ds/dx) d/ds
+            self.D_odd = dsdx[:, None] * D_odd
+            self.w = w / dsdx                      # dx = ds / (ds/dx)
         self.D_odd_inv = np.linalg.inv(self.D_odd)
-        self.w = w[:m].copy()
-        # value at x = 0 of an even function: barycentric formula with mirrored values
-        t = bw / (0.0 - x)
+        # value at x = 0 (s = 0: the map is odd) of an even function: barycentric formula with mirrored values
+        t = bw / (0.0 - s)
         t /= t.sum()
         self.centre = t[:m] + t[::-1][:m]
         # the four highest Chebyshev coefficients of an even function from its values (for error estimates)
@@ -81,11 +156,14 @@ class HalfGrid:
         return float(self.centre @ u_even)
 
     def interpolate(self, u, xi, parity):
-        """Values at points ``xi`` in [-1, 1] of the polynomial of the given parity (+1 even, -1 odd)."""
-        x, _, _, bw = _full(self.n)
+        """Values at points ``xi`` in [-1, 1] (tube coordinate x) of the interpolant of the given parity (+1 even,
+        -1 odd): the polynomial in the Chebyshev variable s."""
+        s, _, _, bw = _full(self.n)
         full = np.concatenate([u, parity * u[::-1]])
         xi = np.atleast_1d(np.asarray(xi, dtype=float))
-        d = xi[:, None] - x[None, :]
+        if self.map is not None:
+            xi = self.map.s(xi)
+        d = xi[:, None] - s[None, :]
         exact = np.isclose(d, 0.0, atol=1e-15)
         d[exact] = 1.0
         t = bw[None, :] / d

@@ -272,8 +272,9 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
                 step = arc / (1.2 * points)
                 curve = tr.run(min(ds, step), step, max_steps)
             break
-        except ResolutionError:
-            solver = solver.refined()  # the fields sharpened beyond the grid: trace again on a finer one
+        except ResolutionError as e:
+            # the fields sharpened beyond the grid: trace again on a finer one, with points where the state needs them
+            solver = solver.refined(state=e.state)
     if past_loss_of_tension and curve.end_reason == "loss_of_tension":
         _continue_wrinkled(curve, f, breakdown_field, gent_margin, stop_at_snap_through)
     curve.runtime_s = time.perf_counter() - t0

@@ -37,15 +37,19 @@ and the solver raises rather than return a state whose estimate exceeds ``max_re
 does not converge, or a state would leave the domain of the Gent law, it raises ``SolverError`` naming the load
 and the reason; it never returns NaN.
 """
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from scipy.linalg import lapack
 
-from .chebyshev import HalfGrid
+from .chebyshev import HalfGrid, LayerMap
 from .errors import LimitExceeded, ParameterError, SolverError, check_range
 from .material import GENT_MARGIN, GentDielectric
 from . import membranes
+
+_gesv, _getrf, _getrs = lapack.dgesv, lapack.dgetrf, lapack.dgetrs
 
 #: ranges that the solver is validated for (tests/test_range.py); outside them it refuses with ParameterError
 ASPECT_RANGE = (0.05, 20.0)
@@ -106,7 +110,35 @@ MAX_NODES = 401
 
 
 class ResolutionError(SolverError):
-    """The state is solved, but the grid is too coarse for the requested accuracy; use ``TubeSolver.refined``."""
+    """The state is solved, but the grid is too coarse for the requested accuracy; use ``TubeSolver.refined``.
+    ``state`` is the unresolved state (for ``refined(state=...)``, which places points where it needs them)."""
+
+    def __init__(self, message, value=None, limit=None, state=None):
+        super().__init__(message, value=value, limit=limit)
+        self.state = state
+
+
+#: a layer narrower than this (half width at half maximum of |dtheta/dx|, x = 2Z/L) gets a LayerMap on refinement
+LAYER_MAX_WIDTH = 0.1
+
+
+def find_layer(state, samples=4001):
+    """Where the meridian of ``state`` turns fastest, as (x0, w) in the tube's coordinate x = 2Z/L in [0, 1]: x0 the
+    largest |dtheta/dx| of the interpolating polynomial (sampled at ``samples`` points), w the larger distance
+    from x0 to where |dtheta/dx| falls to half of it. A weak force against a large hoop tension makes the film at
+    the rings nearly radial, and the meridian folds to axial over a length ~ f/s2 there: at the middle of a short
+    tube, at a knee some radii from the ring of a long one. Returns None if there is no layer narrower than
+    ``LAYER_MAX_WIDTH`` (for a smooth state)."""
+    g = state.solver.grid
+    x = np.linspace(0.0, 1.0, samples)
+    t = g.interpolate(state.y[g.m:2 * g.m], x, -1)
+    slope = np.abs(np.gradient(t, x))
+    i = int(np.argmax(slope))
+    above = x[slope >= 0.5 * slope[i]]
+    w = max(x[i] - above.min(), above.max() - x[i], x[1])
+    if w >= LAYER_MAX_WIDTH:
+        return None
+    return float(x[i]), float(w)
 
 
 class Extra:
@@ -154,20 +186,21 @@ class Linearisation:
 
     def __init__(self, solver, y, phi, f, parts, sn, cs):
         s1, s2, d11, d12, d22, s1p, s2p = parts
-        sn2f = sn * sn / f
+        snf = sn * (1.0 / f)
+        sn2f = sn * snf
         self.parts = parts
         self.a01 = y[2 * solver.m:] * sn
         self.a02 = -cs
         self.a10 = d22 * sn2f
-        self.a11 = 2.0 * s2 * sn * cs / f
+        self.a11 = (2.0 * s2) * (snf * cs)
         self.a12 = d12 * sn2f
-        self.a20 = d12 * sn / f
-        self.a21 = s1 * cs / f
-        self.a22 = d11 * sn / f
+        self.a20 = d12 * snf
+        self.a21 = s1 * (cs * (1.0 / f))
+        self.a22 = d11 * snf
         self.p2 = s2p * sn2f
-        self.p3 = s1p * sn / f
-        self.q2 = -s2 * sn2f / f
-        self.q3 = -s1 * sn / (f * f)
+        self.p3 = s1p * snf
+        self.q2 = s2 * (sn2f * (-1.0 / f))
+        self.q3 = s1 * (snf * (-1.0 / f))
 
 
 class TubeSolver:
@@ -178,10 +211,11 @@ class TubeSolver:
     True
     """
 
-    def __init__(self, tube, nodes=None, xtol=1e-11, max_iter=40, max_resolution_error=1e-6):
+    def __init__(self, tube, nodes=None, xtol=1e-11, max_iter=40, max_resolution_error=1e-6, layer=None):
         self.tube = tube
         self.mat = tube.material
-        self.grid = HalfGrid(nodes or default_nodes(tube.aspect))
+        self.layer = layer
+        self.grid = HalfGrid(nodes or default_nodes(tube.aspect), map=layer)
         self.xtol = xtol
         self.max_iter = max_iter
         self.max_resolution_error = max_resolution_error
@@ -195,11 +229,14 @@ class TubeSolver:
         K[0, 0] = 1.0  # r(ring) = b replaces the kinematic equation at the ring point
         K[m:, m:] = self._kD_odd
         self._K0 = K
+        A = np.zeros((2 * m + 1, 2 * m + 1))
+        A[:2 * m, :2 * m] = K
+        self._A0 = A  # the bordered matrix's template (the border is filled per solve)
+        self._lu = None  # the last bordered factorisation (see linear_solve)
         i = np.arange(m)
-        self._d00 = i[1:] * (2 * m + 1)                  # flat indices of the diagonals of the four blocks
-        self._d01 = i[1:] * (2 * m) + m + i[1:]
-        self._d10 = (m + i) * (2 * m) + i
-        self._d11 = (m + i) * (2 * m + 1)
+        # flat indices of the diagonals of the four blocks, in the 2M x 2M matrix and in the bordered one
+        self._diag = {w: (i[1:] * w + i[1:], i[1:] * w + m + i[1:], (m + i) * w + i, (m + i) * w + m + i)
+                      for w in (2 * m, 2 * m + 1)}
         self._wL = self.grid.w * tube.aspect  # sum(wL * u) = int_{-L/2}^{L/2} u dZ for even u
         self._kappa = 1e3  # estimate of the quadratic-convergence constant (updated by newton)
 
@@ -218,8 +255,9 @@ class TubeSolver:
         R = np.empty(3 * m)
         R[:m] = self._kD_even @ r - l1 * cs
         R[0] = r[0] - self.tube.prestretch
-        R[m:2 * m] = self._kD_odd @ t + s2 * sn * sn / f
-        R[2 * m:] = s1 * sn / f - 1.0
+        snf = sn * (1.0 / f)
+        R[m:2 * m] = self._kD_odd @ t + s2 * (sn * snf)
+        R[2 * m:] = s1 * snf - 1.0
         return R, Linearisation(self, y, phi, f, parts, sn, cs)
 
     def linear_solve(self, lin, b, border=None):
@@ -227,48 +265,75 @@ class TubeSolver:
         (column of J for the extra unknown phi, 3M-vector row for the extra equation, corner), b of length 3M+1.
 
         Without a border ``b`` may have several columns. lambda1 is eliminated node by node (see
-        ``Linearisation``).
+        ``Linearisation``), and the dense system of order 2M (2M + 1 bordered) is solved by LU (LAPACK getrf/getrs,
+        called directly: at these sizes numpy's wrapper costs as much as the factorisation). The last bordered
+        factorisation is kept: a second solve with the same Linearisation and border (the tangent of pseudo-
+        arclength continuation, whose matrix is the last corrector step's) costs one back-substitution.
         """
         m = self.m
         a22 = lin.a22
-        if np.min(np.abs(a22)) < 1e-12 * max(1.0, np.max(np.abs(a22))):
+        b = np.asarray(b, dtype=float)
+        b3 = b[2 * m:3 * m]
+        if border is not None:
+            cached = self._lu
+            if (cached is not None and cached[0] is lin and cached[2] == border[2]
+                    and np.array_equal(cached[1], border[1]) and np.array_equal(cached[9], border[0])):
+                _, _, _, lu, piv, c0, c1, gl, col3, _ = cached
+                rhs = np.empty(2 * m + 1)
+                rhs[:m] = b[:m] - c0 * b3
+                rhs[m:2 * m] = b[m:2 * m] - c1 * b3
+                rhs[2 * m] = b[3 * m] - gl @ b3
+                dd, info = _getrs(lu, piv, rhs)
+                d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / a22
+                return np.concatenate((dd[:2 * m], d3, dd[2 * m:]))
+        aa = np.abs(a22)
+        if aa.min() < 1e-12 * max(1.0, aa.max()):
             raise SolverError("the axial balance is singular at a node (d s1 / d lambda1 = 0): a local "
                               "electromechanical instability of the membrane")
         c0 = lin.a02 / a22
         c0[0] = 0.0
         c1 = lin.a12 / a22
-        K = self._K0.copy()
-        K.flat[self._d00] += -c0[1:] * lin.a20[1:]
-        K.flat[self._d01] = (lin.a01 - c0 * lin.a21)[1:]
-        K.flat[self._d10] = lin.a10 - c1 * lin.a20
-        K.flat[self._d11] += lin.a11 - c1 * lin.a21
-        b = np.asarray(b, dtype=float)
-        b3 = b[2 * m:3 * m]
-        rhs = np.empty((2 * m + (border is not None),) + b.shape[1:])
-        rhs[:m] = b[:m] - (c0 * b3.T).T
-        rhs[m:2 * m] = b[m:2 * m] - (c1 * b3.T).T
+        K = (self._K0 if border is None else self._A0).copy()
+        d00, d01, d10, d11 = self._diag[K.shape[0]]
+        K.flat[d00] += -c0[1:] * lin.a20[1:]
+        K.flat[d01] = (lin.a01 - c0 * lin.a21)[1:]
+        K.flat[d10] = lin.a10 - c1 * lin.a20
+        K.flat[d11] += lin.a11 - c1 * lin.a21
         if border is None:
-            dd = np.linalg.solve(K, rhs)
+            rhs = np.empty((2 * m,) + b.shape[1:])
+            rhs[:m] = b[:m] - (c0 * b3.T).T
+            rhs[m:2 * m] = b[m:2 * m] - (c1 * b3.T).T
+            _, _, dd, info = _gesv(K, rhs, overwrite_a=1)
+            if info != 0:
+                raise SolverError("singular Newton matrix (the collocation equations have no unique solution here)")
             d3 = ((b3.T - lin.a20 * dd[:m].T - lin.a21 * dd[m:].T) / a22).T
             return np.concatenate((dd, d3))
         col, row, corner = border
         col3 = col[2 * m:]
         gl = row[2 * m:] / a22
-        A = np.empty((2 * m + 1, 2 * m + 1))
-        A[:2 * m, :2 * m] = K
-        A[:m, 2 * m] = col[:m] - c0 * col3
-        A[m:2 * m, 2 * m] = col[m:2 * m] - c1 * col3
-        A[2 * m, :m] = row[:m] - gl * lin.a20
-        A[2 * m, m:2 * m] = row[m:2 * m] - gl * lin.a21
-        A[2 * m, 2 * m] = corner - gl @ col3
-        rhs[2 * m] = b[3 * m] - (gl @ b3)
-        dd = np.linalg.solve(A, rhs)
+        K[:m, 2 * m] = col[:m] - c0 * col3
+        K[m:2 * m, 2 * m] = col[m:2 * m] - c1 * col3
+        K[2 * m, :m] = row[:m] - gl * lin.a20
+        K[2 * m, m:2 * m] = row[m:2 * m] - gl * lin.a21
+        K[2 * m, 2 * m] = corner - gl @ col3
+        lu, piv, info = _getrf(K, overwrite_a=1)
+        if info != 0:
+            raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
+        self._lu = (lin, np.array(row, dtype=float), corner, lu, piv, c0, c1, gl, col3, np.array(col, dtype=float))
+        rhs = np.empty(2 * m + 1)
+        rhs[:m] = b[:m] - c0 * b3
+        rhs[m:2 * m] = b[m:2 * m] - c1 * b3
+        rhs[2 * m] = b[3 * m] - gl @ b3
+        dd, info = _getrs(lu, piv, rhs)
         d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / a22
         return np.concatenate((dd[:2 * m], d3, dd[2 * m:]))
 
     def phi_column(self, lin):
         m = self.m
-        return np.concatenate((np.zeros(m), lin.p2, lin.p3))
+        col = np.zeros(3 * m)
+        col[m:2 * m] = lin.p2
+        col[2 * m:] = lin.p3
+        return col
 
     def force_column(self, lin):
         m = self.m
@@ -322,16 +387,19 @@ class TubeSolver:
             if extra is None:
                 d = self.linear_solve(lin, -R)
                 dp = 0.0
-                norm0 = np.max(np.abs(R))
+                norm0 = abs(R).max()
             else:
                 g, gy, gp = extra(self, y, phi, lin)
-                d = self.linear_solve(lin, -np.append(R, g), border=(self.phi_column(lin), gy, gp))
+                rhs = np.empty(n + 1)
+                rhs[:n] = -R
+                rhs[n] = -g
+                d = self.linear_solve(lin, rhs, border=(self.phi_column(lin), gy, gp))
                 dp = d[n]
                 d = d[:n]
-                norm0 = max(np.max(np.abs(R)), abs(g))
-            if not np.all(np.isfinite(d)) or not np.isfinite(dp):
+                norm0 = max(abs(R).max(), abs(g))
+            step = max(abs(d).max(), abs(dp))  # NaN if any component is
+            if not math.isfinite(step):
                 raise SolverError(f"non-finite Newton step at phi = {phi:.6g}, f = {f:.6g}", value=phi)
-            step = max(np.max(np.abs(d)), abs(dp))
             # error left after this step: |d| theta/(1 - theta) with the contraction theta of the last two steps,
             # or, on the first step, kappa |d|^2 with the largest quadratic-convergence constant kappa seen lately
             # on this tube; when it is below xtol the step is taken without evaluating the residual again
@@ -350,8 +418,8 @@ class TubeSolver:
                 yn, pn = y + lam * d, phi + lam * dp
                 if self._admissible(yn):
                     Rn, linn = self.residual(yn, pn, f)
-                    normn = np.max(np.abs(Rn))
-                    if np.isfinite(normn) and (extra is not None or normn < norm0 or norm0 < 1e-8 or lam < 1e-3):
+                    normn = abs(Rn).max()
+                    if math.isfinite(normn) and (extra is not None or normn < norm0 or norm0 < 1e-8 or lam < 1e-3):
                         break
                 lam *= 0.5
                 if lam < 1e-4:
@@ -425,8 +493,11 @@ class TubeSolver:
 
     def _aspect_homotopy(self, f):
         y = None
-        for a in np.geomspace(min(0.5, self.tube.aspect), self.tube.aspect, 12):
-            s = TubeSolver(Tube(a, self.tube.prestretch, self.tube.jlim), nodes=self.grid.n, xtol=self.xtol)
+        aspects = np.geomspace(0.5, self.tube.aspect, 12) if self.tube.aspect > 0.5 else []
+        # the last one exactly the tube's (geomspace's end can round below L/B = 0.05, out of range)
+        for a in [*aspects[:-1], self.tube.aspect]:
+            s = TubeSolver(Tube(a, self.tube.prestretch, self.tube.jlim), nodes=self.grid.n, xtol=self.xtol,
+                           layer=self.layer)
             y = s.newton(s.rest_guess(f) if y is None else y, 0.0, f, max_iter=80)[0]
         return y
 
@@ -526,19 +597,43 @@ class TubeSolver:
             if err > self.max_resolution_error:
                 raise ResolutionError(f"discretisation too coarse: estimated error {err:.2e} > "
                                       f"{self.max_resolution_error:.0e} with {self.grid.n} intervals at "
-                                      f"phi = {phi:.6g}; use more nodes", value=phi, limit=self.grid.n)
+                                      f"phi = {phi:.6g}; use more nodes", value=phi, limit=self.grid.n, state=st)
         return st
 
-    def refined(self, factor=1.5):
-        """A solver for the same tube with about ``factor`` times as many points (same tolerances)."""
+    def refined(self, factor=1.5, state=None):
+        """A solver for the same tube with about ``factor`` times as many points (same tolerances).
+
+        With ``state`` (an unresolved state, ``ResolutionError.state``) whose meridian turns in a layer narrower
+        than ``LAYER_MAX_WIDTH`` (``find_layer``), the new grid also puts half of its points in that layer
+        (``chebyshev.LayerMap`` centred there, of width 1.5 times the layer's half width at half maximum: the
+        width that converged fastest on the layers measured, at the middle of L/B = 0.5, b/B = 6 and at the knee
+        of L/B = 20, b/B = 3, both at f = 0.05); 81 to 151 intervals then resolve what 401 Chebyshev intervals
+        without the map did not. Without ``state`` the grid stays unmapped (which is all that
+        ``TubeSolver(tube, nodes=n)`` can rebuild). Raises SolverError past MAX_NODES intervals."""
         n = int(self.grid.n * factor) | 1
         if n > MAX_NODES:
-            raise SolverError(f"the boundary layer at the rings is too thin to resolve with {MAX_NODES} Chebyshev "
-                              f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}): the "
+            raise SolverError(f"the layer where the meridian turns is too thin to resolve with {MAX_NODES} Chebyshev "
+                              f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}"
+                              f"{', with a layer map' if self.layer is not None else ''}): the "
                               "hoop tension far exceeds the axial force; raise the force or shorten the tube",
                               limit=MAX_NODES)
+        layer = self.layer
+        if state is not None:
+            found = find_layer(state)
+            if found is not None:
+                # an unresolved state can look sharper than it is: an interior layer's width is kept above 0.02
+                # (narrower maps, 0.01 and below, converged to spurious states in the cases measured; at the ring,
+                # where the points cluster anyway, above 0.002), and shrinks by at most 0.7 from the width of the
+                # earlier layer it replaces. A layer that moved along the curve keeps its earlier place too (the
+                # curve starts at zero voltage again on the new grid); one near an earlier layer replaces it.
+                x0 = found[0]
+                prev = layer.layers if layer is not None else ()
+                near = [e for c, e in prev if abs(c - x0) <= 2.0 * e + 3.0 * found[1]]
+                width = max(1.5 * found[1], 0.002 if x0 == 1.0 else 0.02, 0.7 * max(near, default=0.0))
+                old = [(c, e) for c, e in prev if abs(c - x0) > 2.0 * e + 3.0 * found[1]]
+                layer = LayerMap(old[-2:] + [(x0, width)], 0.5)
         return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
-                          max_resolution_error=self.max_resolution_error)
+                          max_resolution_error=self.max_resolution_error, layer=layer)
 
     def transfer(self, state):
         """A state of this solver's grid interpolated from a state on another grid (a starting guess)."""
@@ -557,8 +652,8 @@ class TubeSolver:
             try:
                 g = solver.transfer(guess) if guess is not None else None
                 return solver.solve(voltage, force, guess=g), solver
-            except ResolutionError:
-                solver = solver.refined()
+            except ResolutionError as e:
+                solver = solver.refined(state=e.state)
 
 
 @dataclass
@@ -669,10 +764,9 @@ class TubeState:
         left = np.concatenate(([np.inf], sig[:-1]))
         right = np.concatenate((sig[1:], [sig[-1]]))
         mins = np.nonzero((sig <= left) & (sig <= right))[0]
-        # d sigma2/dx at the local minima, sigma2 = s2 r: d12 r l1' + (d22 r + s2) r'  (' = d/dx; nominal s2)
-        r = self.r[mins]
-        _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(self.lambda1[mins], r, phi)
-        slopes = d12 * r * (g.D_even[mins] @ self.lambda1) + (d22 * r + s2n) * (g.D_even[mins] @ self.r)
+        # d sigma2/dx at the local minima: the derivative of the interpolant of the nodal values (one row of the
+        # differentiation matrix each; to the discretisation error the slope of sigma2(l1(x), r(x)))
+        slopes = g.D_even[mins] @ sig
         for i, slope in zip(mins, slopes):
             if slope > 0:      # lower towards the middle (smaller x)
                 lo, hi = (x[i + 1] if i + 1 < m else 0.0), x[i]
@@ -732,8 +826,8 @@ class TubeState:
     def resolution_error(self):
         """Estimate of the discretisation error: the size of the highest Chebyshev coefficients of r and lambda1
         relative to their largest, from the values at the points."""
-        tail = self.solver.grid.tail
-        return float(max(np.max(np.abs(tail @ u)) / np.max(np.abs(u)) for u in (self.r, self.lambda1)))
+        u = self.y.reshape(3, -1)[::2]  # r and lambda1
+        return float((abs(self.solver.grid.tail @ u.T).max(axis=0) / abs(u).max(axis=1)).max())
 
     def sensitivities(self):
         """Derivatives of separation and charge with respect to voltage and force at fixed other load.
