@@ -33,9 +33,9 @@ TERMINAL = ("loss_of_tension", "breakdown", "gent_limit")
 def limit_margins(state, breakdown_field=None, gent_margin=GENT_MARGIN):
     """How far a state is from each terminal limit: positive inside, zero at the limit (loss_of_tension,
     gent_limit, and breakdown when a breakdown strength is given: a constant normalised field or a
-    ``BreakdownStrength``, checked against the local field at every node). The one definition the tracer,
-    ``first_limit`` and the FMU use."""
-    out = {"loss_of_tension": state.min_hoop_stress, "gent_limit": (1.0 - gent_margin) - state.gent_fraction}
+    ``BreakdownStrength``, checked against the local field at every node; loss of tension with the round-off
+    floor of ``TubeState.tension_margin``). The one definition the tracer, ``first_limit`` and the FMU use."""
+    out = {"loss_of_tension": state.tension_margin, "gent_limit": (1.0 - gent_margin) - state.gent_fraction}
     bd = as_breakdown(breakdown_field)
     if bd is not None:
         out["breakdown"] = state.breakdown_margin(bd)
@@ -142,9 +142,16 @@ class _Tracer:
         norm = np.sqrt(self.wy * ty @ ty + tp * tp)
         return ty / norm, tp / norm
 
-    def correct(self, state, t, ds):
+    def correct(self, state, t, ds, curv=None):
+        """The state at arclength ``ds`` along tangent ``t`` from ``state``: predicted along the tangent (plus
+        ds^2/2 times ``curv``, the change of the tangent per arclength over the last step, when given: the
+        corrector then starts a second order closer, and most steps take one Newton iteration), corrected on the
+        hyperplane through the prediction normal to t."""
         ty, tp = t
         yp, pp = state.y + ds * ty, state.voltage + ds * tp
+        if curv is not None:
+            yp = yp + (0.5 * ds * ds) * curv[0]
+            pp = pp + (0.5 * ds * ds) * curv[1]
         y, phi, it, lin = self.s.newton(yp, pp, self.f, extra=Arclength(yp, pp, ty, tp, self.wy), max_iter=12)
         return self.s._state(y, phi, self.f, it, lin)
 
@@ -182,18 +189,24 @@ class _Tracer:
                 break
         return best
 
-    def run(self, ds0, ds_max, max_steps):
+    def run(self, ds0, ds_max, max_steps, rest=None, estimate=False):
+        """Trace from ``rest`` (solved here if None). With ``estimate``, return only the arclength to the first
+        terminal event, linearly interpolated in the step that crosses it (events are not located, the states
+        not kept): what ``trace_curve`` needs to choose the step for a number of points."""
         s = self.s
         t0 = time.perf_counter()
-        rest = s.solve(0.0, self.f)
+        if rest is None:
+            rest = s.solve(0.0, self.f)
         states = [rest]
+        arc = 0.0
         events = []
         t = (np.zeros(3 * s.m), 1.0)  # at phi = 0 the curve is symmetric in phi: dy/dphi = 0
         g = self.indicators(rest, t)
         state, ds = rest, ds0
+        curv = None
         for _ in range(max_steps):
             try:
-                nxt = self.correct(state, t, ds)
+                nxt = self.correct(state, t, ds, curv)
                 ok = nxt.voltage >= 0.0
             except ResolutionError:
                 raise
@@ -208,8 +221,15 @@ class _Tracer:
                 continue
             tn = self.tangent(nxt, t)
             gn = self.indicators(nxt, tn)
-            crossed = [k for k in gn if np.sign(gn[k]) != np.sign(g[k]) and g[k] != 0.0
+            # a sign change from a nonzero value (to or through zero), as np.sign(new) != np.sign(old) reads it
+            crossed = [k for k, v in gn.items() if (not v > 0.0 if g[k] > 0.0 else g[k] != 0.0 and not v < 0.0)
                        and (k != "snap_through" or g[k] > 0)]
+            if crossed and estimate:
+                ends = [k for k in crossed if k in TERMINAL or (k == "snap_through" and self.stop_at_snap)]
+                if ends:
+                    frac = min(g[k] / (g[k] - gn[k]) for k in ends)
+                    return arc + frac * ds
+                crossed = []  # a voltage maximum only: go on (past it tp < 0, so it does not cross again)
             if crossed:
                 # the first event along the step ends or interrupts it
                 found = []
@@ -223,10 +243,15 @@ class _Tracer:
                 if kind in TERMINAL or (kind == "snap_through" and self.stop_at_snap):
                     return Curve(states, kind, events, time.perf_counter() - t0)
                 state, t = st, tk
+                curv = None
                 g = self.indicators(state, t)
                 g["snap_through"] = -1e-300  # past the maximum: the voltage now falls
                 continue
-            states.append(nxt)
+            if estimate:
+                arc += ds
+            else:
+                states.append(nxt)
+            curv = ((tn[0] - t[0]) / ds, (tn[1] - t[1]) / ds)
             state, t, g = nxt, tn, gn
             ds = min(ds * (1.6 if nxt.iterations <= 3 else 1.0 if nxt.iterations <= 5 else 0.5), ds_max)
         raise SolverError(f"the curve reached no end within {max_steps} steps (voltage {state.voltage:.6g})",
@@ -265,12 +290,14 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
     while True:
         tr = _Tracer(solver, f, breakdown_field, gent_margin, stop_at_snap_through, ignore)
         try:
-            curve = tr.run(ds, 0.05, max_steps)
-            if points and len(curve.states) < points:
-                arc = sum(np.sqrt(tr.wy * (b.y - a.y) @ (b.y - a.y) + (b.voltage - a.voltage) ** 2)
-                          for a, b in zip(curve.states, curve.states[1:]))
-                step = arc / (1.2 * points)
-                curve = tr.run(min(ds, step), step, max_steps)
+            if points:
+                # a first pass measures the arclength (no events located, no states kept), the second takes
+                # steps short enough for the points asked
+                rest = solver.solve(0.0, f)
+                step = min(tr.run(ds, 0.05, max_steps, rest=rest, estimate=True) / (1.2 * points), 0.05)
+                curve = tr.run(min(ds, step), step, max_steps, rest=rest)
+            else:
+                curve = tr.run(ds, 0.05, max_steps)
             break
         except ResolutionError as e:
             # the fields sharpened beyond the grid: trace again on a finer one, with points where the state needs them

@@ -64,18 +64,23 @@ class GentDielectric:
         Returns ``(s1, s2, d11, d12, d22, s1_phi, s2_phi)`` where ``dij = d si / d lj`` (``d21 = d12``) and
         ``si_phi = d si / d phi``; all divided by mu.
         """
-        inv12 = 1.0 / (l1 * l1 * l2 * l2)
+        # common factors once (this runs at every Newton iteration of the tube solver)
+        q1, q2, p = l1 * l1, l2 * l2, l1 * l2
+        inv12 = 1.0 / (p * p)
+        i1, i2 = inv12 / q1, inv12 / q2
         a1 = l1 - inv12 / l1
         a2 = l2 - inv12 / l2
-        G = 1.0 / (1.0 - (l1 * l1 + l2 * l2 + inv12 - 3.0) / self.jlim)
+        G = 1.0 / (1.0 - (q1 + q2 + inv12 - 3.0) / self.jlim)
         p2 = phi * phi
-        c = 2.0 * G * G / self.jlim
-        s1 = G * a1 - p2 * l1 * l2 * l2
-        s2 = G * a2 - p2 * l1 * l1 * l2
-        d11 = c * a1 * a1 + G * (1.0 + 3.0 * inv12 / (l1 * l1)) - p2 * l2 * l2
-        d22 = c * a2 * a2 + G * (1.0 + 3.0 * inv12 / (l2 * l2)) - p2 * l1 * l1
-        d12 = c * a1 * a2 + 2.0 * G * inv12 / (l1 * l2) - 2.0 * p2 * l1 * l2
-        return s1, s2, d11, d12, d22, -2.0 * phi * l1 * l2 * l2, -2.0 * phi * l1 * l1 * l2
+        cG = (2.0 / self.jlim) * (G * G)
+        e1, e2 = p * l2, p * l1  # l1 l2^2, l1^2 l2
+        s1 = G * a1 - p2 * e1
+        s2 = G * a2 - p2 * e2
+        ca1 = cG * a1
+        d11 = ca1 * a1 + G * (1.0 + 3.0 * i1) - p2 * q2
+        d22 = cG * (a2 * a2) + G * (1.0 + 3.0 * i2) - p2 * q1
+        d12 = ca1 * a2 + (2.0 * G) * (inv12 / p) - (2.0 * p2) * p
+        return s1, s2, d11, d12, d22, (-2.0 * phi) * e1, (-2.0 * phi) * e2
 
     def true_stresses(self, l1, l2, phi):
         """True (Cauchy) stresses sigma1 = s1 l1, sigma2 = s2 l2, divided by mu."""

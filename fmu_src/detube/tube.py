@@ -118,6 +118,9 @@ class ResolutionError(SolverError):
         self.state = state
 
 
+#: the hoop stress's floor in the loss-of-tension test, in units of Newton's xtol (TubeState.tension_margin)
+HOOP_ROUNDOFF = 5.0
+
 #: a layer narrower than this (half width at half maximum of |dtheta/dx|, x = 2Z/L) gets a LayerMap on refinement
 LAYER_MAX_WIDTH = 0.1
 
@@ -177,30 +180,44 @@ class Linearisation:
 
     The rows of the algebraic equation (R3) and the columns of lambda1 couple node by node (diagonal blocks), so
     lambda1 is eliminated exactly (a Schur complement that only changes diagonals) and each Newton step solves a
-    dense system of order 2M instead of 3M: about a third of the cost. ``a[i][j]`` is the diagonal of block
-    d R_i / d y_j (the differentiation matrices are added by the solver), ``p`` the derivative of R by phi,
-    ``q`` by the force.
+    dense system of order 2M instead of 3M: about a third of the cost. With sn = sin(theta), cs = cos(theta),
+    dij = d si/d lj, the diagonal blocks d R_i / d y_j are (the differentiation matrices are added by the solver)
+
+        d R1/d l1 = -cs,   d R2/d r = d22 sn^2/f,   d R2/d t = 2 s2 sn cs/f,   d R2/d l1 = d12 sn^2/f,
+        d R3/d r = a20 = d12 sn/f,   d R3/d t = a21 = s1 cs/f,   d R3/d l1 = a22 = d11 sn/f,   d R1/d t = l1 sn;
+
+    eliminating l1 = (b3 - a20 dr - a21 dt)/a22 leaves the 2M system whose diagonals are kept here in closed form
+    (``k00`` added to the r-r block except at the ring row, ``k01`` the r-t block, ``k10`` the t-r block, ``k11``
+    added to the t-t block), with ``c0``/``c1`` the multipliers of b3 in the reduced right-hand side. ``p`` is the
+    derivative of R by phi, ``q`` by the force.
     """
 
-    __slots__ = ("a01", "a02", "a10", "a11", "a12", "a20", "a21", "a22", "p2", "p3", "q2", "q3", "parts")
+    __slots__ = ("a20", "a21", "a22", "c0", "c1", "k00", "k01", "k10", "k11", "p2", "p3", "q2", "q3", "parts",
+                 "phi_col")
 
     def __init__(self, solver, y, phi, f, parts, sn, cs):
         s1, s2, d11, d12, d22, s1p, s2p = parts
-        snf = sn * (1.0 / f)
+        inv_f = 1.0 / f
+        snf = sn * inv_f
         sn2f = sn * snf
+        e = d12 / d11
         self.parts = parts
-        self.a01 = y[2 * solver.m:] * sn
-        self.a02 = -cs
-        self.a10 = d22 * sn2f
-        self.a11 = (2.0 * s2) * (snf * cs)
-        self.a12 = d12 * sn2f
         self.a20 = d12 * snf
-        self.a21 = s1 * (cs * (1.0 / f))
+        self.a21 = s1 * (cs * inv_f)
         self.a22 = d11 * snf
+        c0 = -cs / self.a22
+        c0[0] = 0.0  # the ring row of R1 is the boundary condition r = b, which has no l1
+        self.c0 = c0
+        self.c1 = e * sn
+        self.k00 = cs * e
+        self.k01 = y[2 * solver.m:] * sn + (s1 / d11) * (cs * cs / sn)
+        self.k10 = sn2f * (d22 - e * d12)
+        self.k11 = (snf * cs) * (2.0 * s2 - e * s1)
         self.p2 = s2p * sn2f
         self.p3 = s1p * snf
-        self.q2 = s2 * (sn2f * (-1.0 / f))
-        self.q3 = s1 * (snf * (-1.0 / f))
+        self.q2 = s2 * (sn2f * -inv_f)
+        self.q3 = s1 * (snf * -inv_f)
+        self.phi_col = None  # TubeSolver.phi_column, made once
 
 
 class TubeSolver:
@@ -238,6 +255,10 @@ class TubeSolver:
         self._diag = {w: (i[1:] * w + i[1:], i[1:] * w + m + i[1:], (m + i) * w + i, (m + i) * w + m + i)
                       for w in (2 * m, 2 * m + 1)}
         self._wL = self.grid.w * tube.aspect  # sum(wL * u) = int_{-L/2}^{L/2} u dZ for even u
+        x = self.grid.x
+        # the interval from each point towards the middle (the last one's reaches x = 0) and towards the ring
+        # (none for the ring point): where hoop_stress_minimum looks for a dip
+        self._gaps = (x - np.append(x[1:], 0.0), np.append(0.0, x[:-1] - x[1:]))
         self._kappa = 1e3  # estimate of the quadratic-convergence constant (updated by newton)
 
     # ------------------------------------------------------------------ equations
@@ -277,7 +298,8 @@ class TubeSolver:
         if border is not None:
             cached = self._lu
             if (cached is not None and cached[0] is lin and cached[2] == border[2]
-                    and np.array_equal(cached[1], border[1]) and np.array_equal(cached[9], border[0])):
+                    and (cached[9] is border[0] or np.array_equal(cached[9], border[0]))
+                    and np.array_equal(cached[1], border[1])):
                 _, _, _, lu, piv, c0, c1, gl, col3, _ = cached
                 rhs = np.empty(2 * m + 1)
                 rhs[:m] = b[:m] - c0 * b3
@@ -286,19 +308,17 @@ class TubeSolver:
                 dd, info = _getrs(lu, piv, rhs)
                 d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / a22
                 return np.concatenate((dd[:2 * m], d3, dd[2 * m:]))
-        aa = np.abs(a22)
-        if aa.min() < 1e-12 * max(1.0, aa.max()):
+        aa = abs(a22)
+        if not aa.min() >= 1e-12 * max(1.0, aa.max()):
             raise SolverError("the axial balance is singular at a node (d s1 / d lambda1 = 0): a local "
                               "electromechanical instability of the membrane")
-        c0 = lin.a02 / a22
-        c0[0] = 0.0
-        c1 = lin.a12 / a22
+        c0, c1 = lin.c0, lin.c1
         K = (self._K0 if border is None else self._A0).copy()
         d00, d01, d10, d11 = self._diag[K.shape[0]]
-        K.flat[d00] += -c0[1:] * lin.a20[1:]
-        K.flat[d01] = (lin.a01 - c0 * lin.a21)[1:]
-        K.flat[d10] = lin.a10 - c1 * lin.a20
-        K.flat[d11] += lin.a11 - c1 * lin.a21
+        K.flat[d00] += lin.k00[1:]
+        K.flat[d01] = lin.k01[1:]
+        K.flat[d10] = lin.k10
+        K.flat[d11] += lin.k11
         if border is None:
             rhs = np.empty((2 * m,) + b.shape[1:])
             rhs[:m] = b[:m] - (c0 * b3.T).T
@@ -319,7 +339,8 @@ class TubeSolver:
         lu, piv, info = _getrf(K, overwrite_a=1)
         if info != 0:
             raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
-        self._lu = (lin, np.array(row, dtype=float), corner, lu, piv, c0, c1, gl, col3, np.array(col, dtype=float))
+        self._lu = (lin, np.array(row, dtype=float), corner, lu, piv, c0, c1, gl, col3,
+                    col if col is lin.phi_col else np.array(col, dtype=float))
         rhs = np.empty(2 * m + 1)
         rhs[:m] = b[:m] - c0 * b3
         rhs[m:2 * m] = b[m:2 * m] - c1 * b3
@@ -329,10 +350,13 @@ class TubeSolver:
         return np.concatenate((dd[:2 * m], d3, dd[2 * m:]))
 
     def phi_column(self, lin):
-        m = self.m
-        col = np.zeros(3 * m)
-        col[m:2 * m] = lin.p2
-        col[2 * m:] = lin.p3
+        """d R / d phi (a 3M-vector; the same array for the same Linearisation: do not modify it)."""
+        col = lin.phi_col
+        if col is None:
+            m = self.m
+            col = lin.phi_col = np.zeros(3 * m)
+            col[m:2 * m] = lin.p2
+            col[2 * m:] = lin.p3
         return col
 
     def force_column(self, lin):
@@ -360,12 +384,15 @@ class TubeSolver:
 
     # ------------------------------------------------------------------ Newton
     def _admissible(self, y):
-        """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test)."""
+        """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test):
+        I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim (``GentDielectric.gent_fraction`` < 1, written out: this runs at
+        every Newton trial)."""
         m = self.m
         r, t, l1 = y[:m], y[m:2 * m], y[2 * m:]
-        if not (r.min() > 0.0 and l1.min() > 0.0 and np.abs(t).max() < 0.5 * np.pi):
+        if not (r.min() > 0.0 and l1.min() > 0.0 and abs(t).max() < 0.5 * np.pi):
             return False
-        return bool(self.mat.gent_fraction(l1, r).max() < 1.0)
+        a = l1 * r
+        return bool((l1 * l1 + r * r + 1.0 / (a * a)).max() < 3.0 + self.mat.jlim)
 
     def newton(self, y, phi, f, extra=None, max_iter=None):
         """Newton's method from ``y`` (and ``phi``); with ``extra``, phi is an unknown too.
@@ -740,6 +767,16 @@ class TubeState:
         cases it sits at the ring; with a large pre-stretch it can sit inside the tube, between points."""
         return self.hoop_stress_minimum[1]
 
+    @property
+    def tension_margin(self):
+        """``min_hoop_stress`` plus a floor at the solver's precision, HOOP_ROUNDOFF times Newton's ``xtol``
+        (in units of mu): the margin that decides loss of tension (``continuation.limit_margins``, ``limits``).
+        The middle of a long tube is the uniaxial membrane, where sigma2 is zero up to an exponentially small
+        tension (L/B = 20, b/B = 1, f = 0.05: -2e-12 at rest, Newton's error in the nodal values times the
+        stiffness); without the floor its sign is noise, and a curve that starts at such a negative value never
+        sees the ring lose tension. The located loss of tension moves by the floor, 5e-11 mu."""
+        return self.min_hoop_stress + HOOP_ROUNDOFF * self.solver.xtol
+
     @cached_property
     def hoop_stress_minimum(self):
         """(Z, sigma2) of the smallest true hoop stress along the tube, from the interpolating polynomials of r and
@@ -760,14 +797,22 @@ class TubeState:
             xs = np.atleast_1d(xs)
             return mat.true_stresses(g.interpolate(self.lambda1, xs, +1), g.interpolate(self.r, xs, +1), phi)[1]
 
-        best = (float(x[int(np.argmin(sig))]), float(np.min(sig)))
-        left = np.concatenate(([np.inf], sig[:-1]))
-        right = np.concatenate((sig[1:], [sig[-1]]))
-        mins = np.nonzero((sig <= left) & (sig <= right))[0]
+        k = int(sig.argmin())
+        best = (float(x[k]), float(sig[k]))
+        low = np.empty(m, dtype=bool)  # local minima of the nodal values (the last point's right is itself)
+        low[0] = sig[0] <= sig[1]
+        low[1:-1] = (sig[1:-1] <= sig[:-2]) & (sig[1:-1] <= sig[2:])
+        low[-1] = sig[-1] <= sig[-2]
+        mins = np.flatnonzero(low)
         # d sigma2/dx at the local minima: the derivative of the interpolant of the nodal values (one row of the
         # differentiation matrix each; to the discretisation error the slope of sigma2(l1(x), r(x)))
         slopes = g.D_even[mins] @ sig
-        for i, slope in zip(mins, slopes):
+        # the interval towards lower values, and the first test below for all minima at once (best only falls,
+        # so those it rules out stay ruled out)
+        inward, outward = self.solver._gaps
+        width = np.where(slopes > 0, inward[mins], outward[mins])
+        keep = sig[mins] - abs(slopes) * width < min(best[1], 0.0)
+        for i, slope in zip(mins[keep], slopes[keep]):
             if slope > 0:      # lower towards the middle (smaller x)
                 lo, hi = (x[i + 1] if i + 1 < m else 0.0), x[i]
             elif slope < 0 and i > 0:
@@ -858,6 +903,6 @@ class TubeState:
     def limits(self):
         """Which limits this state is past: a dict of booleans."""
         return {
-            "tension_lost": bool(self.min_hoop_stress < 0.0),
+            "tension_lost": bool(self.tension_margin < 0.0),
             "gent_limit": bool(self.gent_fraction >= 1.0),
         }
