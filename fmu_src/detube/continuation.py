@@ -167,8 +167,14 @@ class _Tracer:
         a, b, ga, gb = 0.0, ds, g0, g1
         side = 0
         best = None
-        for _ in range(60):
+        widths = [abs(ds)]
+        for _ in range(120):
             c = b - gb * (b - a) / (gb - ga)
+            # safeguard: the indicator is a minimum over the tube and can have a kink (a flat minimum elsewhere
+            # while the ring's value crosses zero), where the Illinois step creeps along one side; if the bracket
+            # has not halved in three steps, bisect
+            if len(widths) > 3 and widths[-1] > 0.5 * widths[-4]:
+                c = 0.5 * (a + b)
             st = self.correct(state, t, c)
             tc = self.tangent(st, t)
             gc = self.indicators(st, tc)[kind]
@@ -185,6 +191,7 @@ class _Tracer:
                 if side == 1:
                     gb *= 0.5
                 side = 1
+            widths.append(abs(b - a))
             if abs(gc) < 1e-14:
                 break
         return best

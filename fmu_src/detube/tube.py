@@ -786,7 +786,9 @@ class TubeState:
         finds the minimum in that interval, Z to about 1e-12 of L/2, wherever the slope could take it to zero or
         below the smallest nodal value. Elsewhere - sigma2 clearly positive, far from loss of tension - the
         smallest nodal value stands (within a slope times an interval of the true one), which keeps the common
-        case at the cost of one slope per local minimum."""
+        case at the cost of one slope per local minimum. Where sigma2 is flat zero (the uniaxial middle of a long
+        tube, below a noise level set by the resolution error; see the code) it counts as up to that level
+        above its value, so that round-off there does not decide loss of tension.""" 
         from scipy.optimize import minimize_scalar
 
         g, mat, phi = self.solver.grid, self.solver.mat, self.voltage
@@ -797,6 +799,21 @@ class TubeState:
             xs = np.atleast_1d(xs)
             return mat.true_stresses(g.interpolate(self.lambda1, xs, +1), g.interpolate(self.r, xs, +1), phi)[1]
 
+        # The middle of a long tube is the uniaxial membrane: sigma2 is zero there to an exponentially small
+        # tension, and the nodal values scatter about zero by the solver's precision (+-5e-11 mu at L/B = 20,
+        # b/B = 3, f = 0.05 at 191 intervals, 1e-8 at 127: it grows with the resolution error). Where sigma2 and its
+        # change to the next point are both below a noise level (10 times the resolution error, at least 1e-9, of
+        # the largest hoop stress) that scatter says nothing of the sign: such
+        # flat-zero points count as up to that noise level above their value, weighted continuously by how flat
+        # and how small they are (so that the margin has no jump for the event location to find). A real loss of
+        # tension is steep (at the ring, or a dip inside: b/B = 6) and gets no weight.
+        inward, outward = self.solver._gaps
+        noise = max(1e-9, 10.0 * self.resolution_error) * max(1.0, float(abs(sig).max()))
+        if abs(sig).min() < noise:
+            step = abs(np.diff(sig))  # change to the next point (differences: no derivative amplifies the noise)
+            fall = np.maximum(np.append(step, 0.0), np.append(0.0, step))
+            w = np.clip(1.0 - fall / noise, 0.0, 1.0) * np.clip(1.0 - abs(sig) / noise, 0.0, 1.0)
+            sig = sig + noise * w
         k = int(sig.argmin())
         best = (float(x[k]), float(sig[k]))
         low = np.empty(m, dtype=bool)  # local minima of the nodal values (the last point's right is itself)
@@ -808,10 +825,12 @@ class TubeState:
         # differentiation matrix each; to the discretisation error the slope of sigma2(l1(x), r(x)))
         slopes = g.D_even[mins] @ sig
         # the interval towards lower values, and the first test below for all minima at once (best only falls,
-        # so those it rules out stay ruled out)
-        inward, outward = self.solver._gaps
+        # so those it rules out stay ruled out); and none where the fall across the interval is below the noise
+        # (the interpolant wiggles by the resolution error where sigma2 is flat zero; a real dip between points
+        # falls steeply: b/B = 6, 1e-3 and more)
         width = np.where(slopes > 0, inward[mins], outward[mins])
-        keep = sig[mins] - abs(slopes) * width < min(best[1], 0.0)
+        fall = abs(slopes) * width
+        keep = (sig[mins] - fall < min(best[1], 0.0)) & (fall > noise)
         for i, slope in zip(mins[keep], slopes[keep]):
             if slope > 0:      # lower towards the middle (smaller x)
                 lo, hi = (x[i + 1] if i + 1 < m else 0.0), x[i]
