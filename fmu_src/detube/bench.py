@@ -192,6 +192,53 @@ def solver_bench(quick=False, out=print):
     return rows
 
 
+def range_bench(quick=False, out=print):
+    """Curves across the validated range (L/B 0.05 to 20, f 0.05 to 5, b/B 1 to 0.99 of the Gent limit of the
+    pre-stretch, Jlim 10 and 120), each traced from zero voltage to its end by ``trace_curve`` with the default
+    grid and its refinements. Per curve: how it ended (or the error it raised), the grid it ended on (intervals,
+    layer map), the largest resolution error estimate along it, a refinement check (the end state solved again
+    on 1.5 times as many intervals with the same map: largest relative change of separation and charge) and the
+    CPU time. ``quick``: the 16 corners only."""
+    from .material import GentDielectric
+
+    Ls = (0.05, 20.0) if quick else (0.05, 0.5, 2.0, 6.0, 20.0)
+    fs = (0.05, 5.0) if quick else (0.05, 0.2, 1.0, 5.0)
+    rows = []
+    out(f"{'Jlim':>5}{'L/B':>6}{'f':>6}{'b/B':>8}  {'end':<16}{'N':>5}{'map':>24}{'states':>7}{'max res':>9}"
+        f"{'refine':>9}{'CPU s':>7}")
+    for jlim in (10.0, 120.0):
+        top = 0.99 * GentDielectric(jlim).max_prestretch()
+        bs = (1.0, top) if quick else (1.0, 3.0, top)
+        for a in Ls:
+            for f in fs:
+                for b in bs:
+                    t0 = time.process_time()
+                    row = dict(jlim=jlim, aspect=a, force=f, prestretch=b)
+                    try:
+                        c = trace_curve(TubeSolver(Tube(a, b, jlim)), f)
+                        s = c.end.solver
+                        ref = s.refinement_change(c.end)
+                        row.update(end=c.end_reason, nodes=s.grid.n, layer=repr(s.layer) if s.layer else "",
+                                   states=len(c.states), max_res=max(x.resolution_error for x in c.states),
+                                   refine=ref)
+                    except Exception as e:  # a failure is a result to print
+                        row.update(end=type(e).__name__, error=str(e))
+                    row["cpu_s"] = time.process_time() - t0
+                    rows.append(row)
+                    if "error" in row:
+                        out(f"{jlim:>5g}{a:>6g}{f:>6g}{b:>8.4g}  {row['end']:<16}{row['error'][:90]}")
+                    else:
+                        lay = row["layer"].replace("LayerMap(", "").replace("; share 0.5)", "")
+                        out(f"{jlim:>5g}{a:>6g}{f:>6g}{b:>8.4g}  {row['end']:<16}{row['nodes']:>5d}{lay[:23]:>24}"
+                            f"{row['states']:>7d}{row['max_res']:>9.1e}{row['refine']:>9.1e}{row['cpu_s']:>7.2f}")
+    ok = [r for r in rows if "error" not in r]
+    out(f"\n{len(ok)} of {len(rows)} curves traced to their end; largest resolution error {max(r['max_res'] for r in ok):.1e},"
+        f" largest refinement change {max(r['refine'] for r in ok):.1e}; CPU: median "
+        f"{np.median([r['cpu_s'] for r in ok]):.2f} s, largest {max(r['cpu_s'] for r in ok):.2f} s")
+    out(f"machine: {machine()}")
+    return rows
+
+
 def _print_row(out, r):
     if "failed" in r:
         out(f"{r['method']:<12}{r['setting']:>12}  failed: {r['failed'][:70]}")
@@ -454,6 +501,9 @@ def run(what, quick=False):
     if what == "solver":
         rows = solver_bench(quick=quick)
         print("\nJSON " + json.dumps(rows))
+        return 0
+    if what == "range":
+        print("\nJSON " + json.dumps(range_bench(quick=quick)))
         return 0
     if what == "fmu":
         print("\nJSON " + json.dumps(fmu_bench(quick=quick)))

@@ -253,7 +253,7 @@ def build_parser():
     k.set_defaults(func=cmd_check)
 
     b = sub.add_parser("bench", help="print benchmark figures")
-    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling"])
+    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling", "range"])
     b.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     b.set_defaults(func=cmd_bench)
     return p

@@ -277,9 +277,10 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
     The end is the first terminal event (loss of tension, breakdown at normalised ``breakdown_field``, or the Gent
     margin); with ``stop_at_snap_through`` a voltage maximum ends it too. ``points`` asks for at least that many
     states along the curve (the step is shortened and the curve traced again if needed).
-    If the discretisation error estimate grows past the solver's bound along the way, the curve is traced again
-    on a finer grid (``TubeSolver.refined``). Returns a ``Curve``; raises ``SolverError`` if the continuation
-    stalls. ``ignore`` names events not to watch: ``ignore=("loss_of_tension",)`` follows the equations of the
+    If the discretisation error estimate grows past the solver's bound along the way, or the end state changes
+    by more than that bound on a grid 1.5 times finer (``TubeSolver.refinement_change``), the curve is traced
+    again on a finer grid (``TubeSolver.refined``, which also places points in a layer the state has). Returns a
+    ``Curve``; raises ``SolverError`` if the continuation stalls. ``ignore`` names events not to watch: ``ignore=("loss_of_tension",)`` follows the equations of the
     taut membrane past loss of tension, where they no longer describe the physical membrane (for studies of the
     equations themselves, not for results).
 
@@ -305,6 +306,11 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
                 curve = tr.run(min(ds, step), step, max_steps, rest=rest)
             else:
                 curve = tr.run(ds, 0.05, max_steps)
+            tol = solver.max_resolution_error
+            control = "charge" if curve.end_reason == "snap_through" else "voltage"
+            if tol is not None and solver.refinement_change(curve.end, control=control) > tol:
+                # the end state (the sharpest of the curve) fails the refinement check: trace on a finer grid
+                raise ResolutionError("the end state changes on a finer grid", state=curve.end)
             break
         except ResolutionError as e:
             # the fields sharpened beyond the grid: trace again on a finer one, with points where the state needs them

@@ -662,6 +662,28 @@ class TubeSolver:
         return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
                           max_resolution_error=self.max_resolution_error, layer=layer)
 
+    def refinement_change(self, state, factor=1.5, control="voltage"):
+        """The refinement check of a state of this solver: the largest relative change of separation and charge
+        (capacitance at zero voltage) when it is solved again, at the same voltage and force, on about ``factor``
+        times as many intervals with the same layer map; with ``control="charge"`` at the same charge, comparing
+        separation and voltage (for a state at a voltage maximum, where the voltage does not fix the state). An
+        independent check of ``TubeState.resolution_error``, which reads the tail of the coefficients and can be
+        low before they decay geometrically (at the Gent limit end of short tubes: an estimate 3e-7 with a change
+        9e-4). Returns inf if the finer solve fails."""
+        fine = TubeSolver(self.tube, nodes=int(self.grid.n * factor) | 1, xtol=self.xtol, max_iter=self.max_iter,
+                          max_resolution_error=None, layer=self.layer)
+        try:
+            g = fine.transfer(state)
+            if control == "charge" and state.voltage > 0:
+                st = fine.solve_charge(state.charge, state.force, guess=g)
+                q = (state.voltage, st.voltage)
+            else:
+                st = fine.solve(state.voltage, state.force, guess=g)
+                q = (state.charge, st.charge) if state.voltage > 0 else (state.capacitance, st.capacitance)
+        except SolverError:
+            return math.inf
+        return max(abs(state.separation / st.separation - 1.0), abs(q[0] / q[1] - 1.0))
+
     def transfer(self, state):
         """A state of this solver's grid interpolated from a state on another grid (a starting guess)."""
         if state.solver.grid.n == self.grid.n:
