@@ -54,7 +54,7 @@ def machine():
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
 
 
-CURVE_BVP_TOLS = (1e-6, 1e-7, 1e-8)
+CURVE_BVP_TOLS = (1e-6, 1e-7, 1e-8, 1e-9)
 
 
 def curve_bench(quick=False, out=print, points=400):
@@ -64,12 +64,12 @@ def curve_bench(quick=False, out=print, points=400):
     continuation through the same voltages, each solve started from the previous voltage's solution. Errors:
     largest relative error of separation and charge at 12 voltages along the curve against 201 intervals
     (xtol 1e-13). The speed-up is the cost per point of the cheapest solve_bvp tolerance whose error is at most
-    the collocation's, over the collocation's. Times are process CPU times (on a shared machine wall time
-    measures the neighbours), medians of three runs for the collocation, one for solve_bvp (hundreds of
-    solves), run in turn."""
+    the collocation's, over the collocation's (tolerances from 1e-6 down, until one reaches that error). Times are
+    process CPU times (on a shared machine wall time measures the neighbours), medians of three runs for the
+    collocation, one for solve_bvp (hundreds of solves), run in turn."""
     rows = []
     aspects = (6.0,) if quick else ASPECTS
-    tols = (1e-6, 1e-8) if quick else CURVE_BVP_TOLS
+    tols = CURVE_BVP_TOLS
     out(f"\nWhole curves, b/B = 3, f = 1, zero voltage to loss of tension, {points} points asked")
     out(f"{'L/B':>5}{'method':>13}{'setting':>12}{'points':>8}{'ms/point':>10}{'max error':>11}{'speed-up':>10}")
     for a in aspects:
@@ -116,6 +116,8 @@ def curve_bench(quick=False, out=print, points=400):
             rows.append(b)
             out(f"{a:>5g}{'solve_bvp':>13}{b['setting']:>12}{b['points']:>8d}{b['ms_per_point']:>10.3f}"
                 f"{b['error']:>11.1e}{b['ms_per_point'] / row['ms_per_point']:>9.1f}x")
+            if b["error"] <= err:
+                break  # tighter tolerances only cost more
         ok = [b for b in bvp_rows if b["error"] <= err]
         if ok:
             best = min(ok, key=lambda b: b["ms_per_point"])

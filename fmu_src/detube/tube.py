@@ -631,12 +631,14 @@ class TubeSolver:
         """A solver for the same tube with about ``factor`` times as many points (same tolerances).
 
         With ``state`` (an unresolved state, ``ResolutionError.state``) whose meridian turns in a layer narrower
-        than ``LAYER_MAX_WIDTH`` (``find_layer``), the new grid also puts half of its points in that layer
+        than ``LAYER_MAX_WIDTH`` (``find_layer``), the new grid can also put half of its points in that layer
         (``chebyshev.LayerMap`` centred there, of width 1.5 times the layer's half width at half maximum: the
         width that converged fastest on the layers measured, at the middle of L/B = 0.5, b/B = 6 and at the knee
         of L/B = 20, b/B = 3, both at f = 0.05); 81 to 151 intervals then resolve what 401 Chebyshev intervals
-        without the map did not. Without ``state`` the grid stays unmapped (which is all that
-        ``TubeSolver(tube, nodes=n)`` can rebuild). Raises SolverError past MAX_NODES intervals."""
+        without the map did not. Whether it does is decided on the state itself: solved again on the finer grid
+        with and without the new map, the smaller resolution error estimate wins. Without ``state`` the grid
+        keeps this solver's map (unmapped for ``TubeSolver(tube, nodes=n)``, all that the FMU rebuilds). Raises
+        SolverError past MAX_NODES intervals."""
         n = int(self.grid.n * factor) | 1
         if n > MAX_NODES:
             raise SolverError(f"the layer where the meridian turns is too thin to resolve with {MAX_NODES} Chebyshev "
@@ -658,7 +660,22 @@ class TubeSolver:
                 near = [e for c, e in prev if abs(c - x0) <= 2.0 * e + 3.0 * found[1]]
                 width = max(1.5 * found[1], 0.002 if x0 == 1.0 else 0.02, 0.7 * max(near, default=0.0))
                 old = [(c, e) for c, e in prev if abs(c - x0) > 2.0 * e + 3.0 * found[1]]
-                layer = LayerMap(old[-2:] + [(x0, width)], 0.5)
+                mapped = LayerMap(old[-2:] + [(x0, width)], 0.5)
+                # the map helps where the layer is what the grid lacks, and can hurt where it is not (near the
+                # Gent limit the stiffening needs points everywhere): the state itself is solved on both finer
+                # grids, and the one with the smaller resolution error estimate is taken
+                best = None
+                for cand in (mapped, layer):
+                    trial = TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
+                                       max_resolution_error=None, layer=cand)
+                    try:
+                        err = trial.solve(state.voltage, state.force, guess=trial.transfer(state)).resolution_error
+                    except SolverError:
+                        continue
+                    if best is None or err < best[0]:
+                        best = (err, cand)
+                if best is not None:
+                    layer = best[1]
         return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
                           max_resolution_error=self.max_resolution_error, layer=layer)
 
