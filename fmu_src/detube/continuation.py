@@ -45,11 +45,12 @@ def limit_margins(state, breakdown_field=None, gent_margin=GENT_MARGIN):
 class Arclength(Extra):
     """W-weighted projection of (y - y_pred, phi - phi_pred) on the tangent = 0."""
 
-    def __init__(self, y_pred, phi_pred, ty, tp, wy):
+    def __init__(self, y_pred, phi_pred, ty, tp, wy, row=None):
         self.y_pred, self.phi_pred, self.ty, self.tp, self.wy = y_pred, phi_pred, ty, tp, wy
+        self.row = wy * ty if row is None else row  # d(equation)/dy, the same array at every iteration
 
     def __call__(self, solver, y, phi, lin):
-        return (self.wy * self.ty @ (y - self.y_pred) + self.tp * (phi - self.phi_pred), self.wy * self.ty, self.tp)
+        return (self.row @ (y - self.y_pred) + self.tp * (phi - self.phi_pred), self.row, self.tp)
 
 
 @dataclass
@@ -128,6 +129,7 @@ class _Tracer:
         self.gent_margin = gent_margin
         self.stop_at_snap = stop_at_snap_through
         self.wy = 1.0 / (3 * solver.m)
+        self._last_row = None
 
     def tangent(self, state, prev_t):
         """Unit tangent at a state, oriented like ``prev_t`` (a pair ty, tp)."""
@@ -137,7 +139,7 @@ class _Tracer:
         ty0, tp0 = prev_t
         rhs = np.zeros(n + 1)
         rhs[n] = 1.0
-        d = s.linear_solve(lin, rhs, border=(s.phi_column(lin), self.wy * ty0, tp0))
+        d = s.linear_solve(lin, rhs, border=(s.phi_column(lin), self._row(prev_t), tp0))
         ty, tp = d[:n], d[n]
         norm = np.sqrt(self.wy * ty @ ty + tp * tp)
         return ty / norm, tp / norm
@@ -152,8 +154,16 @@ class _Tracer:
         if curv is not None:
             yp = yp + (0.5 * ds * ds) * curv[0]
             pp = pp + (0.5 * ds * ds) * curv[1]
-        y, phi, it, lin = self.s.newton(yp, pp, self.f, extra=Arclength(yp, pp, ty, tp, self.wy), max_iter=12)
+        y, phi, it, lin = self.s.newton(yp, pp, self.f, extra=Arclength(yp, pp, ty, tp, self.wy, self._row(t)),
+                                        max_iter=12)
         return self.s._state(y, phi, self.f, it, lin)
+
+    def _row(self, t):
+        """wy * ty for tangent t, made once per tangent (the corrector's equation row and the next tangent's
+        border)."""
+        if self._last_row is None or self._last_row[0] is not t:
+            self._last_row = (t, self.wy * t[0])
+        return self._last_row[1]
 
     def indicators(self, state, t):
         out = limit_margins(state, self.bd, self.gent_margin)

@@ -259,6 +259,7 @@ class TubeSolver:
         # the interval from each point towards the middle (the last one's reaches x = 0) and towards the ring
         # (none for the ring point): where hoop_stress_minimum looks for a dip
         self._gaps = (x - np.append(x[1:], 0.0), np.append(0.0, x[:-1] - x[1:]))
+        self._gap_max = float(max(self._gaps[0].max(), self._gaps[1].max()))
         self._kappa = 1e3  # estimate of the quadratic-convergence constant (updated by newton)
 
     # ------------------------------------------------------------------ equations
@@ -838,6 +839,14 @@ class TubeState:
         g, mat, phi = self.solver.grid, self.solver.mat, self.voltage
         sig = self.sigma2
         x, m = g.x, g.m
+        inward, outward = self.solver._gaps
+        # the common case at once: if sigma2 cannot reach zero between points even falling at the steepest nodal
+        # slope across the widest interval, the smallest nodal value stands (every test below would say so)
+        lo_sig = float(sig.min())
+        noise = max(1e-9, 10.0 * self.resolution_error) * max(1.0, float(abs(sig).max()))  # see below
+        if lo_sig >= noise and lo_sig > float(abs(g.D_even @ sig).max()) * self.solver._gap_max:
+            k = int(sig.argmin())
+            return 0.5 * self.tube.aspect * float(x[k]), lo_sig
 
         def at(xs):
             xs = np.atleast_1d(xs)
@@ -851,8 +860,6 @@ class TubeState:
         # flat-zero points count as up to that noise level above their value, weighted continuously by how flat
         # and how small they are (so that the margin has no jump for the event location to find). A real loss of
         # tension is steep (at the ring, or a dip inside: b/B = 6) and gets no weight.
-        inward, outward = self.solver._gaps
-        noise = max(1e-9, 10.0 * self.resolution_error) * max(1.0, float(abs(sig).max()))
         if abs(sig).min() < noise:
             step = abs(np.diff(sig))  # change to the next point (differences: no derivative amplifies the noise)
             fall = np.maximum(np.append(step, 0.0), np.append(0.0, step))
