@@ -155,7 +155,7 @@ class _Tracer:
             yp = yp + (0.5 * ds * ds) * curv[0]
             pp = pp + (0.5 * ds * ds) * curv[1]
         y, phi, it, lin = self.s.newton(yp, pp, self.f, extra=Arclength(yp, pp, ty, tp, self.wy, self._row(t)),
-                                        max_iter=12)
+                                        max_iter=12, check_start=False)
         return self.s._state(y, phi, self.f, it, lin)
 
     def _row(self, t):
@@ -312,7 +312,7 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
                 # a first pass measures the arclength (no events located, no states kept), the second takes
                 # steps short enough for the points asked
                 rest = solver.solve(0.0, f)
-                step = min(tr.run(ds, 0.05, max_steps, rest=rest, estimate=True) / (1.2 * points), 0.05)
+                step = min(tr.run(ds, 0.2, max_steps, rest=rest, estimate=True) / (1.2 * points), 0.05)
                 curve = tr.run(min(ds, step), step, max_steps, rest=rest)
             else:
                 curve = tr.run(ds, 0.05, max_steps)

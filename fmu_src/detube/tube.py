@@ -192,8 +192,8 @@ class Linearisation:
     derivative of R by phi, ``q`` by the force.
     """
 
-    __slots__ = ("a20", "a21", "a22", "c0", "c1", "k00", "k01", "k10", "k11", "p2", "p3", "q2", "q3", "parts",
-                 "phi_col")
+    __slots__ = ("a20", "a21", "a22", "c0", "c1", "k00", "k01", "k10", "k11", "p2", "p3", "parts", "phi_col",
+                 "_snf", "_sn2f", "_f")
 
     def __init__(self, solver, y, phi, f, parts, sn, cs):
         s1, s2, d11, d12, d22, s1p, s2p = parts
@@ -215,9 +215,18 @@ class Linearisation:
         self.k11 = (snf * cs) * (2.0 * s2 - e * s1)
         self.p2 = s2p * sn2f
         self.p3 = s1p * snf
-        self.q2 = s2 * (sn2f * -inv_f)
-        self.q3 = s1 * (snf * -inv_f)
+        self._snf, self._sn2f, self._f = snf, sn2f, f
         self.phi_col = None  # TubeSolver.phi_column, made once
+
+    @property
+    def q2(self):
+        """d R2 / d f (for sensitivities only: made when asked)."""
+        return self.parts[1] * (self._sn2f * (-1.0 / self._f))
+
+    @property
+    def q3(self):
+        """d R3 / d f."""
+        return self.parts[0] * (self._snf * (-1.0 / self._f))
 
 
 class TubeSolver:
@@ -395,17 +404,19 @@ class TubeSolver:
         a = l1 * r
         return bool((l1 * l1 + r * r + 1.0 / (a * a)).max() < 3.0 + self.mat.jlim)
 
-    def newton(self, y, phi, f, extra=None, max_iter=None):
+    def newton(self, y, phi, f, extra=None, max_iter=None, check_start=True):
         """Newton's method from ``y`` (and ``phi``); with ``extra``, phi is an unknown too.
 
         Returns (y, phi, iterations, lin) at the converged point, ``lin`` the Linearisation there (one Newton
         step old, which is what sensitivities need to within the tolerance). Raises SolverError on failure.
         Steps are damped (halved) until the iterate stays in the domain of the Gent law and, on the plain system,
-        the residual decreases.
+        the residual decreases. ``check_start=False`` skips the test of the start (for a predictor a short step
+        from an equilibrium: every iterate taken is tested anyway, and a start outside the domain ends in a
+        SolverError all the same).
         """
         y = np.array(y, dtype=float)
         max_iter = max_iter or self.max_iter
-        if not self._admissible(y):
+        if check_start and not self._admissible(y):
             raise SolverError("initial guess is outside the domain of the Gent law", value=phi)
         n = 3 * self.m
         prev = None
