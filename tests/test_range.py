@@ -3,7 +3,7 @@ radial to axial in a thin layer (at the middle of a short tube, at a knee some r
 Each is resolved to 1e-6 by a grid with a layer map (``TubeSolver.refined(state=...)``), checked by refinement
 (the same state on a finer grid) and against an independent solution where one exists (shooting for the short
 tube; for the long one an unmapped 401-interval grid, where shooting is ill-conditioned and solve_bvp exceeds its
-mesh). The full grid of the range runs in ``detube bench range`` territory, not here (CPU)."""
+mesh). The full grid of the range (120 curves) is ``detube bench range``, not a test (CPU)."""
 import numpy as np
 import pytest
 
@@ -88,3 +88,40 @@ def test_the_shortest_tube_finds_its_rest_state_at_a_large_prestretch():
     # the aspect-ratio homotopy used to step to L/B = 0.04999... (out of range) on the shortest tube
     st, _ = TubeSolver(Tube(0.05, 3.4, 10.0)).solve_resolved(0.0, 0.05)
     assert st.resolution_error <= 1e-6 and st.separation > 0
+
+
+def test_a_long_tube_without_prestretch_loses_tension_as_the_clamped_membrane():
+    # b/B = 1: the tube loses tension when the film's natural width reaches the ring's, i.e. as the uniform
+    # cylinder r = b, which is the clamped flat membrane (closed form in membranes). The middle of the long tube
+    # sits at sigma2 = 0 +- round-off all along the curve: before the tension margin this curve was refused (the
+    # rest state looked past loss of tension by -2e-12, and the taut equations ran on into compression)
+    from detube import membranes
+
+    tube = Tube(20.0, 1.0)
+    c = trace_curve(TubeSolver(tube), 0.05)
+    l1 = membranes.clamped_loss_of_tension_stretch(tube.material, 1.0, 0.05)
+    assert c.end_reason == "loss_of_tension"
+    assert c.end.voltage == pytest.approx(membranes.clamped_voltage(tube.material, l1, 1.0, 0.05), rel=1e-6)
+    assert all(st.tension_margin > 0 for st in c.states[:-1])
+
+
+def test_a_rest_state_past_the_gent_margin_ends_the_curve_where_it_starts():
+    from detube.material import GENT_MARGIN, GentDielectric
+
+    tube = Tube(6.0, 0.99 * GentDielectric(120.0).max_prestretch())
+    c = trace_curve(TubeSolver(tube), 5.0)
+    assert c.rest.gent_fraction > 1.0 - GENT_MARGIN                   # computed on the state itself
+    assert c.end_reason == "gent_limit" and len(c.states) == 1 and c.end.voltage == 0.0
+
+
+def test_the_refinement_check_sees_a_coarse_grid():
+    tube = Tube(20.0, 3.0)
+    ref = TubeSolver(tube, nodes=361, max_resolution_error=None).solve(0.25, 1.0)
+    coarse = TubeSolver(tube, nodes=41, max_resolution_error=None)
+    st = coarse.solve(0.25, 1.0)
+    true = max(abs(st.separation / ref.separation - 1), abs(st.charge / ref.charge - 1))
+    assert true > 1e-6 and coarse.refinement_change(st) > 0.1 * true  # the change is of the size of the error
+    good = TubeSolver(tube)
+    st = good.solve(0.25, 1.0)
+    assert good.refinement_change(st) < 1e-6
+    assert max(abs(st.separation / ref.separation - 1), abs(st.charge / ref.charge - 1)) < 1e-6

@@ -219,6 +219,13 @@ class _Tracer:
         events = []
         t = (np.zeros(3 * s.m), 1.0)  # at phi = 0 the curve is symmetric in phi: dy/dphi = 0
         g = self.indicators(rest, t)
+        past = [k for k in TERMINAL if g.get(k, 1.0) < 0.0]
+        if past:
+            # the rest state is already past a terminal limit (at 0.99 of the largest pre-stretch the Gent law
+            # admits, the Gent margin): the curve ends where it starts
+            if estimate:
+                return 0.0
+            return Curve(states, past[0], [Event(past[0], 0.0, rest)], time.perf_counter() - t0)
         state, ds = rest, ds0
         curv = None
         for _ in range(max_steps):

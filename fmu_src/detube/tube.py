@@ -310,14 +310,7 @@ class TubeSolver:
             if (cached is not None and cached[0] is lin and cached[2] == border[2]
                     and (cached[9] is border[0] or np.array_equal(cached[9], border[0]))
                     and np.array_equal(cached[1], border[1])):
-                _, _, _, lu, piv, c0, c1, gl, col3, _ = cached
-                rhs = np.empty(2 * m + 1)
-                rhs[:m] = b[:m] - c0 * b3
-                rhs[m:2 * m] = b[m:2 * m] - c1 * b3
-                rhs[2 * m] = b[3 * m] - gl @ b3
-                dd, info = _getrs(lu, piv, rhs)
-                d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / a22
-                return np.concatenate((dd[:2 * m], d3, dd[2 * m:]))
+                return self._bordered_back(lin, b, cached[3:9])
         aa = abs(a22)
         if not aa.min() >= 1e-12 * max(1.0, aa.max()):
             raise SolverError("the axial balance is singular at a node (d s1 / d lambda1 = 0): a local "
@@ -351,12 +344,20 @@ class TubeSolver:
             raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
         self._lu = (lin, np.array(row, dtype=float), corner, lu, piv, c0, c1, gl, col3,
                     col if col is lin.phi_col else np.array(col, dtype=float))
+        return self._bordered_back(lin, b, self._lu[3:9])
+
+    def _bordered_back(self, lin, b, factors):
+        """The bordered solve from its factorisation (lu, piv, c0, c1, gl, col3): reduce the right-hand side,
+        back-substitute, recover lambda1."""
+        lu, piv, c0, c1, gl, col3 = factors
+        m = self.m
+        b3 = b[2 * m:3 * m]
         rhs = np.empty(2 * m + 1)
         rhs[:m] = b[:m] - c0 * b3
         rhs[m:2 * m] = b[m:2 * m] - c1 * b3
         rhs[2 * m] = b[3 * m] - gl @ b3
         dd, info = _getrs(lu, piv, rhs)
-        d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / a22
+        d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / lin.a22
         return np.concatenate((dd[:2 * m], d3, dd[2 * m:]))
 
     def phi_column(self, lin):
