@@ -872,6 +872,7 @@ class TubeState:
         # flat-zero points count as up to that noise level above their value, weighted continuously by how flat
         # and how small they are (so that the margin has no jump for the event location to find). A real loss of
         # tension is steep (at the ring, or a dip inside: b/B = 6) and gets no weight.
+        w = None
         if abs(sig).min() < noise:
             step = abs(np.diff(sig))  # change to the next point (differences: no derivative amplifies the noise)
             fall = np.maximum(np.append(step, 0.0), np.append(0.0, step))
@@ -896,17 +897,20 @@ class TubeState:
         keep = (sig[mins] - fall < min(best[1], 0.0)) & (fall > noise)
         for i, slope in zip(mins[keep], slopes[keep]):
             if slope > 0:      # lower towards the middle (smaller x)
-                lo, hi = (x[i + 1] if i + 1 < m else 0.0), x[i]
+                lo, hi, j = (x[i + 1] if i + 1 < m else 0.0), x[i], min(i + 1, m - 1)
             elif slope < 0 and i > 0:
-                lo, hi = x[i], x[i - 1]
+                lo, hi, j = x[i], x[i - 1], i - 1
             else:
                 continue
             if sig[i] - abs(slope) * (hi - lo) >= min(best[1], 0.0):
                 continue  # even falling at this slope across the interval it stays positive (or above the best)
             res = minimize_scalar(lambda t: float(at(t)[0]), bounds=(lo, hi), method="bounded",
                                   options={"xatol": 1e-12})
-            if res.fun < best[1]:
-                best = (float(res.x), float(res.fun))
+            v = float(res.fun)
+            if w is not None:  # a dip between flat-zero points is the interpolant's wiggle: weighted like them
+                v += noise * max(w[i], w[j]) * min(max(1.0 - abs(v) / noise, 0.0), 1.0)
+            if v < best[1]:
+                best = (float(res.x), v)
         return 0.5 * self.tube.aspect * best[0], best[1]
 
     def weakest_point(self, strength):
