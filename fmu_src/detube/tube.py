@@ -855,8 +855,10 @@ class TubeState:
         # the common case at once: if sigma2 cannot reach zero between points even falling at the steepest nodal
         # slope across the widest interval, the smallest nodal value stands (every test below would say so)
         lo_sig = float(sig.min())
-        noise = max(1e-9, 10.0 * self.resolution_error) * max(1.0, float(abs(sig).max()))  # see below
-        if lo_sig >= noise and lo_sig > float(abs(g.D_even @ sig).max()) * self.solver._gap_max:
+        # (1e-4 of the largest hoop stress bounds the noise level below, 10 resolution errors <= 1e-5 times the
+        # stiffness: far from zero no point is flat zero)
+        if (lo_sig >= 1e-4 * max(1.0, float(abs(sig).max()))
+                and lo_sig > float(abs(g.D_even @ sig).max()) * self.solver._gap_max):
             k = int(sig.argmin())
             return 0.5 * self.tube.aspect * float(x[k]), lo_sig
 
@@ -867,13 +869,20 @@ class TubeState:
         # The middle of a long tube is the uniaxial membrane: sigma2 is zero there to an exponentially small
         # tension, and the nodal values scatter about zero by the solver's precision (+-5e-11 mu at L/B = 20,
         # b/B = 3, f = 0.05 at 191 intervals, 1e-8 at 127: it grows with the resolution error). Where sigma2 and its
-        # change to the next point are both below a noise level (10 times the resolution error, at least 1e-9, of
-        # the largest hoop stress) that scatter says nothing of the sign: such
+        # change to the next point are both below a noise level that scatter says nothing of the sign. The level
+        # is that point's own: sigma2's change for errors of 10 resolution errors (at least 1e-9) in r and
+        # lambda1, r (|d s2/d r| r_max + |d s2/d l1| l1_max) + |s2| r_max (one level for the whole tube, from the
+        # largest hoop stress, hid a real loss of tension of the middle near the Gent limit: Jlim 10, L/B 6, f 1,
+        # b/B 3, where the ring's is 500 and the middle's -6e-6 on 201 intervals). Such
         # flat-zero points count as up to that noise level above their value, weighted continuously by how flat
         # and how small they are (so that the margin has no jump for the event location to find). A real loss of
         # tension is steep (at the ring, or a dip inside: b/B = 6) and gets no weight.
+        r, l1 = self.r, self.lambda1
+        _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(l1, r, phi)
+        rmax, lmax = float(r.max()), float(l1.max())
+        noise = max(1e-9, 10.0 * self.resolution_error) * (r * (abs(d22) * rmax + abs(d12) * lmax) + abs(s2n) * rmax)
         w = None
-        if abs(sig).min() < noise:
+        if (abs(sig) < noise).any():
             step = abs(np.diff(sig))  # change to the next point (differences: no derivative amplifies the noise)
             fall = np.maximum(np.append(step, 0.0), np.append(0.0, step))
             w = np.clip(1.0 - fall / noise, 0.0, 1.0) * np.clip(1.0 - abs(sig) / noise, 0.0, 1.0)
@@ -894,7 +903,7 @@ class TubeState:
         # falls steeply: b/B = 6, 1e-3 and more)
         width = np.where(slopes > 0, inward[mins], outward[mins])
         fall = abs(slopes) * width
-        keep = (sig[mins] - fall < min(best[1], 0.0)) & (fall > noise)
+        keep = (sig[mins] - fall < min(best[1], 0.0)) & (fall > noise[mins])
         for i, slope in zip(mins[keep], slopes[keep]):
             if slope > 0:      # lower towards the middle (smaller x)
                 lo, hi, j = (x[i + 1] if i + 1 < m else 0.0), x[i], min(i + 1, m - 1)
@@ -908,7 +917,8 @@ class TubeState:
                                   options={"xatol": 1e-12})
             v = float(res.fun)
             if w is not None:  # a dip between flat-zero points is the interpolant's wiggle: weighted like them
-                v += noise * max(w[i], w[j]) * min(max(1.0 - abs(v) / noise, 0.0), 1.0)
+                nz = max(noise[i], noise[j])
+                v += nz * max(w[i], w[j]) * min(max(1.0 - abs(v) / nz, 0.0), 1.0)
             if v < best[1]:
                 best = (float(res.x), v)
         return 0.5 * self.tube.aspect * best[0], best[1]
