@@ -877,11 +877,14 @@ class TubeState:
         # flat-zero points count as up to that noise level above their value, weighted continuously by how flat
         # and how small they are (so that the margin has no jump for the event location to find). A real loss of
         # tension is steep (at the ring, or a dip inside: b/B = 6) and gets no weight.
-        r, l1 = self.r, self.lambda1
-        _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(l1, r, phi)
-        rmax, lmax = float(r.max()), float(l1.max())
-        noise = max(1e-9, 10.0 * self.resolution_error) * (r * (abs(d22) * rmax + abs(d12) * lmax) + abs(s2n) * rmax)
         w = None
+        noise = np.zeros(m)
+        if abs(sig).min() < 1e-4 * max(1.0, float(abs(sig).max())):  # the bound of the noise level (above)
+            r, l1 = self.r, self.lambda1
+            _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(l1, r, phi)
+            rmax, lmax = float(r.max()), float(l1.max())
+            noise = max(1e-9, 10.0 * self.resolution_error) * (r * (abs(d22) * rmax + abs(d12) * lmax)
+                                                               + abs(s2n) * rmax)
         if (abs(sig) < noise).any():
             step = abs(np.diff(sig))  # change to the next point (differences: no derivative amplifies the noise)
             fall = np.maximum(np.append(step, 0.0), np.append(0.0, step))
