@@ -872,8 +872,7 @@ class TubeState:
         # change to the next point are both below a noise level that scatter says nothing of the sign. The level
         # is that point's own: sigma2's change for errors of 10 resolution errors (at least 1e-9) in r and
         # lambda1, r (|d s2/d r| r_max + |d s2/d l1| l1_max) + |s2| r_max (one level for the whole tube, from the
-        # largest hoop stress, hid a real loss of tension of the middle near the Gent limit: Jlim 10, L/B 6, f 1,
-        # b/B 3, where the ring's is 500 and the middle's -6e-6 on 201 intervals). Such
+        # largest hoop stress, 500 at the ring near the Gent limit, would be far above the middle's). Such
         # flat-zero points count as up to that noise level above their value, weighted continuously by how flat
         # and how small they are (so that the margin has no jump for the event location to find). A real loss of
         # tension is steep (at the ring, or a dip inside: b/B = 6) and gets no weight.
