@@ -125,3 +125,16 @@ def test_the_refinement_check_sees_a_coarse_grid():
     st = good.solve(0.25, 1.0)
     assert good.refinement_change(st) < 1e-6
     assert max(abs(st.separation / ref.separation - 1), abs(st.charge / ref.charge - 1)) < 1e-6
+
+
+def test_a_nearly_uniaxial_middle_does_not_end_the_curve_by_an_interpolation_wiggle():
+    # Jlim = 10, L/B = 2, b/B = 3, f = 1: the middle's hoop stress falls towards zero as the tube nears the Gent
+    # limit. An interpolation wiggle of -3e-12 there used to end the curve at "loss of tension" at phi = 1.930; on
+    # 301 intervals (resolution error 1e-16) the middle stays taut up to the Gent margin, where the curve must end
+    tube = Tube(2.0, 3.0, 10.0)
+    c = trace_curve(TubeSolver(tube), 1.0)
+    assert c.end_reason == "gent_limit"
+    fine = TubeSolver(tube, nodes=301, max_resolution_error=None)
+    for st in (c.states[len(c.states) // 2], c.end):
+        x = fine.solve(st.voltage, 1.0, guess=fine.transfer(st))
+        assert x.resolution_error < 1e-12 and x.sigma2.min() > 0.0
