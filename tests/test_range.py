@@ -40,7 +40,7 @@ def test_layer_map_keeps_the_operators_spectral():
 def test_the_middle_layer_of_a_short_tube_is_resolved():
     # L/B = 0.5, b/B = 6, f = 0.05: refused before ("too thin to resolve with 401 Chebyshev intervals")
     tube = Tube(0.5, 6.0)
-    st, solver = TubeSolver(tube).solve_resolved(0.0, 0.05)
+    st, solver = TubeSolver(tube).solve_resolved(0.0, 0.05, layers=True)
     assert solver.layer is not None and solver.grid.n <= 201
     assert st.resolution_error <= 1e-6
     assert find_layer(st)[0] == pytest.approx(0.0, abs=0.01)             # the fold is at the middle
@@ -56,7 +56,7 @@ def test_the_middle_layer_of_a_short_tube_is_resolved():
 def test_the_knee_layer_of_a_long_tube_is_resolved():
     # L/B = 20, b/B = 3, f = 0.05 at rest: the film is an annulus from the ring to a knee ~1.5 B inside
     tube = Tube(20.0, 3.0)
-    st, solver = TubeSolver(tube).solve_resolved(0.0, 0.05)
+    st, solver = TubeSolver(tube).solve_resolved(0.0, 0.05, layers=True)
     assert solver.layer is not None and solver.grid.n <= 201
     assert st.resolution_error <= 1e-6
     assert 0.8 < find_layer(st)[0] < 0.9
@@ -86,7 +86,7 @@ def test_a_curve_through_the_middle_layer_is_resolved_to_its_end():
 
 def test_the_shortest_tube_finds_its_rest_state_at_a_large_prestretch():
     # the aspect-ratio homotopy used to step to L/B = 0.04999... (out of range) on the shortest tube
-    st, _ = TubeSolver(Tube(0.05, 3.4, 10.0)).solve_resolved(0.0, 0.05)
+    st, _ = TubeSolver(Tube(0.05, 3.4, 10.0)).solve_resolved(0.0, 0.05, layers=True)
     assert st.resolution_error <= 1e-6 and st.separation > 0
 
 

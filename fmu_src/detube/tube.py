@@ -723,16 +723,19 @@ class TubeSolver:
                             g.interpolate(state.lambda1, x, +1)))
         return TubeState(self, y, state.voltage, state.force, 0, None)
 
-    def solve_resolved(self, voltage, force, guess=None):
+    def solve_resolved(self, voltage, force, guess=None, layers=False):
         """``solve``, moving to finer solvers while the discretisation error estimate is too large.
-        Returns (state, solver) where solver is the one that resolved it."""
+        Returns (state, solver) where solver is the one that resolved it. With ``layers`` the finer solvers may
+        carry a layer map placed by the unresolved state (``refined(state=...)``); without, they stay what
+        ``TubeSolver(tube, nodes=n)`` rebuilds from the number of intervals alone (what the FMU's saved states
+        record)."""
         solver = self
         while True:
             try:
                 g = solver.transfer(guess) if guess is not None else None
                 return solver.solve(voltage, force, guess=g), solver
             except ResolutionError as e:
-                solver = solver.refined(state=e.state)
+                solver = solver.refined(state=e.state if layers else None)
 
 
 @dataclass
