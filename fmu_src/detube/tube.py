@@ -449,7 +449,11 @@ class TubeSolver:
                 done = step * theta / (1.0 - theta) <= self.xtol
             else:
                 done = prev is None and self._kappa * step * step <= self.xtol
-            if done or step <= 1e-14:
+            if step <= 1e-14:
+                # a step at round-off carries no information: the start is returned as it is (so that solving a
+                # converged state again gives it back bit for bit, whatever the rounding of the residual)
+                return y, phi, it, lin
+            if done:
                 yn = y + d
                 if self._admissible(yn):
                     return yn, phi + dp, it, lin
