@@ -37,15 +37,19 @@ and the solver raises rather than return a state whose estimate exceeds ``max_re
 does not converge, or a state would leave the domain of the Gent law, it raises ``SolverError`` naming the load
 and the reason; it never returns NaN.
 """
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from scipy.linalg import lapack
 
-from .chebyshev import HalfGrid
+from .chebyshev import HalfGrid, LayerMap
 from .errors import LimitExceeded, ParameterError, SolverError, check_range
 from .material import GENT_MARGIN, GentDielectric
 from . import membranes
+
+_gesv, _getrf, _getrs = lapack.dgesv, lapack.dgetrf, lapack.dgetrs
 
 #: ranges that the solver is validated for (tests/test_range.py); outside them it refuses with ParameterError
 ASPECT_RANGE = (0.05, 20.0)
@@ -112,8 +116,42 @@ def rest_shape(tube, f, Z):
 MAX_NODES = 401
 
 
+#: the initial estimate of Newton's quadratic-convergence constant (each solve updates its solver's)
+KAPPA0 = 1e3
+
 class ResolutionError(SolverError):
-    """The state is solved, but the grid is too coarse for the requested accuracy; use ``TubeSolver.refined``."""
+    """The state is solved, but the grid is too coarse for the requested accuracy; use ``TubeSolver.refined``.
+    ``state`` is the unresolved state (for ``refined(state=...)``, which places points where it needs them)."""
+
+    def __init__(self, message, value=None, limit=None, state=None):
+        super().__init__(message, value=value, limit=limit)
+        self.state = state
+
+
+#: the hoop stress's floor in the loss-of-tension test, in units of Newton's xtol (TubeState.tension_margin)
+HOOP_ROUNDOFF = 5.0
+
+#: a layer narrower than this (half width at half maximum of |dtheta/dx|, x = 2Z/L) gets a LayerMap on refinement
+LAYER_MAX_WIDTH = 0.1
+
+
+def find_layer(state, samples=4001):
+    """Where the meridian of ``state`` turns fastest, as (x0, w) in the tube's coordinate x = 2Z/L in [0, 1]: x0 the
+    largest |dtheta/dx| of the interpolating polynomial (sampled at ``samples`` points), w the larger distance
+    from x0 to where |dtheta/dx| falls to half of it. A weak force against a large hoop tension makes the film at
+    the rings nearly radial, and the meridian folds to axial over a length ~ f/s2 there: at the middle of a short
+    tube, at a knee some radii from the ring of a long one. Returns None if there is no layer narrower than
+    ``LAYER_MAX_WIDTH`` (for a smooth state)."""
+    g = state.solver.grid
+    x = np.linspace(0.0, 1.0, samples)
+    t = g.interpolate(state.y[g.m:2 * g.m], x, -1)
+    slope = np.abs(np.gradient(t, x))
+    i = int(np.argmax(slope))
+    above = x[slope >= 0.5 * slope[i]]
+    w = max(x[i] - above.min(), above.max() - x[i], x[1])
+    if w >= LAYER_MAX_WIDTH:
+        return None
+    return float(x[i]), float(w)
 
 
 class Extra:
@@ -152,29 +190,53 @@ class Linearisation:
 
     The rows of the algebraic equation (R3) and the columns of lambda1 couple node by node (diagonal blocks), so
     lambda1 is eliminated exactly (a Schur complement that only changes diagonals) and each Newton step solves a
-    dense system of order 2M instead of 3M: about a third of the cost. ``a[i][j]`` is the diagonal of block
-    d R_i / d y_j (the differentiation matrices are added by the solver), ``p`` the derivative of R by phi,
-    ``q`` by the force.
+    dense system of order 2M instead of 3M: about a third of the cost. With sn = sin(theta), cs = cos(theta),
+    dij = d si/d lj, the diagonal blocks d R_i / d y_j are (the differentiation matrices are added by the solver)
+
+        d R1/d l1 = -cs,   d R2/d r = d22 sn^2/f,   d R2/d t = 2 s2 sn cs/f,   d R2/d l1 = d12 sn^2/f,
+        d R3/d r = a20 = d12 sn/f,   d R3/d t = a21 = s1 cs/f,   d R3/d l1 = a22 = d11 sn/f,   d R1/d t = l1 sn;
+
+    eliminating l1 = (b3 - a20 dr - a21 dt)/a22 leaves the 2M system whose diagonals are kept here in closed form
+    (``k00`` added to the r-r block except at the ring row, ``k01`` the r-t block, ``k10`` the t-r block, ``k11``
+    added to the t-t block), with ``c0``/``c1`` the multipliers of b3 in the reduced right-hand side. ``p`` is the
+    derivative of R by phi, ``q`` by the force.
     """
 
-    __slots__ = ("a01", "a02", "a10", "a11", "a12", "a20", "a21", "a22", "p2", "p3", "q2", "q3", "parts")
+    __slots__ = ("a20", "a21", "a22", "c0", "c1", "k00", "k01", "k10", "k11", "p2", "p3", "parts", "phi_col",
+                 "_snf", "_sn2f", "_f")
 
     def __init__(self, solver, y, phi, f, parts, sn, cs):
         s1, s2, d11, d12, d22, s1p, s2p = parts
-        sn2f = sn * sn / f
+        inv_f = 1.0 / f
+        snf = sn * inv_f
+        sn2f = sn * snf
+        e = d12 / d11
         self.parts = parts
-        self.a01 = y[2 * solver.m:] * sn
-        self.a02 = -cs
-        self.a10 = d22 * sn2f
-        self.a11 = 2.0 * s2 * sn * cs / f
-        self.a12 = d12 * sn2f
-        self.a20 = d12 * sn / f
-        self.a21 = s1 * cs / f
-        self.a22 = d11 * sn / f
+        self.a20 = d12 * snf
+        self.a21 = s1 * (cs * inv_f)
+        self.a22 = d11 * snf
+        c0 = -cs / self.a22
+        c0[0] = 0.0  # the ring row of R1 is the boundary condition r = b, which has no l1
+        self.c0 = c0
+        self.c1 = e * sn
+        self.k00 = cs * e
+        self.k01 = y[2 * solver.m:] * sn + (s1 / d11) * (cs * cs / sn)
+        self.k10 = sn2f * (d22 - e * d12)
+        self.k11 = (snf * cs) * (2.0 * s2 - e * s1)
         self.p2 = s2p * sn2f
-        self.p3 = s1p * sn / f
-        self.q2 = -s2 * sn2f / f
-        self.q3 = -s1 * sn / (f * f)
+        self.p3 = s1p * snf
+        self._snf, self._sn2f, self._f = snf, sn2f, f
+        self.phi_col = None  # TubeSolver.phi_column, made once
+
+    @property
+    def q2(self):
+        """d R2 / d f (for sensitivities only: made when asked)."""
+        return self.parts[1] * (self._sn2f * (-1.0 / self._f))
+
+    @property
+    def q3(self):
+        """d R3 / d f."""
+        return self.parts[0] * (self._snf * (-1.0 / self._f))
 
 
 class TubeSolver:
@@ -185,10 +247,11 @@ class TubeSolver:
     True
     """
 
-    def __init__(self, tube, nodes=None, xtol=1e-11, max_iter=40, max_resolution_error=1e-6):
+    def __init__(self, tube, nodes=None, xtol=1e-11, max_iter=40, max_resolution_error=1e-6, layer=None):
         self.tube = tube
         self.mat = tube.material
-        self.grid = HalfGrid(nodes or default_nodes(tube.aspect))
+        self.layer = layer
+        self.grid = HalfGrid(nodes or default_nodes(tube.aspect), map=layer)
         self.xtol = xtol
         self.max_iter = max_iter
         self.max_resolution_error = max_resolution_error
@@ -202,13 +265,21 @@ class TubeSolver:
         K[0, 0] = 1.0  # r(ring) = b replaces the kinematic equation at the ring point
         K[m:, m:] = self._kD_odd
         self._K0 = K
+        A = np.zeros((2 * m + 1, 2 * m + 1))
+        A[:2 * m, :2 * m] = K
+        self._A0 = A  # the bordered matrix's template (the border is filled per solve)
+        self._lu = None  # the last bordered factorisation (see linear_solve)
         i = np.arange(m)
-        self._d00 = i[1:] * (2 * m + 1)                  # flat indices of the diagonals of the four blocks
-        self._d01 = i[1:] * (2 * m) + m + i[1:]
-        self._d10 = (m + i) * (2 * m) + i
-        self._d11 = (m + i) * (2 * m + 1)
+        # flat indices of the diagonals of the four blocks, in the 2M x 2M matrix and in the bordered one
+        self._diag = {w: (i[1:] * w + i[1:], i[1:] * w + m + i[1:], (m + i) * w + i, (m + i) * w + m + i)
+                      for w in (2 * m, 2 * m + 1)}
         self._wL = self.grid.w * tube.aspect  # sum(wL * u) = int_{-L/2}^{L/2} u dZ for even u
-        self._kappa = 1e3  # estimate of the quadratic-convergence constant (updated by newton)
+        x = self.grid.x
+        # the interval from each point towards the middle (the last one's reaches x = 0) and towards the ring
+        # (none for the ring point): where hoop_stress_minimum looks for a dip
+        self._gaps = (x - np.append(x[1:], 0.0), np.append(0.0, x[:-1] - x[1:]))
+        self._gap_max = float(max(self._gaps[0].max(), self._gaps[1].max()))
+        self._kappa = KAPPA0  # estimate of the quadratic-convergence constant (updated by newton)
 
     # ------------------------------------------------------------------ equations
     def unpack(self, y):
@@ -225,8 +296,9 @@ class TubeSolver:
         R = np.empty(3 * m)
         R[:m] = self._kD_even @ r - l1 * cs
         R[0] = r[0] - self.tube.prestretch
-        R[m:2 * m] = self._kD_odd @ t + s2 * sn * sn / f
-        R[2 * m:] = s1 * sn / f - 1.0
+        snf = sn * (1.0 / f)
+        R[m:2 * m] = self._kD_odd @ t + s2 * (sn * snf)
+        R[2 * m:] = s1 * snf - 1.0
         return R, Linearisation(self, y, phi, f, parts, sn, cs)
 
     def linear_solve(self, lin, b, border=None):
@@ -234,48 +306,79 @@ class TubeSolver:
         (column of J for the extra unknown phi, 3M-vector row for the extra equation, corner), b of length 3M+1.
 
         Without a border ``b`` may have several columns. lambda1 is eliminated node by node (see
-        ``Linearisation``).
+        ``Linearisation``), and the dense system of order 2M (2M + 1 bordered) is solved by LU (LAPACK getrf/getrs,
+        called directly: at these sizes numpy's wrapper costs as much as the factorisation). The last bordered
+        factorisation is kept: a second solve with the same Linearisation and border (the tangent of pseudo-
+        arclength continuation, whose matrix is the last corrector step's) costs one back-substitution.
         """
         m = self.m
         a22 = lin.a22
-        if np.min(np.abs(a22)) < 1e-12 * max(1.0, np.max(np.abs(a22))):
-            raise SolverError("the axial balance is singular at a node (d s1 / d lambda1 = 0): a local "
-                              "electromechanical instability of the membrane")
-        c0 = lin.a02 / a22
-        c0[0] = 0.0
-        c1 = lin.a12 / a22
-        K = self._K0.copy()
-        K.flat[self._d00] += -c0[1:] * lin.a20[1:]
-        K.flat[self._d01] = (lin.a01 - c0 * lin.a21)[1:]
-        K.flat[self._d10] = lin.a10 - c1 * lin.a20
-        K.flat[self._d11] += lin.a11 - c1 * lin.a21
         b = np.asarray(b, dtype=float)
         b3 = b[2 * m:3 * m]
-        rhs = np.empty((2 * m + (border is not None),) + b.shape[1:])
-        rhs[:m] = b[:m] - (c0 * b3.T).T
-        rhs[m:2 * m] = b[m:2 * m] - (c1 * b3.T).T
+        if border is not None:
+            cached = self._lu
+            if (cached is not None and cached[0] is lin and cached[2] == border[2]
+                    and (cached[9] is border[0] or np.array_equal(cached[9], border[0]))
+                    and np.array_equal(cached[1], border[1])):
+                return self._bordered_back(lin, b, cached[3:9])
+        aa = abs(a22)
+        if not aa.min() >= 1e-12 * max(1.0, aa.max()):
+            raise SolverError("the axial balance is singular at a node (d s1 / d lambda1 = 0): a local "
+                              "electromechanical instability of the membrane")
+        c0, c1 = lin.c0, lin.c1
+        K = (self._K0 if border is None else self._A0).copy()
+        d00, d01, d10, d11 = self._diag[K.shape[0]]
+        K.flat[d00] += lin.k00[1:]
+        K.flat[d01] = lin.k01[1:]
+        K.flat[d10] = lin.k10
+        K.flat[d11] += lin.k11
         if border is None:
-            dd = np.linalg.solve(K, rhs)
+            rhs = np.empty((2 * m,) + b.shape[1:])
+            rhs[:m] = b[:m] - (c0 * b3.T).T
+            rhs[m:2 * m] = b[m:2 * m] - (c1 * b3.T).T
+            _, _, dd, info = _gesv(K, rhs, overwrite_a=1)
+            if info != 0:
+                raise SolverError("singular Newton matrix (the collocation equations have no unique solution here)")
             d3 = ((b3.T - lin.a20 * dd[:m].T - lin.a21 * dd[m:].T) / a22).T
             return np.concatenate((dd, d3))
         col, row, corner = border
         col3 = col[2 * m:]
         gl = row[2 * m:] / a22
-        A = np.empty((2 * m + 1, 2 * m + 1))
-        A[:2 * m, :2 * m] = K
-        A[:m, 2 * m] = col[:m] - c0 * col3
-        A[m:2 * m, 2 * m] = col[m:2 * m] - c1 * col3
-        A[2 * m, :m] = row[:m] - gl * lin.a20
-        A[2 * m, m:2 * m] = row[m:2 * m] - gl * lin.a21
-        A[2 * m, 2 * m] = corner - gl @ col3
-        rhs[2 * m] = b[3 * m] - (gl @ b3)
-        dd = np.linalg.solve(A, rhs)
-        d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / a22
+        K[:m, 2 * m] = col[:m] - c0 * col3
+        K[m:2 * m, 2 * m] = col[m:2 * m] - c1 * col3
+        K[2 * m, :m] = row[:m] - gl * lin.a20
+        K[2 * m, m:2 * m] = row[m:2 * m] - gl * lin.a21
+        K[2 * m, 2 * m] = corner - gl @ col3
+        lu, piv, info = _getrf(K, overwrite_a=1)
+        if info != 0:
+            raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
+        self._lu = (lin, np.array(row, dtype=float), corner, lu, piv, c0, c1, gl, col3,
+                    col if col is lin.phi_col else np.array(col, dtype=float))
+        return self._bordered_back(lin, b, self._lu[3:9])
+
+    def _bordered_back(self, lin, b, factors):
+        """The bordered solve from its factorisation (lu, piv, c0, c1, gl, col3): reduce the right-hand side,
+        back-substitute, recover lambda1."""
+        lu, piv, c0, c1, gl, col3 = factors
+        m = self.m
+        b3 = b[2 * m:3 * m]
+        rhs = np.empty(2 * m + 1)
+        rhs[:m] = b[:m] - c0 * b3
+        rhs[m:2 * m] = b[m:2 * m] - c1 * b3
+        rhs[2 * m] = b[3 * m] - gl @ b3
+        dd, info = _getrs(lu, piv, rhs)
+        d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / lin.a22
         return np.concatenate((dd[:2 * m], d3, dd[2 * m:]))
 
     def phi_column(self, lin):
-        m = self.m
-        return np.concatenate((np.zeros(m), lin.p2, lin.p3))
+        """d R / d phi (a 3M-vector; the same array for the same Linearisation: do not modify it)."""
+        col = lin.phi_col
+        if col is None:
+            m = self.m
+            col = lin.phi_col = np.zeros(3 * m)
+            col[m:2 * m] = lin.p2
+            col[2 * m:] = lin.p3
+        return col
 
     def force_column(self, lin):
         m = self.m
@@ -302,24 +405,29 @@ class TubeSolver:
 
     # ------------------------------------------------------------------ Newton
     def _admissible(self, y):
-        """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test)."""
+        """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test):
+        I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim (``GentDielectric.gent_fraction`` < 1, written out: this runs at
+        every Newton trial)."""
         m = self.m
         r, t, l1 = y[:m], y[m:2 * m], y[2 * m:]
-        if not (r.min() > 0.0 and l1.min() > 0.0 and np.abs(t).max() < 0.5 * np.pi):
+        if not (r.min() > 0.0 and l1.min() > 0.0 and abs(t).max() < 0.5 * np.pi):
             return False
-        return bool(self.mat.gent_fraction(l1, r).max() < 1.0)
+        a = l1 * r
+        return bool((l1 * l1 + r * r + 1.0 / (a * a)).max() < 3.0 + self.mat.jlim)
 
-    def newton(self, y, phi, f, extra=None, max_iter=None):
+    def newton(self, y, phi, f, extra=None, max_iter=None, check_start=True):
         """Newton's method from ``y`` (and ``phi``); with ``extra``, phi is an unknown too.
 
         Returns (y, phi, iterations, lin) at the converged point, ``lin`` the Linearisation there (one Newton
         step old, which is what sensitivities need to within the tolerance). Raises SolverError on failure.
         Steps are damped (halved) until the iterate stays in the domain of the Gent law and, on the plain system,
-        the residual decreases.
+        the residual decreases. ``check_start=False`` skips the test of the start (for a predictor a short step
+        from an equilibrium: every iterate taken is tested anyway, and a start outside the domain ends in a
+        SolverError all the same).
         """
         y = np.array(y, dtype=float)
         max_iter = max_iter or self.max_iter
-        if not self._admissible(y):
+        if check_start and not self._admissible(y):
             raise SolverError("initial guess is outside the domain of the Gent law", value=phi)
         n = 3 * self.m
         prev = None
@@ -329,16 +437,19 @@ class TubeSolver:
             if extra is None:
                 d = self.linear_solve(lin, -R)
                 dp = 0.0
-                norm0 = np.max(np.abs(R))
+                norm0 = abs(R).max()
             else:
                 g, gy, gp = extra(self, y, phi, lin)
-                d = self.linear_solve(lin, -np.append(R, g), border=(self.phi_column(lin), gy, gp))
+                rhs = np.empty(n + 1)
+                rhs[:n] = -R
+                rhs[n] = -g
+                d = self.linear_solve(lin, rhs, border=(self.phi_column(lin), gy, gp))
                 dp = d[n]
                 d = d[:n]
-                norm0 = max(np.max(np.abs(R)), abs(g))
-            if not np.all(np.isfinite(d)) or not np.isfinite(dp):
+                norm0 = max(abs(R).max(), abs(g))
+            step = max(abs(d).max(), abs(dp))  # NaN if any component is
+            if not math.isfinite(step):
                 raise SolverError(f"non-finite Newton step at phi = {phi:.6g}, f = {f:.6g}", value=phi)
-            step = max(np.max(np.abs(d)), abs(dp))
             # error left after this step: |d| theta/(1 - theta) with the contraction theta of the last two steps,
             # or, on the first step, kappa |d|^2 with the largest quadratic-convergence constant kappa seen lately
             # on this tube; when it is below xtol the step is taken without evaluating the residual again
@@ -348,7 +459,11 @@ class TubeSolver:
                 done = step * theta / (1.0 - theta) <= self.xtol
             else:
                 done = prev is None and self._kappa * step * step <= self.xtol
-            if done or step <= 1e-14:
+            if step <= 1e-14:
+                # a step at round-off carries no information: the start is returned as it is (so that solving a
+                # converged state again gives it back bit for bit, whatever the rounding of the residual)
+                return y, phi, it, lin
+            if done:
                 yn = y + d
                 if self._admissible(yn):
                     return yn, phi + dp, it, lin
@@ -357,8 +472,8 @@ class TubeSolver:
                 yn, pn = y + lam * d, phi + lam * dp
                 if self._admissible(yn):
                     Rn, linn = self.residual(yn, pn, f)
-                    normn = np.max(np.abs(Rn))
-                    if np.isfinite(normn) and (extra is not None or normn < norm0 or norm0 < 1e-8 or lam < 1e-3):
+                    normn = abs(Rn).max()
+                    if math.isfinite(normn) and (extra is not None or normn < norm0 or norm0 < 1e-8 or lam < 1e-3):
                         break
                 lam *= 0.5
                 if lam < 1e-4:
@@ -432,8 +547,11 @@ class TubeSolver:
 
     def _aspect_homotopy(self, f):
         y = None
-        for a in np.geomspace(min(0.5, self.tube.aspect), self.tube.aspect, 12):
-            s = TubeSolver(Tube(a, self.tube.prestretch, self.tube.jlim), nodes=self.grid.n, xtol=self.xtol)
+        aspects = np.geomspace(0.5, self.tube.aspect, 12) if self.tube.aspect > 0.5 else []
+        # the last one exactly the tube's (geomspace's end can round below L/B = 0.05, out of range)
+        for a in [*aspects[:-1], self.tube.aspect]:
+            s = TubeSolver(Tube(a, self.tube.prestretch, self.tube.jlim), nodes=self.grid.n, xtol=self.xtol,
+                           layer=self.layer)
             y = s.newton(s.rest_guess(f) if y is None else y, 0.0, f, max_iter=80)[0]
         return y
 
@@ -533,19 +651,82 @@ class TubeSolver:
             if err > self.max_resolution_error:
                 raise ResolutionError(f"discretisation too coarse: estimated error {err:.2e} > "
                                       f"{self.max_resolution_error:.0e} with {self.grid.n} intervals at "
-                                      f"phi = {phi:.6g}; use more nodes", value=phi, limit=self.grid.n)
+                                      f"phi = {phi:.6g}; use more nodes", value=phi, limit=self.grid.n, state=st)
         return st
 
-    def refined(self, factor=1.5):
-        """A solver for the same tube with about ``factor`` times as many points (same tolerances)."""
+    def refined(self, factor=1.5, state=None):
+        """A solver for the same tube with about ``factor`` times as many points (same tolerances).
+
+        With ``state`` (an unresolved state, ``ResolutionError.state``) whose meridian turns in a layer narrower
+        than ``LAYER_MAX_WIDTH`` (``find_layer``), the new grid can also put half of its points in that layer
+        (``chebyshev.LayerMap`` centred there, of width 1.5 times the layer's half width at half maximum: the
+        width that converged fastest on the layers measured, at the middle of L/B = 0.5, b/B = 6 and at the knee
+        of L/B = 20, b/B = 3, both at f = 0.05); 81 to 151 intervals then resolve what 401 Chebyshev intervals
+        without the map did not. Whether it does is decided on the state itself: solved again on the finer grid
+        with and without the new map, the smaller resolution error estimate wins. Without ``state`` the grid
+        keeps this solver's map (unmapped for ``TubeSolver(tube, nodes=n)``, all that the FMU rebuilds). Raises
+        SolverError past MAX_NODES intervals."""
         n = int(self.grid.n * factor) | 1
         if n > MAX_NODES:
-            raise SolverError(f"the boundary layer at the rings is too thin to resolve with {MAX_NODES} Chebyshev "
-                              f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}): the "
+            raise SolverError(f"the layer where the meridian turns is too thin to resolve with {MAX_NODES} Chebyshev "
+                              f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}"
+                              f"{', with a layer map' if self.layer is not None else ''}): the "
                               "hoop tension far exceeds the axial force; raise the force or shorten the tube",
                               limit=MAX_NODES)
+        layer = self.layer
+        if state is not None:
+            found = find_layer(state)
+            if found is not None:
+                # an unresolved state can look sharper than it is: an interior layer's width is kept above 0.02
+                # (narrower maps, 0.01 and below, converged to spurious states in the cases measured; at the ring,
+                # where the points cluster anyway, above 0.002), and shrinks by at most 0.7 from the width of the
+                # earlier layer it replaces. A layer that moved along the curve keeps its earlier place too (the
+                # curve starts at zero voltage again on the new grid); one near an earlier layer replaces it.
+                x0 = found[0]
+                prev = layer.layers if layer is not None else ()
+                near = [e for c, e in prev if abs(c - x0) <= 2.0 * e + 3.0 * found[1]]
+                width = max(1.5 * found[1], 0.002 if x0 == 1.0 else 0.02, 0.7 * max(near, default=0.0))
+                old = [(c, e) for c, e in prev if abs(c - x0) > 2.0 * e + 3.0 * found[1]]
+                mapped = LayerMap(old[-2:] + [(x0, width)], 0.5)
+                # the map helps where the layer is what the grid lacks, and can hurt where it is not (near the
+                # Gent limit the stiffening needs points everywhere): the state itself is solved on both finer
+                # grids, and the one with the smaller resolution error estimate is taken
+                best = None
+                for cand in (mapped, layer):
+                    trial = TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
+                                       max_resolution_error=None, layer=cand)
+                    try:
+                        err = trial.solve(state.voltage, state.force, guess=trial.transfer(state)).resolution_error
+                    except SolverError:
+                        continue
+                    if best is None or err < best[0]:
+                        best = (err, cand)
+                if best is not None:
+                    layer = best[1]
         return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
-                          max_resolution_error=self.max_resolution_error)
+                          max_resolution_error=self.max_resolution_error, layer=layer)
+
+    def refinement_change(self, state, factor=1.5, control="voltage"):
+        """The refinement check of a state of this solver: the largest relative change of separation and charge
+        (capacitance at zero voltage) when it is solved again, at the same voltage and force, on about ``factor``
+        times as many intervals with the same layer map; with ``control="charge"`` at the same charge, comparing
+        separation and voltage (for a state at a voltage maximum, where the voltage does not fix the state). An
+        independent check of ``TubeState.resolution_error``, which reads the tail of the coefficients and can be
+        low before they decay geometrically (at the Gent limit end of short tubes: an estimate 3e-7 with a change
+        9e-4). Returns inf if the finer solve fails."""
+        fine = TubeSolver(self.tube, nodes=int(self.grid.n * factor) | 1, xtol=self.xtol, max_iter=self.max_iter,
+                          max_resolution_error=None, layer=self.layer)
+        try:
+            g = fine.transfer(state)
+            if control == "charge" and state.voltage > 0:
+                st = fine.solve_charge(state.charge, state.force, guess=g)
+                q = (state.voltage, st.voltage)
+            else:
+                st = fine.solve(state.voltage, state.force, guess=g)
+                q = (state.charge, st.charge) if state.voltage > 0 else (state.capacitance, st.capacitance)
+        except SolverError:
+            return math.inf
+        return max(abs(state.separation / st.separation - 1.0), abs(q[0] / q[1] - 1.0))
 
     def transfer(self, state):
         """A state of this solver's grid interpolated from a state on another grid (a starting guess)."""
@@ -556,16 +737,19 @@ class TubeSolver:
                             g.interpolate(state.lambda1, x, +1)))
         return TubeState(self, y, state.voltage, state.force, 0, None)
 
-    def solve_resolved(self, voltage, force, guess=None):
+    def solve_resolved(self, voltage, force, guess=None, layers=False):
         """``solve``, moving to finer solvers while the discretisation error estimate is too large.
-        Returns (state, solver) where solver is the one that resolved it."""
+        Returns (state, solver) where solver is the one that resolved it. With ``layers`` the finer solvers may
+        carry a layer map placed by the unresolved state (``refined(state=...)``); without, they stay what
+        ``TubeSolver(tube, nodes=n)`` rebuilds from the number of intervals alone (what the FMU's saved states
+        record)."""
         solver = self
         while True:
             try:
                 g = solver.transfer(guess) if guess is not None else None
                 return solver.solve(voltage, force, guess=g), solver
-            except ResolutionError:
-                solver = solver.refined()
+            except ResolutionError as e:
+                solver = solver.refined(state=e.state if layers else None)
 
 
 @dataclass
@@ -657,6 +841,16 @@ class TubeState:
         cases it sits at the ring; with a large pre-stretch it can sit inside the tube, between points."""
         return self.hoop_stress_minimum[1]
 
+    @property
+    def tension_margin(self):
+        """``min_hoop_stress`` plus a floor at the solver's precision, HOOP_ROUNDOFF times Newton's ``xtol``
+        (in units of mu): the margin that decides loss of tension (``continuation.limit_margins``, ``limits``).
+        The middle of a long tube is the uniaxial membrane, where sigma2 is zero up to an exponentially small
+        tension (L/B = 20, b/B = 1, f = 0.05: -2e-12 at rest, Newton's error in the nodal values times the
+        stiffness); without the floor its sign is noise, and a curve that starts at such a negative value never
+        sees the ring lose tension. The located loss of tension moves by the floor, 5e-11 mu."""
+        return self.min_hoop_stress + HOOP_ROUNDOFF * self.solver.xtol
+
     @cached_property
     def hoop_stress_minimum(self):
         """(Z, sigma2) of the smallest true hoop stress along the tube, from the interpolating polynomials of r and
@@ -666,38 +860,86 @@ class TubeState:
         finds the minimum in that interval, Z to about 1e-12 of L/2, wherever the slope could take it to zero or
         below the smallest nodal value. Elsewhere - sigma2 clearly positive, far from loss of tension - the
         smallest nodal value stands (within a slope times an interval of the true one), which keeps the common
-        case at the cost of one slope per local minimum."""
+        case at the cost of one slope per local minimum. Where sigma2 is flat zero (the uniaxial middle of a long
+        tube, below a noise level set by the resolution error; see the code) it counts as up to that level
+        above its value, so that round-off there does not decide loss of tension.""" 
         from scipy.optimize import minimize_scalar
 
         g, mat, phi = self.solver.grid, self.solver.mat, self.voltage
         sig = self.sigma2
         x, m = g.x, g.m
+        inward, outward = self.solver._gaps
+        # the common case at once: if sigma2 cannot reach zero between points even falling at the steepest nodal
+        # slope across the widest interval, the smallest nodal value stands (every test below would say so)
+        lo_sig = float(sig.min())
+        # (1e-4 of the largest hoop stress bounds the noise level below, 10 resolution errors <= 1e-5 times the
+        # stiffness: far from zero no point is flat zero)
+        if (lo_sig >= 1e-4 * max(1.0, float(abs(sig).max()))
+                and lo_sig > float(abs(g.D_even @ sig).max()) * self.solver._gap_max):
+            k = int(sig.argmin())
+            return 0.5 * self.tube.aspect * float(x[k]), lo_sig
 
         def at(xs):
             xs = np.atleast_1d(xs)
             return mat.true_stresses(g.interpolate(self.lambda1, xs, +1), g.interpolate(self.r, xs, +1), phi)[1]
 
-        best = (float(x[int(np.argmin(sig))]), float(np.min(sig)))
-        left = np.concatenate(([np.inf], sig[:-1]))
-        right = np.concatenate((sig[1:], [sig[-1]]))
-        mins = np.nonzero((sig <= left) & (sig <= right))[0]
-        # d sigma2/dx at the local minima, sigma2 = s2 r: d12 r l1' + (d22 r + s2) r'  (' = d/dx; nominal s2)
-        r = self.r[mins]
-        _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(self.lambda1[mins], r, phi)
-        slopes = d12 * r * (g.D_even[mins] @ self.lambda1) + (d22 * r + s2n) * (g.D_even[mins] @ self.r)
-        for i, slope in zip(mins, slopes):
+        # The middle of a long tube is the uniaxial membrane: sigma2 is zero there to an exponentially small
+        # tension, and the nodal values scatter about zero by the solver's precision (+-5e-11 mu at L/B = 20,
+        # b/B = 3, f = 0.05 at 191 intervals, 1e-8 at 127: it grows with the resolution error). Where sigma2 and its
+        # change to the next point are both below a noise level that scatter says nothing of the sign. The level
+        # is that point's own: sigma2's change for errors of 10 resolution errors (at least 1e-9) in r and
+        # lambda1, r (|d s2/d r| r_max + |d s2/d l1| l1_max) + |s2| r_max (one level for the whole tube, from the
+        # largest hoop stress, 500 at the ring near the Gent limit, would be far above the middle's). Such
+        # flat-zero points count as up to that noise level above their value, weighted continuously by how flat
+        # and how small they are (so that the margin has no jump for the event location to find). A real loss of
+        # tension is steep (at the ring, or a dip inside: b/B = 6) and gets no weight.
+        w = None
+        noise = np.zeros(m)
+        if abs(sig).min() < 1e-4 * max(1.0, float(abs(sig).max())):  # the bound of the noise level (above)
+            r, l1 = self.r, self.lambda1
+            _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(l1, r, phi)
+            rmax, lmax = float(r.max()), float(l1.max())
+            noise = max(1e-9, 10.0 * self.resolution_error) * (r * (abs(d22) * rmax + abs(d12) * lmax)
+                                                               + abs(s2n) * rmax)
+        if (abs(sig) < noise).any():
+            step = abs(np.diff(sig))  # change to the next point (differences: no derivative amplifies the noise)
+            fall = np.maximum(np.append(step, 0.0), np.append(0.0, step))
+            w = np.clip(1.0 - fall / noise, 0.0, 1.0) * np.clip(1.0 - abs(sig) / noise, 0.0, 1.0)
+            sig = sig + noise * w
+        k = int(sig.argmin())
+        best = (float(x[k]), float(sig[k]))
+        low = np.empty(m, dtype=bool)  # local minima of the nodal values (the last point's right is itself)
+        low[0] = sig[0] <= sig[1]
+        low[1:-1] = (sig[1:-1] <= sig[:-2]) & (sig[1:-1] <= sig[2:])
+        low[-1] = sig[-1] <= sig[-2]
+        mins = np.flatnonzero(low)
+        # d sigma2/dx at the local minima: the derivative of the interpolant of the nodal values (one row of the
+        # differentiation matrix each; to the discretisation error the slope of sigma2(l1(x), r(x)))
+        slopes = g.D_even[mins] @ sig
+        # the interval towards lower values, and the first test below for all minima at once (best only falls,
+        # so those it rules out stay ruled out); and none where the fall across the interval is below the noise
+        # (the interpolant wiggles by the resolution error where sigma2 is flat zero; a real dip between points
+        # falls steeply: b/B = 6, 1e-3 and more)
+        width = np.where(slopes > 0, inward[mins], outward[mins])
+        fall = abs(slopes) * width
+        keep = (sig[mins] - fall < min(best[1], 0.0)) & (fall > noise[mins])
+        for i, slope in zip(mins[keep], slopes[keep]):
             if slope > 0:      # lower towards the middle (smaller x)
-                lo, hi = (x[i + 1] if i + 1 < m else 0.0), x[i]
+                lo, hi, j = (x[i + 1] if i + 1 < m else 0.0), x[i], min(i + 1, m - 1)
             elif slope < 0 and i > 0:
-                lo, hi = x[i], x[i - 1]
+                lo, hi, j = x[i], x[i - 1], i - 1
             else:
                 continue
             if sig[i] - abs(slope) * (hi - lo) >= min(best[1], 0.0):
                 continue  # even falling at this slope across the interval it stays positive (or above the best)
             res = minimize_scalar(lambda t: float(at(t)[0]), bounds=(lo, hi), method="bounded",
                                   options={"xatol": 1e-12})
-            if res.fun < best[1]:
-                best = (float(res.x), float(res.fun))
+            v = float(res.fun)
+            if w is not None:  # a dip between flat-zero points is the interpolant's wiggle: weighted like them
+                nz = max(noise[i], noise[j])
+                v += nz * max(w[i], w[j]) * min(max(1.0 - abs(v) / nz, 0.0), 1.0)
+            if v < best[1]:
+                best = (float(res.x), v)
         return 0.5 * self.tube.aspect * best[0], best[1]
 
     def weakest_point(self, strength):
@@ -744,8 +986,8 @@ class TubeState:
     def resolution_error(self):
         """Estimate of the discretisation error: the size of the highest Chebyshev coefficients of r and lambda1
         relative to their largest, from the values at the points."""
-        tail = self.solver.grid.tail
-        return float(max(np.max(np.abs(tail @ u)) / np.max(np.abs(u)) for u in (self.r, self.lambda1)))
+        u = self.y.reshape(3, -1)[::2]  # r and lambda1
+        return float((abs(self.solver.grid.tail @ u.T).max(axis=0) / abs(u).max(axis=1)).max())
 
     def sensitivities(self):
         """Derivatives of separation and charge with respect to voltage and force at fixed other load.
@@ -778,6 +1020,6 @@ class TubeState:
     def limits(self):
         """Which limits this state is past: a dict of booleans."""
         return {
-            "tension_lost": bool(self.min_hoop_stress < 0.0),
+            "tension_lost": bool(self.tension_margin < 0.0),
             "gent_limit": bool(self.gent_fraction >= 1.0),
         }

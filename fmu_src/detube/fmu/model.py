@@ -39,16 +39,18 @@ import math
 
 import numpy as np
 
+from ..chebyshev import LayerMap
 from ..continuation import limit_margins, trace_curve
 from ..errors import DetubeError, LimitExceeded, ParameterError, SolverError
 from ..params import TubeDesign, check_nodes
-from ..tube import GENT_MARGIN, ChargeEquation, ResolutionError, TubeSolver, TubeState
+from ..tube import FORCE_RANGE, GENT_MARGIN, KAPPA0, ChargeEquation, ResolutionError, TubeSolver, TubeState
 from ..wrinkling import CylinderBranch, WrinkledCylinder, solve_cylinder
 from .interface import DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, INPUTS, PARAMETERS
 
 OK, LIMIT, INVALID, FAILURE = 0, 1, 2, 3
 _FLAG = {"loss_of_tension": "tension_lost", "snap_through": "snap_through", "breakdown": "breakdown"}
 _CACHE = 8  # forces whose curve and wrinkled branch are kept
+_ANCHORS = 5    # forces across the validated range whose curves are traced at initialisation
 _WARM_ITER = 8  # a warm start that needs more Newton iterations is not warm: the step goes by the force's curve
 
 
@@ -135,14 +137,16 @@ class TubeCoSim:
             self.solver = TubeSolver(self.design.tube, nodes=nodes or None)
             self._solvers, self._curves, self._branches = {}, {}, {}
             f = self._normal_force(self.inputs["force"])
-            rest, self.solver = self.solver.solve_resolved(0.0, f)
+            rest, self.solver = self.solver.solve_resolved(0.0, f, layers=True)
             self.rest_separation = rest.separation * self.design.B
             self._rest, self._rest_kappa = rest, self.solver._kappa
             # the start force's limits, known before the first step (initialisation is not a step: its time is
             # not bounded by the 50 ms a step may take)
+            self._anchors = {}
             curve = self._curve(f)
             if curve.voltage_reason == "loss_of_tension" or curve.charge_reason == "loss_of_tension":
                 self._branch(f)
+            self._trace_anchors()
             self._initialised_for = self._snapshot()
         self.committed = self.last_taut = self._rest
         self.solver = self._rest.solver
@@ -267,7 +271,7 @@ class TubeCoSim:
         if phi > curve.voltage_limit:
             return self._past_voltage_limit(curve, phi, f, V)
         guess = curve.guess_at_voltage(phi)
-        st = self._with_refinement(lambda s, g: s.solve(phi, f, guess=g), guess)
+        st = self._with_refinement(lambda s, g: s.solve(phi, f, guess=g), guess, grid=guess.solver)
         if not self._within_limits(st):  # at the limit to round-off
             return self._past_voltage_limit(curve, phi, f, V)
         return st
@@ -304,7 +308,7 @@ class TubeCoSim:
         curve = self._curve(f)
         if q <= curve.charge_limit:
             guess = curve.guess_at_charge(q)
-            st = self._with_refinement(lambda s, g: s.solve_charge(q, f, guess=g), guess)
+            st = self._with_refinement(lambda s, g: s.solve_charge(q, f, guess=g), guess, grid=guess.solver)
             if self._within_limits(st):
                 return st
         return self._past_charge_limit(curve, q, f, Q)
@@ -362,9 +366,32 @@ class TubeCoSim:
         if f not in self._curves:
             if len(self._curves) >= _CACHE:
                 self._curves.clear()
-            solver = TubeSolver(self.design.tube, nodes=self.solver.grid.n)
-            self._curves[f] = ForceCurve(solver, f, self.design.breakdown_normalised)
+            self._curves[f] = self._trace(f, self._anchor_grid(f))
         return self._curves[f]
+
+    def _trace(self, f, grid):
+        solver = TubeSolver(self.design.tube, nodes=grid.grid.n, layer=grid.layer)
+        return ForceCurve(solver, f, self.design.breakdown_normalised)
+
+    def _anchor_grid(self, f):
+        """The grid to start a new force's curve on: the finest of the anchor curve nearest in log force (a small
+        force needs a finer grid, with points in the layer where the meridian turns), else the FMU's."""
+        if not self._anchors:
+            return self.solver
+        fa = min(self._anchors, key=lambda a: abs(math.log(a / f)))
+        return self._anchors[fa]
+
+    def _trace_anchors(self):
+        """Curves at forces across the validated range, traced once at initialisation: they set the grid a new
+        force's curve starts on, so that a step to a far force does not refine the grid from scratch."""
+        self._anchors = {}
+        lo, hi = FORCE_RANGE
+        for fa in np.geomspace(lo, hi, _ANCHORS):
+            try:
+                c = self._trace(float(fa), self.solver)
+            except (SolverError, np.linalg.LinAlgError, FloatingPointError):
+                continue   # no taut curve there (the rest state past a limit): no anchor
+            self._anchors[float(fa)] = max((s.solver for s in c.states), key=lambda s: s.grid.n)
 
     def _branch(self, f):
         if f not in self._branches:
@@ -377,16 +404,18 @@ class TubeCoSim:
         g = limit_margins(st, self.design.breakdown_normalised)
         return g["loss_of_tension"] >= 0.0 and g["breakdown"] > 0.0 and g["gent_limit"] > 0.0
 
-    def _with_refinement(self, solve, base):
-        solver = self.solver
+    def _with_refinement(self, solve, base, grid=None):
+        """``solve(solver, guess)`` on the FMU's grid (or on ``grid``'s: a curve's, already refined for its
+        force), refined until the state is resolved; the solver that resolved it becomes the FMU's."""
+        solver = self.solver if grid is None else self._solver_for(_grid_key(grid))
         while True:
             g = solver.transfer(base) if base is not None else None
             try:
                 st = solve(solver, g)
                 self.solver = solver
                 return st
-            except ResolutionError:
-                solver = solver.refined()
+            except ResolutionError as e:
+                solver = solver.refined(state=e.state)  # finer, with points in the layer where it needs them
 
     # wrinkled membrane --------------------------------------------------------
     def _checked_wrinkled(self, st):
@@ -533,12 +562,13 @@ class TubeCoSim:
                 return None
             if is_wrinkled(st):
                 return {"wrinkled": [st.l1, st.m2], "voltage": st.voltage, "force": st.force}
-            return {"y": st.y.tolist(), "voltage": st.voltage, "force": st.force, "n": st.solver.grid.n}
+            return {"y": st.y.tolist(), "voltage": st.voltage, "force": st.force, "grid": _grid_key(st.solver)}
 
         return {"inputs": dict(self.inputs), "params": dict(self.params), "committed": pack(self.committed),
                 "committed_inputs": dict(self.committed_inputs) if self.committed_inputs else None,
                 "previous": pack(self.previous), "last_taut": pack(self.last_taut), "held_charge": self.held_charge,
-                "rest_separation": self.rest_separation, "nodes_now": self.solver.grid.n if self.solver else None,
+                "rest_separation": self.rest_separation,
+                "grid_now": _grid_key(self.solver) if self.solver else None,
                 # the solver's convergence estimate decides when Newton stops: part of the state for exact replays
                 "kappa": self.solver._kappa if self.solver else None}
 
@@ -556,7 +586,7 @@ class TubeCoSim:
                 return None
             if "wrinkled" in p:
                 return WrinkledCylinder(self.design.tube, p["voltage"], p["force"], *p["wrinkled"])
-            solver = self._solver_for(p["n"])
+            solver = self._solver_for(p["grid"])
             return TubeState(solver, np.array(p["y"], dtype=float), p["voltage"], p["force"], 0, None)
 
         self.committed = unpack(s["committed"])
@@ -565,18 +595,34 @@ class TubeCoSim:
         self.held_charge = s["held_charge"]
         self.committed_inputs = dict(s["committed_inputs"]) if s.get("committed_inputs") else None
         self.rest_separation = s["rest_separation"]
-        self.solver = self._solver_for(s["nodes_now"])
+        self.solver = self._solver_for(s["grid_now"])
         if s.get("kappa") is not None:
             self.solver._kappa = s["kappa"]
         self._cache_key = None
         self._shown = None
 
-    def _solver_for(self, n):
-        if self.solver.grid.n == n:
+    def _solver_for(self, key):
+        """The solver of a saved grid: its number of intervals and its layer map (``_grid_key``)."""
+        key = (key[0], None if key[1] is None else tuple(tuple(e) for e in key[1]), key[2])
+        if _grid_key(self.solver) == key:
             return self.solver
-        if n not in self._solvers:
-            self._solvers[n] = TubeSolver(self.design.tube, nodes=n)
-        return self._solvers[n]
+        if key not in self._solvers:
+            n, layers, share = key
+            self._solvers[key] = TubeSolver(self.design.tube, nodes=n,
+                                            layer=None if layers is None else LayerMap(layers, share))
+        solver = self._solvers[key]
+        # another grid than the present one starts with the solver's initial convergence estimate, whatever it
+        # solved before: what a step gives depends on the FMU state alone (its grid and estimate are saved)
+        solver._kappa = KAPPA0
+        return solver
+
+
+def _grid_key(solver):
+    """(intervals, layers or None, share): what rebuilds a solver's grid, saved with the FMU state."""
+    layer = solver.layer
+    if layer is None:
+        return (solver.grid.n, None, None)
+    return (solver.grid.n, tuple(tuple(e) for e in layer.layers), layer.share)
 
 
 def _finite(name, value, unit):
