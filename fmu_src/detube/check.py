@@ -173,17 +173,22 @@ def confirm_by_solve_bvp(state, tol=1e-8):
     return ref["separation"] / state.separation - 1.0, float(np.min(sigma2) / scale)
 
 
-def _curve_case(aspect, prestretch, force, jlim=120.0, expect=None):
-    """The curve must end at loss of tension (every curve of the validated range does: README), with finite
-    points, and solve_bvp must confirm the end state: the same separation to 1e-6 and a smallest hoop stress zero
-    to 1e-5 of the largest stress. ``expect(curve)`` adds a case's own independent check, returning (ok, text)."""
+def _curve_case(aspect, prestretch, force, jlim=120.0, expect=None, end="loss_of_tension"):
+    """The curve must end at ``end``, with finite points, and solve_bvp must confirm the end state: the same
+    separation to 1e-6, and at loss of tension a smallest hoop stress zero to 1e-5 of the largest stress; at the
+    Gent limit a membrane still taut everywhere (the smallest hoop stress positive) whose (I-3)/Jlim is at the
+    margin to 1e-8. ``expect(curve)`` adds a case's own independent check, returning (ok, text)."""
     from .continuation import trace_curve
-    from .tube import Tube, TubeSolver
+    from .tube import GENT_MARGIN, Tube, TubeSolver
 
     c = trace_curve(TubeSolver(Tube(aspect, prestretch, jlim)), force)
     finite = all(np.all(np.isfinite(v)) for v in c.arrays().values())
     dsep, smin = confirm_by_solve_bvp(c.end)
-    ok = finite and c.end_reason == "loss_of_tension" and abs(dsep) < 1e-6 and abs(smin) < 1e-5
+    if end == "loss_of_tension":
+        at_end = abs(smin) < 1e-5
+    else:
+        at_end = smin > 0 and abs(c.end.gent_fraction - (1.0 - GENT_MARGIN)) < 1e-8
+    ok = finite and c.end_reason == end and abs(dsep) < 1e-6 and at_end
     extra = ""
     if expect is not None:
         more, extra = expect(c)
@@ -213,13 +218,14 @@ def short_tube(fmu):
 
 
 def near_gent_prestretch(fmu):
-    """Pre-stretch b/B = 10.5, near the Gent limit (11.0 for Jlim = 120): still ends at loss of tension."""
-    return _curve_case(2.0, 10.5, 1.0)
+    """Pre-stretch b/B = 10.5, near the Gent limit (11.0 for Jlim = 120): ends at the Gent margin, taut (an end
+    at loss of tension seen earlier was an interpolation artefact: on 301 intervals the middle is taut there)."""
+    return _curve_case(2.0, 10.5, 1.0, end="gent_limit")
 
 
 def small_jlim(fmu):
-    """Jlim = 10."""
-    return _curve_case(2.0, 3.0, 1.0, jlim=10.0)
+    """Jlim = 10: ends at the Gent margin, taut."""
+    return _curve_case(2.0, 3.0, 1.0, jlim=10.0, end="gent_limit")
 
 
 def tiny_force(fmu):
