@@ -14,7 +14,8 @@ last grid point.
   curve, where it is at the ring; with a large pre-stretch the middle can lose tension first).
 * ``snap_through``: d phi / ds = 0 with phi falling afterwards, a voltage maximum (recorded; the curve goes on
   unless ``stop_at_snap_through``).
-* ``breakdown``: the largest field along the tube reaches ``breakdown_field`` (terminal).
+* ``breakdown``: the local field somewhere along the tube reaches the local breakdown strength ``breakdown_field``
+  (constant, or a law in the area stretch: ``breakdown.BreakdownStrength``) (terminal).
 * ``gent_limit``: (I - 3)/Jlim reaches 1 - ``gent_margin`` anywhere (terminal): the chains are near full extension,
   where the stiffening is so steep that a physical membrane ruptures.
 """

@@ -1,11 +1,12 @@
-"""Quasi-static equilibrium of the ring-clamped dielectric elastomer tube (MODEL.md), by spectral collocation.
+"""Quasi-static equilibrium of the ring-clamped dielectric elastomer tube (docs/MODEL.md), by spectral
+collocation.
 
 What it solves
 --------------
 On the half tube 0 < Z < L/2 (lengths by B, stresses by mu, voltage phi = Phi/(H sqrt(mu/eps)), force
 f = P/(2 pi mu B H)), for the unknown functions r(Z), theta(Z), lambda1(Z):
 
-    dr/dZ     = lambda1 cos(theta)                      (kinematics, MODEL.md eq. 2)
+    dr/dZ     = lambda1 cos(theta)                      (kinematics, docs/MODEL.md)
     dtheta/dZ = -s2 sin(theta)^2 / f                    (equilibrium, = -(s2/s1) sin(theta), eq. 11)
     s1 sin(theta) = f                                   (axial balance, eq. 12, algebraic)
     theta(0) = pi/2,  r(L/2) = b/B,  lambda2 = r
@@ -22,7 +23,8 @@ membrane is taut, so the error falls geometrically with the number of points: 20
 the middle (the paper's method, ``shooting``), whose sensitivity to the initial radius grows like exp(L/B) so that
 long tubes become ill-conditioned, a global method is uniformly well conditioned; unlike general-purpose BVP
 solvers (``scipy.integrate.solve_bvp``) it needs no mesh adaption and, warm-started from the previous step, one
-to three Newton iterations with a dense system of order 3M, which is what makes it cheap enough for every
+to three Newton iterations with a dense system of order 2M (3M unknowns, lambda1 eliminated node by node: see
+``Linearisation``), which is what makes it cheap enough for every
 co-simulation step.
 
 The same Newton iteration, bordered with one extra unknown (the voltage) and one extra equation, serves charge
@@ -40,6 +42,7 @@ and the reason; it never returns NaN.
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Protocol
 
 import numpy as np
 from scipy.linalg import lapack
@@ -154,15 +157,14 @@ def find_layer(state, samples=4001):
     return float(x[i]), float(w)
 
 
-class Extra:
+class Extra(Protocol):
     """One extra scalar equation g(y, phi) = 0 with phi as an extra unknown (a bordered Newton system)."""
 
     def __call__(self, solver, y, phi, lin):
         """Return (g, dg/dy, dg/dphi) at (y, phi); ``lin`` is the Linearisation there."""
-        raise NotImplementedError
 
 
-class ChargeEquation(Extra):
+class ChargeEquation:
     """phi C(y) = q: charge control."""
 
     def __init__(self, q):
@@ -171,18 +173,6 @@ class ChargeEquation(Extra):
     def __call__(self, solver, y, phi, lin):
         cap, dcap = solver.capacitance_and_gradient(y)
         return phi * cap - self.q, phi * dcap, cap
-
-
-class RingHoopStress(Extra):
-    """s2 at the ring = 0: loss of tension (sigma2 = s2 lambda2 has the sign of s2)."""
-
-    def __call__(self, solver, y, phi, lin):
-        m = solver.m
-        s1, s2, d11, d12, d22, s1p, s2p = lin.parts
-        g = np.zeros(3 * m)
-        g[0] = d22[0]
-        g[2 * m] = d12[0]
-        return s2[0], g, s2p[0]
 
 
 class Linearisation:
@@ -754,7 +744,7 @@ class TubeSolver:
 
 @dataclass
 class TubeState:
-    """One equilibrium. Fields are normalised (MODEL.md): lengths by B, stresses by mu, field by sqrt(mu/eps).
+    """One equilibrium. Fields are normalised (docs/MODEL.md): lengths by B, stresses by mu, field by sqrt(mu/eps).
 
     Node arrays run from the ring (index 0, Z = L/2) towards the middle. ``Z``, ``r``, ``z``, ``theta``,
     ``lambda1``, ``lambda2``, ``sigma1``, ``sigma2``, ``field``; scalars ``separation`` (l/B), ``charge``

@@ -4,6 +4,8 @@ Every message the FMU logs is kept with its status and category (``log``); when 
 or a step), ``refusal()`` is its own explanation, not the generic text of the pythonfmu wrapper that follows it.
 """
 from ctypes import byref
+import itertools
+import weakref
 import zipfile
 
 from fmpy import extract, read_model_description
@@ -59,6 +61,44 @@ def check_fmu(path):
     return md
 
 
+def _text(b):
+    return b.decode(errors="replace") if isinstance(b, bytes) else str(b)
+
+
+def _dispatch(env, inst, status, cat, msg):
+    """The one logger of every FmuTube: FMPy's proxy (which formats the FMU's printf-style message) keeps a single
+    process-wide Python logger, the last one registered. A logger per instance would dangle once its instance is
+    collected, and the next FMU message in the process, of any instance, would call freed memory (a segfault seen
+    in a test run); so one logger, alive for the whole process, passes each message to its instance."""
+    tube = _LISTENERS.get(env or 0)
+    m = _text(msg)
+    if tube is None:
+        print(f"[{_text(inst)}] {m}")  # an instance that is gone, or another FMU's (FMPy's default prints too)
+        return
+    tube.messages.append(m)
+    tube.log.append((int(status), _text(cat), m))
+
+
+_LISTENERS = weakref.WeakValueDictionary()
+_KEYS = itertools.count(1)
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
+_PROXY = []
+
+
+def _logger_proxy():
+    """The logger for the callbacks: FMPy's formatting proxy in front of ``_dispatch``, registered once."""
+    if not _PROXY:
+        probe = fmi2CallbackFunctions()
+        probe.logger = _LOGGER
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(byref(probe))   # makes _LOGGER the proxy's process-wide logger
+        except Exception:
+            pass
+        _PROXY.append(probe.logger)
+    return _PROXY[0]
+
+
 class FmuTube:
     """One instance of the FMU. ``params`` are set in initialisation mode (SI values by variable name), ``start``
     inputs too. ``init_error`` holds the exception if initialisation failed (the messages say why)."""
@@ -70,24 +110,13 @@ class FmuTube:
         self.unzip = unzip or extract(str(path))
         self.messages = []
         self.log = []  # (status, category, message) of every message the FMU logged
-
-        def text(b):
-            return b.decode(errors="replace") if isinstance(b, bytes) else str(b)
-
-        def logger(env, inst, status, cat, msg):
-            m = text(msg)
-            self.messages.append(m)
-            self.log.append((int(status), text(cat), m))
-
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.logger = _logger_proxy()
         cb.allocateMemory = defaultCallbacks.allocateMemory
         cb.freeMemory = defaultCallbacks.freeMemory
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(byref(cb))
-        except Exception:
-            pass
+        self._key = next(_KEYS)
+        cb.componentEnvironment = self._key   # which instance a message is for (the logger is shared)
+        _LISTENERS[self._key] = self
         self._callbacks = cb  # kept alive as long as the instance
         self.s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
                            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
