@@ -37,6 +37,11 @@ FLAGS = ["tension_lost", "snap_through", "breakdown"]
 #: the time series a run records, in this order; each from the master's state, the FMU's outputs, or the run
 COLUMNS = ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity", "separation", "max_field",
            "ring_hoop_stress", "free_energy", "wrinkled_length", "iterations", "residual", "work_mech", "work_el")
+COUPLINGS = ("implicit", "explicit", "implicit-restart", "explicit-restart")
+#: the stops before the end of a macro step, as fractions of the step before its end, where the master predicts the
+#: charge at the end and solves the tube there (see ``_step_running``); more than 2.5e-6 apart (ngspice merges
+#: breakpoints closer than 5e-5 of its maximum step, h / 20)
+TAILS = (1e-2, 1e-3, 1e-4)
 _FROM_STATE = {"time": "t", "force": "P", "stroke": "x", "velocity": "v"}
 _FROM_OUTPUT = {"voltage": "terminal_voltage", **{k: k for k in ("charge", "capacitance", "separation", "max_field",
                                                                "ring_hoop_stress", "free_energy", "wrinkled_length")}}
@@ -59,6 +64,13 @@ class Results:
     steps: int = 0
     max_residual: float = 0.0
     failure: bool = False
+    solves: int = 0           # charge- or voltage-controlled tube solves (FMU output reads after an input change)
+    step_s: list = field(default_factory=list)      # wall time of each macro step (the benchmark's median)
+    step_cpu_s: list = field(default_factory=list)  # and the process's CPU time (robust on a shared machine)
+
+    def median_step_ms(self, cpu=False):
+        x = self.step_cpu_s if cpu else self.step_s
+        return 1e3 * float(np.median(x)) if x else float("nan")
 
     def array(self, name):
         return np.asarray(self.columns[name], dtype=float)
@@ -71,10 +83,15 @@ class Master:
             raise DetubeError("without a circuit the scenario needs a prescribed voltage")
         if load is None and force is None:
             raise DetubeError("without a mechanical load the scenario needs a prescribed force")
-        if coupling not in ("implicit", "explicit"):
-            raise DetubeError(f"coupling = {coupling!r} must be 'implicit' or 'explicit'")
+        if coupling not in COUPLINGS:
+            raise DetubeError(f"coupling = {coupling!r} must be one of {', '.join(COUPLINGS)}")
         self.circuit, self.load, self.force, self.voltage = circuit, load, force, voltage
-        self.coupling, self.tol, self.max_iter = coupling, tol, max_iter
+        # "-restart": the circuit as a fresh transient per pass (the scheme before the running transient; kept as
+        # the benchmark's baseline)
+        self.restart = coupling.endswith("-restart")
+        self.coupling, self.tol, self.max_iter = coupling.replace("-restart", ""), tol, max_iter
+        self.solves = 0
+        self.rt = None
         self.progress = progress
         p = dict(params or {})
         p["control"] = 1 if circuit is not None else 0
@@ -96,6 +113,7 @@ class Master:
         else:
             f.set("voltage", elec)
         out = f.reals(OUTPUTS)
+        self.solves += 1
         out["status"] = f.get("solver_status")
         if out["status"] != 0:
             raise _StepFailure(f.get("solver_message") or f.last_message() or "the FMU reported a problem")
@@ -129,6 +147,8 @@ class Master:
         raise _StepFailure(f"the mechanical loop did not converge at t = {t + h:.6g} s (residual {r:.3e} m)")
 
     def _step(self, t, h, s, prev):
+        if self.circuit is not None and not self.restart:
+            return self._step_running(t, h, s)
         implicit = self.coupling == "implicit"
         if self.circuit is None:
             V1 = self.voltage(t + h)
@@ -160,6 +180,104 @@ class Master:
         raise _StepFailure(f"the electrical loop did not converge in {self.max_iter} passes at t = {t + h:.6g} s "
                            f"(capacitance residual {cres:.2e})")
 
+    def _step_running(self, t, h, s):
+        """One macro step on the running transient (``self.rt``); ngspice advances once over the step, in pieces.
+
+        Implicit: ngspice runs the bulk of the step, [t, t + h - d] (d = h / 100), with the capacitance going
+        linearly in time from the one it sees at t to the one extrapolated (quadratically) from the last three
+        steps: the restarted scheme's path to a predicted end. At t + h - d, the charge at t + h is predicted from
+        ngspice's charge, current and current slope there (an error of order d^3), the tube and the mechanics
+        are solved together at that charge, and from there to t + h ngspice sees the capacitance law
+        C = C_t + D (q - q_t), the tube's solved state linearised in its charge (D = dC/dq along the mechanics'
+        solution, a secant between two solves, else the last one): ngspice itself closes the electrical loop at
+        each of its time points, however stiff the circuit is at the port (a conducting diode clamps the
+        voltage, so that the charge follows the capacitance at once). At t + h - d/10 (then d/100) the
+        prediction is made again; when it moves by more than ``tol`` (relative), the tube is solved again there
+        and the law re-centred: a Newton iteration in time, whose function evaluations are ngspice's own
+        advance. The step ends with the tube at the predicted charge, which ngspice's charge at t + h matches to
+        the reported residual (relative), or, when it does not (a diode that switches within the last d/100),
+        with the tube solved again at ngspice's charge and the capacitance mismatch as the residual.
+
+        Explicit: the capacitance of the last step held over the step, the mechanics as in ``_mechanics``."""
+        rt, tol = self.rt, self.tol
+        t1 = t + h
+        if self.coupling == "explicit":
+            C0 = s["C"]
+            rt.law(t, C0 * 1e9, 0.0, t1, C0 * 1e9, 0.0)
+            r = rt.advance(t1)
+            P, x1, v1, out, mres = self._mechanics(t, h, s, r["q"], s["P"], False)
+            self._c_seen = C0
+            return dict(P=P, x=x1, v=v1, out=out, circ=None, iters=1, res=max(abs(out["capacitance"] - C0) /
+                        out["capacitance"], mres), w_el=r["w_el"])
+        hist = self._hist
+        Cs = self._c_seen
+        C1 = _extrapolate([hk["C"] for hk in hist] + [s["C"]])
+        if not (C1 > 0):
+            C1 = s["C"]
+        P = _extrapolate([hk["P"] for hk in hist] + [s["P"]]) if self.load is not None else s["P"]
+        if not (P > 0):
+            P = s["P"]
+        stops = [t1 - f * h for f in TAILS]
+        tb = stops[0]
+        rt.breakpoints(stops[1:] if self._stiff else stops[1:2])
+        rt.breakpoints([t1])
+        D = self._D
+        if self._stiff and D:
+            # where the charge follows the capacitance at once, the bulk too closes the loop, around the path
+            # extrapolated in both: C = C_lin(t) + D (q - q_lin(t)); a path in time alone would move the charge
+            # with the extrapolation's error, and the prediction at the first stop with it
+            q0 = self._q_seen
+            q1e = _extrapolate([hk["Q"] for hk in hist] + [s["Q"]])
+            cb, qb = Cs + (C1 - Cs) * (tb - t) / h, q0 + (q1e - q0) * (tb - t) / h
+            rt.law(t, (Cs - D * q0) * 1e9, D, tb, (cb - D * qb) * 1e9, D)
+        else:
+            rt.law(t, Cs * 1e9, 0.0, tb, (Cs + (C1 - Cs) * (tb - t) / h) * 1e9, 0.0)
+        r = rt.advance(tb, exact=False)
+        w_el = r["w_el"]
+        n0 = self.solves
+        last, qp, moved = None, None, False
+        for j in range(len(stops)):
+            dt = t1 - r["t"]
+            if dt <= 0.0:
+                break                                          # ngspice merged the stop with the step's end
+            q_new = r["q"] + r["i"] * dt + 0.5 * r["di"] * dt * dt
+            if qp is not None and abs(q_new - qp) <= tol * max(abs(q_new), abs(qp)):
+                break                                          # the prediction holds: on to t + h
+            moved = qp is not None
+            qp = q_new
+            P, x1, v1, out, mres = self._mechanics(t, h, s, qp, P, True)
+            Ct = out["capacitance"]
+            if last is not None and abs(Ct - last[1]) > 1e-8 * Ct:
+                D = (Ct - last[1]) / (qp - last[0])            # dC/dq along the mechanics' solution at t + h
+            elif D is None:
+                V, Ci = out["terminal_voltage"], out["incremental_capacitance"]
+                D = (1.0 - Ct / Ci) / V if V != 0 and Ci > 0 else 0.0   # at fixed force: a start
+            last = (qp, Ct)
+            # from the law ngspice sees now to the tube's, linearised at qp, blended over the rest of the step
+            c_now, d_now = rt.capacitance(r["q"]), rt.slope()
+            rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (Ct - D * qp) * 1e9, D)
+            if j + 1 == len(stops):
+                break
+            # one check nearer t + h always (a diode that starts to conduct makes the charge follow the law at
+            # once); more after one that moved the prediction
+            r = rt.advance(stops[j + 1], exact=False)
+            w_el += r["w_el"]
+        if r["t"] < t1:
+            r = rt.advance(t1)
+            w_el += r["w_el"]
+        self._D = D
+        q1 = r["q"]
+        self._stiff = moved
+        res_el = abs(q1 - qp) / max(abs(q1), abs(qp)) if qp is not None and q1 != qp else 0.0
+        if qp is None or res_el > tol:
+            # the charge moved off the prediction in the last piece: the tube at ngspice's charge, and the
+            # capacitance mismatch as the residual
+            self._stiff = True
+            P, x1, v1, out, mres = self._mechanics(t, h, s, q1, P, True)
+            res_el = abs(out["capacitance"] - rt.capacitance(q1)) / out["capacitance"]
+        self._c_seen, self._q_seen = rt.capacitance(q1), q1
+        return dict(P=P, x=x1, v=v1, out=out, circ=None, iters=self.solves - n0, res=max(res_el, mres), w_el=w_el)
+
     # ------------------------------------------------------------------ the run
     def run(self, t_end, h):
         if not (h > 0 and t_end > 0 and math.isfinite(h) and math.isfinite(t_end)):
@@ -185,9 +303,8 @@ class Master:
             for node in self.circuit.cap_nodes:
                 cols[f"v({node})"] = []
         res = Results(cols)
-        w_mech = w_el = 0.0
 
-        def record(st, o, iters, resid):
+        def record(st, o, iters, resid, w_mech=0.0, w_el=0.0):
             run = {"iterations": iters, "residual": resid, "work_mech": w_mech, "work_el": w_el}
             for k in COLUMNS:
                 cols[k].append(st[_FROM_STATE[k]] if k in _FROM_STATE else o[_FROM_OUTPUT[k]] if k in _FROM_OUTPUT
@@ -198,10 +315,28 @@ class Master:
 
         record(s, out, 0, 0.0)
         t0 = time.perf_counter()
+        self.solves = 0
+        if self.circuit is not None and not self.restart:
+            self.rt = self.circuit.running(t_end, h, s["C"])
+            self._c_seen, self._q_seen, self._hist, self._D, self._stiff = s["C"], s["Q"], [], None, True
+        try:
+            self._loop(n, h, s, res, record)
+        finally:
+            if self.rt is not None:
+                self.rt.close()
+                self.rt = None
+        res.runtime_s = time.perf_counter() - t0
+        res.solves = self.solves
+        return res
+
+    def _loop(self, n, h, s, res, record):
+        f = self.fmu
+        w_mech = w_el = 0.0
         prev = None
         report_every = max(1, n // 10)
         for i in range(n):
             t = i * h
+            t_start, c_start = time.perf_counter(), time.process_time()
             saved = f.s.getFMUstate()
             try:
                 st = self._step(t, h, s, prev)
@@ -226,15 +361,17 @@ class Master:
             w_mech += 0.5 * (s["P"] + st["P"]) * (st["x"] - s["x"])
             w_el += st["w_el"]
             prev = s
+            if self.rt is not None:
+                self._hist = (self._hist + [s])[-2:]
             s = dict(t=t + h, P=st["P"], x=st["x"], v=st["v"], Q=o["charge"], V=o["terminal_voltage"],
                      C=o["capacitance"], compliance=o["compliance"])
             res.max_residual = max(res.max_residual, st["res"])
-            record(s, o, st["iters"], st["res"])
+            record(s, o, st["iters"], st["res"], w_mech, w_el)
             res.steps = i + 1
+            res.step_s.append(time.perf_counter() - t_start)
+            res.step_cpu_s.append(time.process_time() - c_start)
             if self.progress and (i + 1) % report_every == 0:
                 self.progress(i + 1, n)
-        res.runtime_s = time.perf_counter() - t0
-        return res
 
     def close(self):
         self.fmu.close()
@@ -242,3 +379,13 @@ class Master:
 
 class _StepFailure(Exception):
     pass
+
+
+def _extrapolate(ys):
+    """The next value of an equally spaced sequence: quadratic through its last three values (linear through two,
+    the last one alone)."""
+    if len(ys) >= 3:
+        return 3.0 * ys[-1] - 3.0 * ys[-2] + ys[-3]
+    if len(ys) == 2:
+        return 2.0 * ys[-1] - ys[-2]
+    return ys[-1]

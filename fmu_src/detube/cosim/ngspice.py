@@ -92,7 +92,34 @@ def engine():
             return 0
 
     _ENGINE = _Engine.new_instance(send_data=False)
+    _lean_source_callback(_ENGINE)
     return _ENGINE
+
+
+def _lean_source_callback(ng):
+    """Register a leaner external-source callback than PySpice's (which decodes the source's name at every call):
+    ngspice calls it once per Newton iteration of every time point, rejected ones included, so over a run it is
+    called hundreds of thousands of times. The functions are looked up by the address of the name ngspice passes
+    (fixed per source instance), decoded once. Same contract as ``get_vsrc_data``: a value of the source at
+    ``t_offset + time``, 0 for a source without a function."""
+    from PySpice.Spice.NgSpice.Shared import ffi
+
+    by_address = {}
+
+    def callback(voltage, time, node, ngspice_id, user_data):
+        entry = by_address.get(node)        # a cffi pointer hashes by its address
+        if entry is None or entry[0] is not ng.externals:
+            entry = (ng.externals, ng.externals.get(ffi.string(node).decode("utf8", "replace").lower()))
+            by_address[node] = entry
+        fn = entry[1]
+        voltage[0] = fn(ng.t_offset + time) if fn is not None else 0.0
+        return 0
+
+    ng._lean_vsrc_c = ffi.callback("int (double *, double, char *, int, void *)", callback)
+    rc = ng._ngspice_shared.ngSpice_Init_Sync(ng._lean_vsrc_c, ng._get_isrc_data_c, ffi.NULL, ng._ngspice_id,
+                                              ng._self_c)
+    if rc:
+        raise CircuitError(f"ngspice refused the source callback (ngSpice_Init_Sync returned {rc})")
 
 
 def _param_pairs(line):
@@ -261,3 +288,141 @@ class Circuit:
     def accept(self, result):
         self.state = dict(result["state"])
         self._complete = True
+
+    def running(self, t_end, h, c0):
+        """Start one transient for a whole run from the present state, the transducer at capacitance c0 [F]: a
+        ``RunningTransient`` (stepped by its ``advance``), instead of a fresh transient per ``step``."""
+        return RunningTransient(self, t_end, h, c0)
+
+
+class RunningTransient:
+    """One ngspice transient of a ``Circuit``, advanced in the foreground from stop to stop (``advance``) and never
+    restarted: ngspice cannot go back, so whatever the master iterates it iterates outside ngspice, and the
+    transducer's inputs for the time after the present stop may be changed at every stop.
+
+    The transducer's capacitance is a law in its own charge, ``C = a(t) + d(t) q``, a and d linear in time between
+    two stops (``law``): ``Vcap`` of the netlist becomes ``Bcap ccap 0 V = v(capa) + v(capb)*time + (v(capd) +
+    v(cape)*time)*v(qt)`` with four DC sources that ``alter`` sets at each stop (5 us each; an external source
+    would cost a Python callback at every Newton iteration of every time point). With d = 0 it is the
+    prescribed capacitance of the restarted steps; with the tube's slope dC/dq at a solved state ngspice closes
+    the electrical loop itself, at each of its time points, around that state. ``advance(T)`` runs to T exactly (a breakpoint and a stop) and returns the transducer's charge, its
+    current and the current's slope there, the nodes' voltages and the electrical work since the last stop.
+    The analysis' stop time lies beyond the run (``resume`` on a finished analysis would restart from zero)."""
+
+    def __init__(self, circuit, t_end, h, c0):
+        self.c = circuit
+        ng = engine()
+        self.ng, self.lib = ng, ng._ngspice_shared
+        self.k_law = [c0 * 1e9, 0.0, 0.0, 0.0]
+        ng.externals = dict(circuit.sources)
+        ng.t_offset = 0.0
+        law = ("Bcap ccap 0 V = v(capa) + v(capb)*time + (v(capd) + v(cape)*time)*v(qt)\n"
+               + "\n".join(f"Vcap{x} cap{x} 0 DC {v!r}" for x, v in zip("abde", self.k_law)))
+        text = re.sub(r"^\s*vcap\s+ccap\s+0\s+external\s*$", law, circuit._netlist(circuit.state), count=1,
+                      flags=re.M | re.I)
+        self.dt = h / circuit.points
+        try:
+            ng.load_circuit(text)
+        except Exception as e:
+            raise CircuitError(f"ngspice rejected netlist {circuit.path}: {e}; last messages: "
+                               f"{' | '.join(ng.messages[-5:])}") from None
+        self.t_stop = t_end + 4 * h
+        self.started = False
+        self.t = 0.0
+        self.k = 0          # index of the last point read
+        self.nodes = [n for n in circuit.cap_nodes]
+
+    def _cmd(self, text):
+        # ngSpice_Command directly: PySpice's exec_command treats the "simulation interrupted" of a stop as an error
+        return self.lib.ngSpice_Command(text.encode())
+
+    def _vec(self, name, k0):
+        vi = self.lib.ngGet_Vec_Info(name.encode())
+        if vi == _ffi_null():
+            raise CircuitError(f"ngspice has no vector {name!r} for {self.c.path}")
+        n = vi.v_length
+        return np.frombuffer(_ffi().buffer(vi.v_realdata + k0, (n - k0) * 8), dtype=float).copy()
+
+    def law(self, t0, a0, d0, t1, a1, d1):
+        """From the present stop on: C = a + d q (C in nF, q in nF V, i.e. q / 1 nF), a and d linear in time through
+        (a0, d0) at t0 and (a1, d1) at t1."""
+        kb = (a1 - a0) / (t1 - t0)
+        ke = (d1 - d0) / (t1 - t0)
+        k = [float(x) for x in (a0 - kb * t0, kb, d0 - ke * t0, ke)]
+        for x, old, new in zip("abde", self.k_law, k):
+            if new != old:
+                self._cmd(f"alter vcap{x} dc = {new!r}")
+        self.k_law = k
+
+    def slope(self):
+        """dC/dq of the law now in force at the present stop."""
+        return self.k_law[2] + self.k_law[3] * self.t
+
+    def capacitance(self, q):
+        """The capacitance [F] that the law now in force gives at charge q [C] at the present stop."""
+        ka, kb, kd, ke = self.k_law
+        return (ka + kb * self.t + (kd + ke * self.t) * q * 1e9) * 1e-9
+
+    def breakpoints(self, times):
+        """Times ngspice must land on exactly, set before it starts on the way to them: one set at a stop just
+        before it can be stepped over (ngspice has chosen its next step already)."""
+        for T in times:
+            self.lib.ngSpice_SetBkpt(T)
+
+    def advance(self, T, exact=True):
+        """Run to T, a time given to ``breakpoints`` before (or the next stop time at the least). ``exact=False``:
+        a stop anywhere from T to the last breakpoint will do (ngspice may merge close breakpoints); the stop's
+        time is the result's ``t``."""
+        if not T > self.t:
+            raise CircuitError(f"ngspice cannot go back: asked for t = {T!r} s at t = {self.t!r} s")
+        self._cmd("delete all")
+        self.lib.ngSpice_SetBkpt(T)
+        # ngspice takes a time within MINBREAK (5e-5 of its maximum step) of a breakpoint for the breakpoint and
+        # may step over the rest: stop there, and carry the charge over the last sliver with its current
+        sliver = 5.1e-5 * self.dt
+        self._cmd(f"stop when time >= {T - sliver!r}")
+        if not self.started:
+            self.started = True
+            self._cmd(f"tran {self.dt:.12g} {self.t_stop:.12g} 0 {self.dt:.12g}")
+        else:
+            self._cmd("resume")
+        k0 = max(self.k - 1, 0)          # the last point of the previous stop, to integrate across it
+        t = self._vec("time", k0)
+        if not exact and t.size and t[-1] > T:
+            T = float(t[-1])
+        if t.size == 0 or not (T - sliver * 1.01 <= t[-1] <= T + 1e-9 * self.dt):
+            raise CircuitError(f"ngspice stopped early for {self.c.path} at t = {t[-1] if t.size else 0:.9g} s "
+                               f"(asked for {T:.9g} s); last messages: {' | '.join(self.ng.messages[-5:])}")
+        n = k0 + t.size
+        q = 1e-9 * self._vec("qt", k0)
+        vt = self._vec(self.c.node, k0)
+        end = {nd: float(self._vec(nd, n - 1)[-1]) for nd in self.nodes}
+        if not all(math.isfinite(x) for x in end.values()) or not math.isfinite(q[-1]):
+            raise CircuitError(f"ngspice returned a non-finite node voltage for {self.c.path} at t = {T:.6g} s")
+        # the transducer's current (= dq/dt) at T and its slope over ngspice's last interval
+        i = self._vec("vsense#branch", max(n - 2, 0))
+        tt = t[-2:] if t.size >= 2 else self._vec("time", max(n - 2, 0))
+        di = (i[-1] - i[-2]) / (tt[-1] - tt[-2]) if i.size == 2 and tt.size == 2 and tt[-1] > tt[-2] else 0.0
+        w = float(np.sum(0.5 * (vt[1:] + vt[:-1]) * np.diff(q)))
+        gap = T - t[-1]
+        q_end = float(q[-1] + i[-1] * gap + 0.5 * di * gap * gap)
+        w += float(vt[-1]) * (q_end - float(q[-1]))
+        self.k, self.t = n, T
+        self.c.state = end
+        self.c.state["qt"] = q_end * 1e9
+        return {"t": T, "q": q_end, "v": float(vt[-1]), "i": float(i[-1] + di * gap), "di": float(di), "w_el": w,
+                "state": end}
+
+    def close(self):
+        for cmd in ("delete all", "destroy all", "remcirc"):
+            self._cmd(cmd)
+
+
+def _ffi():
+    from PySpice.Spice.NgSpice.Shared import ffi
+
+    return ffi
+
+
+def _ffi_null():
+    return _ffi().NULL
