@@ -62,3 +62,61 @@ def test_netlist_problems_are_named(tmp_path):
     c = Circuit(DRIVE, params=dict(Rout=1e7, Rel=1e4), sources={"Vsrc": lambda t: 1.0})
     c.start(2e-9)
     assert c.step(0.0, 1e-3, 2e-9, 2e-9)["v"] > 0
+
+
+# ---------------------------------------------------------------- the running transient (one per run, never restarted)
+
+def test_running_transient_charges_an_rc_like_the_analytic_solution_across_stops():
+    R, C, V = 1e7 + 1e4, 2e-9, 4000.0
+    c = Circuit(DRIVE, params=dict(Rout=1e7, Rel=1e4), sources={"Vsrc": lambda t: V})
+    c.start(C)
+    tau = R * C
+    h = tau / 10
+    rt = c.running(30 * h, h, C)
+    try:
+        for k in range(1, 31):
+            rt.breakpoints([k * h])
+            r = rt.advance(k * h)
+            exact = V * (1 - math.exp(-k * h / tau))
+            assert r["q"] == pytest.approx(C * exact, rel=1e-6, abs=1e-15)
+            assert r["i"] == pytest.approx((V - exact) / R, rel=1e-5)          # the current, for the prediction
+            assert r["w_el"] > 0
+    finally:
+        rt.close()
+
+
+def test_running_transient_closes_a_charge_dependent_capacitance_law_itself():
+    # C = a + d q under a constant source through R: at rest v = V, so q = (a + d q) V, q = a V / (1 - d V)
+    V, a, d = 1000.0, 2e-9, 2e-13                 # d V = 0.2: a strong dependence of C on the charge
+    c = Circuit(DRIVE, params=dict(Rout=1e5, Rel=1e4), sources={"Vsrc": lambda t: V})
+    c.start(a)
+    h = 1e-3
+    rt = c.running(0.02, h, a)
+    try:
+        rt.law(0.0, a * 1e9, d, h, a * 1e9, d)
+        for k in range(1, 21):
+            r = rt.advance(k * h)
+        q = a * V / (1 - d * V)
+        assert r["q"] == pytest.approx(q, rel=1e-7)
+        assert rt.capacitance(r["q"]) == pytest.approx(q / V, rel=1e-7)
+        assert rt.slope() == pytest.approx(d)
+    finally:
+        rt.close()
+
+
+def test_running_transient_holds_the_charge_in_open_circuit_as_the_capacitance_path_changes():
+    c = Circuit(os.path.join(ROOT, "tests", "circuits", "open.cir"), initial={"t": 1000.0})
+    caps = [2e-9 * (1 + 0.5 * math.sin(0.7 * k)) for k in range(41)]
+    c.start(caps[0])
+    q0 = c.charge
+    rt = c.running(0.04, 1e-3, caps[0])
+    try:
+        for k in range(40):
+            rt.law(k * 1e-3, caps[k] * 1e9, 0.0, (k + 1) * 1e-3, caps[k + 1] * 1e9, 0.0)
+            r = rt.advance((k + 1) * 1e-3)
+            assert abs(r["q"] / q0 - 1) < 1e-6
+            assert r["v"] == pytest.approx(q0 / caps[k + 1], rel=1e-6)
+        with pytest.raises(CircuitError, match="cannot go back"):
+            rt.advance(0.02)
+    finally:
+        rt.close()

@@ -103,16 +103,23 @@ def test_cosimulation_converges_to_the_monolithic_solution_at_the_schemes_order(
     sc = scenario("actuator-step")
     T = 0.03
     ref = MonolithicActuator(sc).solve(T, t_eval=[T]).y[:, -1]
-    errs = {}
-    for coupling in ("implicit", "explicit"):
+    errs, res = {}, {}
+    # implicit: the running ngspice transient; implicit-restart: a fresh transient per pass (the scheme before)
+    for coupling in ("implicit", "implicit-restart", "explicit"):
         for h in (2e-3, 1e-3, 5e-4):
             r = run_transient(sc, fmu, step=h, duration=T, coupling=coupling)
             errs[coupling, h] = abs(r.array("stroke")[-1] / ref[1] - 1)
-    order_i = np.log2(errs["implicit", 2e-3] / errs["implicit", 5e-4]) / 2
-    order_e = np.log2(errs["explicit", 2e-3] / errs["explicit", 5e-4]) / 2
-    assert 1.8 <= order_i <= 2.3, errs
-    assert 0.85 <= order_e <= 1.15, errs
-    assert errs["implicit", 5e-4] < 1e-3 and errs["implicit", 5e-4] < 0.05 * errs["explicit", 5e-4]
+            res[coupling, h] = r.max_residual
+    for coupling, (lo, hi) in (("implicit", (1.8, 2.3)), ("implicit-restart", (1.8, 2.3)),
+                               ("explicit", (0.85, 1.15))):
+        order = np.log2(errs[coupling, 2e-3] / errs[coupling, 5e-4]) / 2
+        assert lo <= order <= hi, (coupling, errs)
+    for coupling in ("implicit", "implicit-restart"):
+        assert errs[coupling, 5e-4] < 1e-3 and errs[coupling, 5e-4] < 0.05 * errs["explicit", 5e-4]
+        assert max(res[coupling, h] for h in (2e-3, 1e-3, 5e-4)) <= 1e-9, res
+    # the two implicit schemes solve the same coupled equations: equal errors, to a fraction of them
+    for h in (2e-3, 1e-3, 5e-4):
+        assert errs["implicit", h] == pytest.approx(errs["implicit-restart", h], rel=0.1), errs
 
 
 def test_a_run_past_loss_of_tension_stops_with_the_flag_and_keeps_its_results(fmu, tmp_path):

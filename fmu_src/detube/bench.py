@@ -247,13 +247,61 @@ def _order(hs, errs):
     return float(np.polyfit(x, y, 1)[0])
 
 
-def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("actuator", "generator")):
-    """Error against run time of the coupled scenarios, for the implicit and the explicit coupling.
+#: the couplings ``detube bench cosim`` compares: the restarted scheme (a fresh ngspice transient per pass, the one
+#: before the running transient), the running transient, and the explicit baseline
+COSIM_SCHEMES = ("implicit-restart", "implicit", "explicit")
+
+
+def cosim_speed(quick=False, out=print, fmu=None):
+    """Cost of a macro step on the two default scenarios, each coupling in one run: the median over the steps of
+    the wall time and of the process's CPU time (the machine is shared: CPU time is the steadier figure), FMU solves
+    and ngspice passes per step, the largest coupling residual, and the runs' differences (stroke, charge)."""
+    from .cosim.runner import generator_energy, run_transient
+    from .fmu.build import cached_fmu
+    from .scenario import load_scenario
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "scenarios"
+    fmu = fmu or cached_fmu(log=lambda *a: None)
+    rows = []
+    out(f"{'scenario':<15}{'coupling':<18}{'steps':>6}{'wall ms':>9}{'cpu ms':>8}{'solves':>8}{'passes':>8}"
+        f"{'max resid':>11}{'energy bal':>11}")
+    for name, dur in (("actuator-step", 0.1 if quick else None), ("buoy-roll", 1.0 if quick else None)):
+        sc = load_scenario(root / name / "scenario.toml")
+        runs = {}
+        for coupling in COSIM_SCHEMES:
+            r = run_transient(sc, fmu, coupling=coupling, duration=dur)
+            runs[coupling] = r
+            passes = float(np.mean(r.array("iterations")[1:])) if coupling.endswith("-restart") else 1.0
+            bal = None
+            if sc.kind == "generator" and not r.stopped:
+                bal = generator_energy(sc, r).get("energy_balance_error")
+            row = dict(scenario=name, coupling=coupling, steps=r.steps, wall_ms=r.median_step_ms(),
+                       cpu_ms=r.median_step_ms(cpu=True), solves=r.solves / max(r.steps, 1), passes=passes,
+                       max_residual=r.max_residual, energy_balance=bal, stopped=r.stopped or None)
+            rows.append(row)
+            out(f"{name:<15}{coupling:<18}{r.steps:>6d}{row['wall_ms']:>9.2f}{row['cpu_ms']:>8.2f}"
+                f"{row['solves']:>8.2f}{passes:>8.2f}{r.max_residual:>11.1e}"
+                + (f"{bal:>11.1e}" if bal is not None else f"{'':>11}") + (f"  {r.stopped}" if r.stopped else ""))
+        a, b = runs["implicit-restart"], runs["implicit"]
+        if not (a.stopped or b.stopped):
+            d = {k: float(np.max(np.abs(a.array(k) - b.array(k))) / np.max(np.abs(a.array(k)))) for k in
+                 ("stroke", "charge")}
+            out(f"  {name}: implicit against implicit-restart, largest difference over the run (relative to the "
+                f"peak): stroke {d['stroke']:.1e}, charge {d['charge']:.1e}; step cost ratio (wall) "
+                f"{a.median_step_ms() / b.median_step_ms():.1f}, (cpu) "
+                f"{a.median_step_ms(True) / b.median_step_ms(True):.1f}")
+    return rows
+
+
+def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("speed", "actuator", "generator")):
+    """Cost per macro step (``cosim_speed``), then error against run time of the coupled scenarios, for each
+    coupling of ``COSIM_SCHEMES`` side by side in one run.
 
     actuator-step (first 40 ms): stroke and charge at the end against the monolithic reference (scipy Radau,
     rtol 1e-10), macro steps 10 ms to 10 us (three decades). generator-cycle (two force cycles): energy of the
-    second cycle against the Richardson extrapolation of the two finest implicit runs, macro steps 100 ms to
-    0.1 ms (three decades)."""
+    second cycle against the Richardson extrapolation of the two finest runs of the running implicit coupling,
+    macro steps 100 ms to 0.1 ms (three decades). ``quick``: shorter runs and fewer steps, for iterating."""
     import os
 
     import matplotlib
@@ -271,6 +319,10 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("actuat
     fmu = cached_fmu(log=lambda *a: None)
     os.makedirs(outdir, exist_ok=True)
     rows = []
+    out(f"machine: {machine()}")
+    if "speed" in parts:
+        rows += cosim_speed(quick=quick, out=out, fmu=fmu)
+        out("")
 
     sc = load_scenario(root / "actuator-step" / "scenario.toml")
     T = 0.04
@@ -281,57 +333,60 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("actuat
         ref = MonolithicActuator(sc).solve(T, t_eval=[T]).y[:, -1]
         out(f"actuator-step, first {T * 1e3:g} ms; monolithic reference (Radau, rtol 1e-10) in "
             f"{time.perf_counter() - t0:.1f} s: stroke {ref[1]:.9e} m, charge {ref[0]:.9e} C")
-        hs = [1e-2, 4e-3, 1e-3, 4e-4, 1e-4] if quick else [1e-2, 4e-3, 1e-3, 4e-4, 1e-4, 4e-5, 1e-5]
-    out(f"{'coupling':<10}{'step s':>10}{'err stroke':>12}{'err charge':>12}{'run s':>9}{'passes':>8}")
-    for coupling in ("implicit", "explicit") if hs else ():
+        hs = [1e-2, 4e-3, 1e-3, 4e-4] if quick else [1e-2, 4e-3, 1e-3, 4e-4, 1e-4, 4e-5, 1e-5]
+        out(f"{'coupling':<18}{'step s':>10}{'err stroke':>12}{'err charge':>12}{'run s':>9}{'solves':>8}"
+            f"{'max resid':>11}")
+    for coupling in COSIM_SCHEMES if hs else ():
         es = []
         for h in hs:
             r = run_transient(sc, fmu, step=h, duration=T, coupling=coupling)
             ex = abs(r.array("stroke")[-1] / ref[1] - 1) if not r.stopped else float("nan")
             eq = abs(r.array("charge")[-1] / ref[0] - 1) if not r.stopped else float("nan")
             row = dict(scenario="actuator-step", coupling=coupling, step=h, err_stroke=ex, err_charge=eq,
-                       runtime_s=r.runtime_s, passes=float(np.mean(r.array("iterations")[1:])))
+                       runtime_s=r.runtime_s, solves=r.solves / max(r.steps, 1), max_residual=r.max_residual)
             rows.append(row)
             es.append(ex)
-            out(f"{coupling:<10}{h:>10.1e}{ex:>12.2e}{eq:>12.2e}{r.runtime_s:>9.2f}{row['passes']:>8.2f}")
+            out(f"{coupling:<18}{h:>10.1e}{ex:>12.2e}{eq:>12.2e}{r.runtime_s:>9.2f}{row['solves']:>8.2f}"
+                f"{r.max_residual:>11.1e}")
         out(f"  observed order ({coupling}, stroke): {_order(hs, es):.2f}")
 
-    if "generator" not in parts:
-        return rows
-    sc = load_scenario(root / "generator-cycle" / "scenario.toml")
-    sc.duration = 2.0
-    hg = [1e-1, 3e-2, 1e-2, 3e-3] if quick else [1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4]
-    runs = {}
-    for coupling in ("implicit", "explicit"):
-        for h in hg:
-            r = run_transient(sc, fmu, step=h, coupling=coupling)
-            e = generator_energy(sc, r)["energy_per_cycle_J"] if not r.stopped else float("nan")
-            runs[coupling, h] = (e, r)
-            out(f"  (generator-cycle {coupling} h = {h:g} s: energy {e:.9e} J, {r.steps} steps in {r.runtime_s:.1f} s)")
-    e1, e2 = runs["implicit", hg[-1]][0], runs["implicit", hg[-2]][0]
-    eref = e1 + (e1 - e2) / ((hg[-2] / hg[-1]) ** 2 - 1)
-    out(f"\ngenerator-cycle, energy of the second cycle; reference {eref:.9e} J (Richardson, implicit "
-        f"{hg[-2]:g} s and {hg[-1]:g} s)")
-    out(f"{'coupling':<10}{'step s':>10}{'energy J':>14}{'error':>10}{'run s':>9}{'passes':>8}")
-    for coupling in ("implicit", "explicit"):
-        es = []
-        for h in hg:
-            e, r = runs[coupling, h]
-            err = abs(e / eref - 1)
-            row = dict(scenario="generator-cycle", coupling=coupling, step=h, energy_J=e, err_energy=err,
-                       runtime_s=r.runtime_s, passes=float(np.mean(r.array("iterations")[1:])))
-            rows.append(row)
-            es.append(err)
-            out(f"{coupling:<10}{h:>10.1e}{e:>14.6e}{err:>10.2e}{r.runtime_s:>9.2f}{row['passes']:>8.2f}")
-        usable = [(h, x) for h, x in zip(hg[:-2] if coupling == "implicit" else hg, es)]
-        out(f"  observed order ({coupling}, energy): {_order(*zip(*usable)):.2f}")
+    if "generator" in parts:
+        sc = load_scenario(root / "generator-cycle" / "scenario.toml")
+        sc.duration = 2.0
+        hg = [1e-1, 3e-2, 1e-2, 3e-3] if quick else [1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4]
+        runs = {}
+        for coupling in COSIM_SCHEMES:
+            for h in hg:
+                r = run_transient(sc, fmu, step=h, coupling=coupling)
+                e = generator_energy(sc, r)["energy_per_cycle_J"] if not r.stopped else float("nan")
+                runs[coupling, h] = (e, r)
+                out(f"  (generator-cycle {coupling} h = {h:g} s: energy {e:.9e} J, {r.steps} steps in "
+                    f"{r.runtime_s:.1f} s)")
+        e1, e2 = runs["implicit", hg[-1]][0], runs["implicit", hg[-2]][0]
+        eref = e1 + (e1 - e2) / ((hg[-2] / hg[-1]) ** 2 - 1)
+        out(f"\ngenerator-cycle, energy of the second cycle; reference {eref:.9e} J (Richardson, implicit "
+            f"{hg[-2]:g} s and {hg[-1]:g} s)")
+        out(f"{'coupling':<18}{'step s':>10}{'energy J':>14}{'error':>10}{'run s':>9}{'solves':>8}{'max resid':>11}")
+        for coupling in COSIM_SCHEMES:
+            es = []
+            for h in hg:
+                e, r = runs[coupling, h]
+                err = abs(e / eref - 1)
+                row = dict(scenario="generator-cycle", coupling=coupling, step=h, energy_J=e, err_energy=err,
+                           runtime_s=r.runtime_s, solves=r.solves / max(r.steps, 1), max_residual=r.max_residual)
+                rows.append(row)
+                es.append(err)
+                out(f"{coupling:<18}{h:>10.1e}{e:>14.6e}{err:>10.2e}{r.runtime_s:>9.2f}{row['solves']:>8.2f}"
+                    f"{r.max_residual:>11.1e}")
+            usable = [(h, x) for h, x in zip(hg[:-2] if coupling.startswith("implicit") else hg, es)]
+            out(f"  observed order ({coupling}, energy): {_order(*zip(*usable)):.2f}")
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     for a, (scn, key, lab) in zip(ax, (("actuator-step", "err_stroke", "stroke error at 40 ms"),
                                        ("generator-cycle", "err_energy", "energy-per-cycle error"))):
-        for coupling, style in (("implicit", "o-"), ("explicit", "s--")):
+        for coupling, style in zip(COSIM_SCHEMES, ("o-", "^-", "s--")):
             pts = [(r["runtime_s"], r[key]) for r in rows if r["scenario"] == scn and r["coupling"] == coupling
-                   and r[key] > 0 and math.isfinite(r[key])]
+                   and key in r and r[key] > 0 and math.isfinite(r[key])]
             if pts:
                 a.loglog(*zip(*pts), style, label=coupling)
         a.set_xlabel("run time [s]")
