@@ -42,6 +42,9 @@ COUPLINGS = ("implicit", "explicit", "implicit-restart", "explicit-restart")
 #: charge at the end and solves the tube there (see ``_step_running``); more than 2.5e-6 apart (ngspice merges
 #: breakpoints closer than 5e-5 of its maximum step, h / 20)
 TAILS = (1e-2, 1e-3, 1e-4)
+#: a stop in the middle of the step too, where the last step's extrapolated end capacitance missed the tube's by more
+#: than this (relative): coarse steps, a source or a diode that switches
+MID_STOP = 1e-3
 _FROM_STATE = {"time": "t", "force": "P", "stroke": "x", "velocity": "v"}
 _FROM_OUTPUT = {"voltage": "terminal_voltage", **{k: k for k in ("charge", "capacitance", "separation", "max_field",
                                                                "ring_hoop_stress", "free_energy", "wrinkled_length")}}
@@ -211,15 +214,15 @@ class Master:
                         out["capacitance"], mres), w_el=r["w_el"])
         hist = self._hist
         Cs = self._c_seen
-        C1 = _extrapolate([hk["C"] for hk in hist] + [s["C"]])
+        C1 = _extrapolate([hk["C"] for hk in hist[-2:]] + [s["C"]])
         if not (C1 > 0):
             C1 = s["C"]
-        P = _extrapolate([hk["P"] for hk in hist] + [s["P"]]) if self.load is not None else s["P"]
+        P = _extrapolate([hk["P"] for hk in hist[-2:]] + [s["P"]]) if self.load is not None else s["P"]
         if not (P > 0):
             P = s["P"]
-        stops = [t1 - f * h for f in TAILS]
+        stops = [t1 - f * h for f in ((0.5,) if self._coarse else ()) + TAILS]
         tb = stops[0]
-        rt.breakpoints(stops[1:] if self._stiff else stops[1:2])
+        rt.breakpoints(stops[1:] if self._stiff else stops[1:3 if self._coarse else 2])
         rt.breakpoints([t1])
         D = self._D
         if self._stiff and D:
@@ -227,7 +230,12 @@ class Master:
             # extrapolated in both: C = C_lin(t) + D (q - q_lin(t)); a path in time alone would move the charge
             # with the extrapolation's error, and the prediction at the first stop with it
             q0 = self._q_seen
-            q1e = _extrapolate([hk["Q"] for hk in hist] + [s["Q"]])
+            seq = hist + [s]
+            # the law's part at fixed charge, C - D q, follows the mechanics (smooth, inertial): extrapolated
+            # cubically; the charge along it quadratically
+            a1 = _extrapolate([hk["C"] - D * hk["Q"] for hk in seq], cubic=not self._coarse)
+            q1e = _extrapolate([hk["Q"] for hk in seq[-3:]])
+            C1 = a1 + D * q1e
             cb, qb = Cs + (C1 - Cs) * (tb - t) / h, q0 + (q1e - q0) * (tb - t) / h
             rt.law(t, (Cs - D * q0) * 1e9, D, tb, (cb - D * qb) * 1e9, D)
         else:
@@ -252,10 +260,17 @@ class Master:
             elif D is None:
                 V, Ci = out["terminal_voltage"], out["incremental_capacitance"]
                 D = (1.0 - Ct / Ci) / V if V != 0 and Ci > 0 else 0.0   # at fixed force: a start
+            if last is None:
+                C_first = Ct
             last = (qp, Ct)
-            # from the law ngspice sees now to the tube's, linearised at qp, blended over the rest of the step
             c_now, d_now = rt.capacitance(r["q"]), rt.slope()
-            rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (Ct - D * qp) * 1e9, D)
+            if t1 - r["t"] > 0.1 * h:
+                # the middle of the step: aim the path at the tube's capacitance at the predicted charge, with the
+                # slope in force (the law's slope over half a step would bend the path with its own error)
+                rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (Ct - d_now * qp) * 1e9, d_now)
+            else:
+                # from the law ngspice sees now to the tube's, linearised at qp, blended over the rest of the step
+                rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (Ct - D * qp) * 1e9, D)
             if j + 1 == len(stops):
                 break
             # one check nearer t + h always (a diode that starts to conduct makes the charge follow the law at
@@ -276,6 +291,7 @@ class Master:
             P, x1, v1, out, mres = self._mechanics(t, h, s, q1, P, True)
             res_el = abs(out["capacitance"] - rt.capacitance(q1)) / out["capacitance"]
         self._c_seen, self._q_seen = rt.capacitance(q1), q1
+        self._coarse = qp is None or abs(C_first - C1) > MID_STOP * C_first
         return dict(P=P, x=x1, v=v1, out=out, circ=None, iters=self.solves - n0, res=max(res_el, mres), w_el=w_el)
 
     # ------------------------------------------------------------------ the run
@@ -319,6 +335,7 @@ class Master:
         if self.circuit is not None and not self.restart:
             self.rt = self.circuit.running(t_end, h, s["C"])
             self._c_seen, self._q_seen, self._hist, self._D, self._stiff = s["C"], s["Q"], [], None, True
+            self._coarse = True
         try:
             self._loop(n, h, s, res, record)
         finally:
@@ -362,7 +379,7 @@ class Master:
             w_el += st["w_el"]
             prev = s
             if self.rt is not None:
-                self._hist = (self._hist + [s])[-2:]
+                self._hist = (self._hist + [s])[-3:]
             s = dict(t=t + h, P=st["P"], x=st["x"], v=st["v"], Q=o["charge"], V=o["terminal_voltage"],
                      C=o["capacitance"], compliance=o["compliance"])
             res.max_residual = max(res.max_residual, st["res"])
@@ -381,9 +398,11 @@ class _StepFailure(Exception):
     pass
 
 
-def _extrapolate(ys):
+def _extrapolate(ys, cubic=False):
     """The next value of an equally spaced sequence: quadratic through its last three values (linear through two,
-    the last one alone)."""
+    the last one alone); ``cubic``: cubic through the last four where there are four."""
+    if cubic and len(ys) >= 4:
+        return 4.0 * ys[-1] - 6.0 * ys[-2] + 4.0 * ys[-3] - ys[-4]
     if len(ys) >= 3:
         return 3.0 * ys[-1] - 3.0 * ys[-2] + ys[-3]
     if len(ys) == 2:
