@@ -8,18 +8,31 @@ Two algebraic loops close at every macro step:
   lagged capacitance is a fixed-point iteration of gain d ln C / d ln V that diverges.
 * mechanical (with a load): the mass gives the stroke, the quasi-static tube the force that produces it.
 
-``coupling="implicit"``: at each macro step the circuit step is run again (from its saved state) with the
-capacitance path updated, and the mass's trapezoidal step is solved together with the tube by Newton's method on
-the force using the FMU's compliance output, until both residuals are below ``tol``: the relative change of the end
-capacitance between two circuit passes, and the stroke mismatch relative to the rest separation. The fixed point
-in the capacitance is accelerated by the secant method. The FMU's outputs follow its inputs without a step (direct
-feedthrough), so iterating needs no rollback; getFMUstate/setFMUstate protect each step all the same.
+``coupling="implicit"``: one ngspice transient for the whole run, advanced once over each macro step in the
+foreground (stop and resume; ``RunningTransient``), since ngspice cannot roll back. Over the bulk of a step ngspice
+sees the capacitance going linearly in time to the end value extrapolated from the last steps; near the end
+(1/100 of the step before it, and at 1/1000 and 1/10000 where needed) the master predicts the charge at the end
+from ngspice's charge and current there, solves the tube and the mechanics at that charge (the mass's trapezoidal
+step solved with the tube by Newton's method on the force, with the FMU's compliance), and hands ngspice the tube's
+capacitance linearised in the charge, C = C_t + D (q - q_t): ngspice closes the electrical loop itself, at each of
+its own time points, which keeps a port that clamps the voltage (a conducting diode) in step with the tube. A step
+ends when ngspice's charge at the end matches the one the tube was solved at, to ``tol`` relative (the coupling
+residual; else the tube is solved at ngspice's charge and the capacitance mismatch is the residual). In the
+converged limit the circuit sees the same capacitance path as the restarted scheme (linear in time between the
+step's ends), up to the extrapolation's error in the bulk, O(h^3); see ``_step_running``.
 
-``coupling="explicit"``: one pass per step, the baseline: the circuit sees the capacitance of the last step, the
-mass the tube force of the last step, and the tube's force is updated from the stroke with its compliance.
+``coupling="implicit-restart"``: the scheme before, kept as the benchmark's baseline: at each macro step the
+circuit step is a fresh transient from the saved state, run again with the capacitance path updated (the end
+capacitance by the secant method) until it changes by less than ``tol``, the mechanics as above.
 
-Either way the scheme is second order in h when converged (trapezoidal mechanics, capacitance linear over the step,
-ngspice's own error far smaller); the explicit one is first order.
+``coupling="explicit"`` (and ``"explicit-restart"``): one pass per step, the baseline: the circuit sees the
+capacitance of the last step, the mass the tube force of the last step, and the tube's force is updated from the
+stroke with its compliance.
+
+The FMU's outputs follow its inputs without a step (direct feedthrough), so iterating the tube needs no rollback;
+getFMUstate/setFMUstate protect each step all the same. The implicit schemes are second order in h when converged
+(trapezoidal mechanics, capacitance linear over the step, ngspice's own error far smaller); the explicit one is
+first order.
 """
 import math
 import sys
@@ -184,22 +197,28 @@ class Master:
                            f"(capacitance residual {cres:.2e})")
 
     def _step_running(self, t, h, s):
-        """One macro step on the running transient (``self.rt``); ngspice advances once over the step, in pieces.
+        """One macro step on the running transient (``self.rt``): ngspice advances once over [t, t + h], in pieces;
+        returns the accepted state as ``_step`` does (``iters``: the tube solves of the step).
 
-        Implicit: ngspice runs the bulk of the step, [t, t + h - d] (d = h / 100), with the capacitance going
-        linearly in time from the one it sees at t to the one extrapolated (quadratically) from the last three
-        steps: the restarted scheme's path to a predicted end. At t + h - d, the charge at t + h is predicted from
-        ngspice's charge, current and current slope there (an error of order d^3), the tube and the mechanics
-        are solved together at that charge, and from there to t + h ngspice sees the capacitance law
-        C = C_t + D (q - q_t), the tube's solved state linearised in its charge (D = dC/dq along the mechanics'
-        solution, a secant between two solves, else the last one): ngspice itself closes the electrical loop at
-        each of its time points, however stiff the circuit is at the port (a conducting diode clamps the
-        voltage, so that the charge follows the capacitance at once). At t + h - d/10 (then d/100) the
-        prediction is made again; when it moves by more than ``tol`` (relative), the tube is solved again there
-        and the law re-centred: a Newton iteration in time, whose function evaluations are ngspice's own
-        advance. The step ends with the tube at the predicted charge, which ngspice's charge at t + h matches to
-        the reported residual (relative), or, when it does not (a diode that switches within the last d/100),
-        with the tube solved again at ngspice's charge and the capacitance mismatch as the residual.
+        Implicit. The bulk, up to t + h - h/100: the capacitance linear in time from the value ngspice sees at t to
+        the end value extrapolated (quadratically) from the last three steps, the restarted scheme's path to a
+        predicted end. Where the charge followed the capacitance at once in the last step (a port that clamps the
+        voltage: a conducting diode), the bulk law carries the charge too, C = a(t) + D q, its fixed-charge part
+        a extrapolated cubically: a path in time alone would move such a charge with the extrapolation's error.
+        Where the last step's extrapolation missed by more than ``MID_STOP`` (coarse steps, a source or a diode
+        switching), a first stop at t + h/2 re-aims the path at the tube's capacitance there.
+
+        At each stop the charge at t + h is predicted from ngspice's charge, current and current slope (an error
+        of order (h/100)^3), the tube and the mechanics are solved at that charge (``_mechanics``: Newton on the
+        force), and ngspice gets the tube's capacitance linearised in the charge for the rest of the step,
+        C = C_t + D (q - q_t) (D = dC/dq along the mechanics' solution: a secant between two solves of the step,
+        else the last one), blended in from the law in force: ngspice closes the electrical loop itself at each
+        of its time points. One check follows, at h/1000 before the end: where the prediction moved by more than
+        ``tol`` (relative) the tube is solved again there and the law re-centred, and a last check at h/10000;
+        a Newton iteration in time whose function evaluations are ngspice's own advance. The step ends with the
+        tube at the predicted charge, which ngspice's charge at t + h matches to the reported residual; where it
+        does not (a diode that switches in the last piece), the tube is solved again at ngspice's charge and the
+        capacitance mismatch is the residual.
 
         Explicit: the capacitance of the last step held over the step, the mechanics as in ``_mechanics``."""
         rt, tol = self.rt, self.tol

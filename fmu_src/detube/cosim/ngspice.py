@@ -14,11 +14,17 @@ form, I = C dV/dt, loses it), and, unlike ngspice's behavioural charge capacitor
 with "timestep too small" next to diodes at zero bias, which the harvesting circuit has. Time-dependent sources
 are external too, driven by Python functions of absolute time.
 
-Each macro step is a fresh transient from the saved state (``.ic`` on the charge integrator and on every other
-node that carries charge), so a step can be run again with another capacitance path: this is what lets the master
-iterate the electrical loop to convergence (an implicit coupling) although ngspice itself cannot roll back. Over a
-step the capacitance follows the straight line between its values at the two ends, and the callback is a pure
-function of time, as ngspice requires (it is called at rejected time points too). A step costs about 1-4 ms.
+Two ways to step it. ``Circuit.running`` (the master's implicit and explicit couplings): one transient for the
+whole run, stopped at each macro time and resumed in the foreground (a breakpoint and ``stop when``, about 5 us a
+command), never restarted; the transducer's capacitance is then a law in its own charge whose coefficients the
+master sets at every stop with ``alter`` (``RunningTransient``), so that ngspice closes the electrical loop
+itself. ``Circuit.step`` (the ``-restart`` couplings, the scheme before): each macro step a fresh transient from
+the saved state (``.ic`` on the charge integrator and on every other node that carries charge), so a step can be
+run again with another capacitance path, which lets the master iterate although ngspice itself cannot roll back;
+over a step the capacitance follows the straight line between its values at the two ends, and the callback is a
+pure function of time, as ngspice requires (it is called at rejected time points too). A restarted step costs
+about 1-4 ms; a running one 0.3-1 ms, most of it ngspice's own time points (20 or more a step: its maximum step
+is h/20, and its truncation-error control at reltol 1e-9, trtol 0.1 asks for about that).
 
 ngspice is a process-wide singleton (PySpice ``new_instance``); one circuit at a time.
 """
@@ -305,9 +311,13 @@ class RunningTransient:
     v(cape)*time)*v(qt)`` with four DC sources that ``alter`` sets at each stop (5 us each; an external source
     would cost a Python callback at every Newton iteration of every time point). With d = 0 it is the
     prescribed capacitance of the restarted steps; with the tube's slope dC/dq at a solved state ngspice closes
-    the electrical loop itself, at each of its time points, around that state. ``advance(T)`` runs to T exactly (a breakpoint and a stop) and returns the transducer's charge, its
-    current and the current's slope there, the nodes' voltages and the electrical work since the last stop.
-    The analysis' stop time lies beyond the run (``resume`` on a finished analysis would restart from zero)."""
+    the electrical loop itself, at each of its time points, around that state.
+
+    ``advance(T)`` runs to T (a breakpoint and a stop) and returns the transducer's charge, its current and the
+    current's slope there, the charge-carrying nodes' voltages and the electrical work int v dq since the last
+    stop (trapezoidal over ngspice's own time points, as ``Circuit.step``). The analysis' stop time lies beyond
+    the run (``resume`` on a finished analysis would restart from zero). When ngspice stops short of T or returns
+    a non-finite voltage, ``CircuitError`` names the netlist and the time; ``close`` frees the circuit."""
 
     def __init__(self, circuit, t_end, h, c0):
         self.c = circuit
@@ -330,7 +340,7 @@ class RunningTransient:
         self.started = False
         self.t = 0.0
         self.k = 0          # index of the last point read
-        self.nodes = [n for n in circuit.cap_nodes]
+        self.nodes = list(circuit.cap_nodes)
 
     def _cmd(self, text):
         # ngSpice_Command directly: PySpice's exec_command treats the "simulation interrupted" of a stop as an error
