@@ -11,11 +11,16 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DRIVE = os.path.join(ROOT, "circuits", "drive.cir")
 
 
-def test_rc_charging_matches_the_analytic_solution_across_restarted_steps():
+def _rc():
+    """The drive circuit as an RC: 4 kV through 10.01 MOhm into 2 nF, primed at 0 V; (circuit, R, C, V, tau)."""
     R, C, V = 1e7 + 1e4, 2e-9, 4000.0
     c = Circuit(DRIVE, params=dict(Rout=1e7, Rel=1e4), sources={"Vsrc": lambda t: V})
     c.start(C)
-    tau = R * C
+    return c, R, C, V, R * C
+
+
+def test_rc_charging_matches_the_analytic_solution_across_restarted_steps():
+    c, R, C, V, tau = _rc()
     h = tau / 10
     for k in range(1, 31):
         r = c.step((k - 1) * h, h, C, C)
@@ -67,10 +72,7 @@ def test_netlist_problems_are_named(tmp_path):
 # ---------------------------------------------------------------- the running transient (one per run, never restarted)
 
 def test_running_transient_charges_an_rc_like_the_analytic_solution_across_stops():
-    R, C, V = 1e7 + 1e4, 2e-9, 4000.0
-    c = Circuit(DRIVE, params=dict(Rout=1e7, Rel=1e4), sources={"Vsrc": lambda t: V})
-    c.start(C)
-    tau = R * C
+    c, R, C, V, tau = _rc()
     h = tau / 10
     rt = c.running(30 * h, h, C)
     try:

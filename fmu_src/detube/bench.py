@@ -294,6 +294,14 @@ def cosim_speed(quick=False, out=print, fmu=None):
     return rows
 
 
+def _cosim_row(out, r, scenario, coupling, h, errors, **values):
+    """One row of an error table: printed (the error columns already formatted), and returned as a dict."""
+    row = dict(scenario=scenario, coupling=coupling, step=h, runtime_s=r.runtime_s,
+               solves=r.solves / max(r.steps, 1), max_residual=r.max_residual, **values)
+    out(f"{coupling:<18}{h:>10.1e}{errors}{r.runtime_s:>9.2f}{row['solves']:>8.2f}{r.max_residual:>11.1e}")
+    return row
+
+
 def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("speed", "actuator", "generator")):
     """Cost per macro step (``cosim_speed``), then error against run time of the coupled scenarios, for each
     coupling of ``COSIM_SCHEMES`` side by side in one run.
@@ -342,12 +350,9 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("speed"
             r = run_transient(sc, fmu, step=h, duration=T, coupling=coupling)
             ex = abs(r.array("stroke")[-1] / ref[1] - 1) if not r.stopped else float("nan")
             eq = abs(r.array("charge")[-1] / ref[0] - 1) if not r.stopped else float("nan")
-            row = dict(scenario="actuator-step", coupling=coupling, step=h, err_stroke=ex, err_charge=eq,
-                       runtime_s=r.runtime_s, solves=r.solves / max(r.steps, 1), max_residual=r.max_residual)
-            rows.append(row)
+            rows.append(_cosim_row(out, r, "actuator-step", coupling, h, f"{ex:>12.2e}{eq:>12.2e}",
+                                   err_stroke=ex, err_charge=eq))
             es.append(ex)
-            out(f"{coupling:<18}{h:>10.1e}{ex:>12.2e}{eq:>12.2e}{r.runtime_s:>9.2f}{row['solves']:>8.2f}"
-                f"{r.max_residual:>11.1e}")
         out(f"  observed order ({coupling}, stroke): {_order(hs, es):.2f}")
 
     if "generator" in parts:
@@ -372,12 +377,9 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("speed"
             for h in hg:
                 e, r = runs[coupling, h]
                 err = abs(e / eref - 1)
-                row = dict(scenario="generator-cycle", coupling=coupling, step=h, energy_J=e, err_energy=err,
-                           runtime_s=r.runtime_s, solves=r.solves / max(r.steps, 1), max_residual=r.max_residual)
-                rows.append(row)
+                rows.append(_cosim_row(out, r, "generator-cycle", coupling, h, f"{e:>14.6e}{err:>10.2e}",
+                                       energy_J=e, err_energy=err))
                 es.append(err)
-                out(f"{coupling:<18}{h:>10.1e}{e:>14.6e}{err:>10.2e}{r.runtime_s:>9.2f}{row['solves']:>8.2f}"
-                    f"{r.max_residual:>11.1e}")
             usable = [(h, x) for h, x in zip(hg[:-2] if coupling.startswith("implicit") else hg, es)]
             out(f"  observed order ({coupling}, energy): {_order(*zip(*usable)):.2f}")
 
