@@ -413,10 +413,10 @@ class RunningTransient:
         i = self._vec("vsense#branch", max(n - 2, 0))
         tt = t[-2:] if t.size >= 2 else self._vec("time", max(n - 2, 0))
         di = (i[-1] - i[-2]) / (tt[-1] - tt[-2]) if i.size == 2 and tt.size == 2 and tt[-1] > tt[-2] else 0.0
+        # the work up to ngspice's last point; the sliver after it is in the next stop's sum, which starts there
         w = float(np.sum(0.5 * (vt[1:] + vt[:-1]) * np.diff(q)))
         gap = T - t[-1]
         q_end = float(q[-1] + i[-1] * gap + 0.5 * di * gap * gap)
-        w += float(vt[-1]) * (q_end - float(q[-1]))
         self.k, self.t = n, T
         self.c.state = end
         self.c.state["qt"] = q_end * 1e9
