@@ -28,6 +28,7 @@ is h/20, and its truncation-error control at reltol 1e-9, trtol 0.1 asks for abo
 
 ngspice is a process-wide singleton (PySpice ``new_instance``); one circuit at a time.
 """
+import logging
 import math
 import os
 import re
@@ -77,8 +78,6 @@ def engine():
                 break
         else:
             raise CircuitError("libngspice not found (install Debian's libngspice0, or set NGSPICE_LIBRARY_PATH)")
-    import logging
-
     logging.getLogger("PySpice").setLevel(logging.ERROR)
     from PySpice.Spice.NgSpice.Shared import NgSpiceShared
 
@@ -337,6 +336,12 @@ class RunningTransient:
             raise CircuitError(f"ngspice rejected netlist {circuit.path}: {e}; last messages: "
                                f"{' | '.join(ng.messages[-5:])}") from None
         self.t_stop = t_end + 4 * h
+        # each stop makes ngspice report "condition met ... simulation interrupted" on its error channel, which
+        # PySpice logs as errors: three lines a macro step on stderr. Quiet while the run lasts (a failure still
+        # raises CircuitError with ngspice's last messages, kept by the engine's send_char).
+        self._log = logging.getLogger("PySpice")
+        self._log_level = self._log.level
+        self._log.setLevel(logging.CRITICAL)
         self.started = False
         self.t = 0.0
         self.k = 0          # index of the last point read
@@ -396,6 +401,7 @@ class RunningTransient:
             self._cmd(f"tran {self.dt:.12g} {self.t_stop:.12g} 0 {self.dt:.12g}")
         else:
             self._cmd("resume")
+        self.ng.clear_output()           # PySpice keeps every message until a command of its own clears them
         k0 = max(self.k - 1, 0)          # the last point of the previous stop, to integrate across it
         t = self._vec("time", k0)
         if not exact and t.size and t[-1] > T:
@@ -426,6 +432,8 @@ class RunningTransient:
     def close(self):
         for cmd in ("delete all", "destroy all", "remcirc"):
             self._cmd(cmd)
+        self.ng.clear_output()
+        self._log.setLevel(self._log_level)
 
 
 def _ffi():
