@@ -8,21 +8,33 @@ Two algebraic loops close at every macro step:
   lagged capacitance is a fixed-point iteration of gain d ln C / d ln V that diverges.
 * mechanical (with a load): the mass gives the stroke, the quasi-static tube the force that produces it.
 
-``coupling="implicit"``: at each macro step the circuit step is run again (from its saved state) with the
-capacitance path updated, and the mass's trapezoidal step is solved together with the tube by Newton's method on
-the force using the FMU's compliance output, until both residuals are below ``tol``: the relative change of the end
-capacitance between two circuit passes, and the stroke mismatch relative to the rest separation. The fixed point
-in the capacitance is accelerated by the secant method. The FMU's outputs follow its inputs without a step (direct
-feedthrough), so iterating needs no rollback; getFMUstate/setFMUstate protect each step all the same.
+``coupling="implicit"``: one ngspice transient for the whole run, advanced once over each macro step in the
+foreground (stop and resume; ``RunningTransient``), since ngspice cannot roll back. Over the bulk of a step ngspice
+sees the capacitance going linearly in time to the end value extrapolated from the last steps; near the end
+(1/100 of the step before it, and at 1/1000 and 1/10000 where needed) the master predicts the charge at the end
+from ngspice's charge and current there, solves the tube and the mechanics at that charge (the mass's trapezoidal
+step solved with the tube by Newton's method on the force, with the FMU's compliance), and hands ngspice the tube's
+capacitance linearised in the charge, C = C_t + D (q - q_t): ngspice closes the electrical loop itself, at each of
+its own time points, which keeps a port that clamps the voltage (a conducting diode) in step with the tube. A step
+ends when ngspice's charge at the end matches the one the tube was solved at, to ``tol`` relative (the coupling
+residual; else the tube is solved at ngspice's charge and the capacitance mismatch is the residual). In the
+converged limit the circuit sees the same capacitance path as the restarted scheme (linear in time between the
+step's ends), up to the extrapolation's error in the bulk, O(h^3); see ``_step_running``.
 
-``coupling="explicit"``: one pass per step, the baseline: the circuit sees the capacitance of the last step, the
-mass the tube force of the last step, and the tube's force is updated from the stroke with its compliance.
+``coupling="implicit-restart"``: the scheme before, kept as the benchmark's baseline: at each macro step the
+circuit step is a fresh transient from the saved state, run again with the capacitance path updated (the end
+capacitance by the secant method) until it changes by less than ``tol``, the mechanics as above.
 
-Either way the scheme is second order in h when converged (trapezoidal mechanics, capacitance linear over the step,
-ngspice's own error far smaller); the explicit one is first order.
+``coupling="explicit"`` (and ``"explicit-restart"``): one pass per step, the baseline: the circuit sees the
+capacitance of the last step, the mass the tube force of the last step, and the tube's force is updated from the
+stroke with its compliance.
+
+The FMU's outputs follow its inputs without a step (direct feedthrough), so iterating the tube needs no rollback;
+getFMUstate/setFMUstate protect each step all the same. The implicit schemes are second order in h when converged
+(trapezoidal mechanics, capacitance linear over the step, ngspice's own error far smaller); the explicit one is
+first order.
 """
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -37,6 +49,14 @@ FLAGS = ["tension_lost", "snap_through", "breakdown"]
 #: the time series a run records, in this order; each from the master's state, the FMU's outputs, or the run
 COLUMNS = ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity", "separation", "max_field",
            "ring_hoop_stress", "free_energy", "wrinkled_length", "iterations", "residual", "work_mech", "work_el")
+COUPLINGS = ("implicit", "explicit", "implicit-restart", "explicit-restart")
+#: the stops before the end of a macro step, as fractions of the step before its end, where the master predicts the
+#: charge at the end and solves the tube there (see ``_step_running``); more than 2.5e-6 apart (ngspice merges
+#: breakpoints closer than 5e-5 of its maximum step, h / 20)
+TAILS = (1e-2, 1e-3, 1e-4)
+#: a stop in the middle of the step too, where the last step's extrapolated end capacitance missed the tube's by more
+#: than this (relative): coarse steps, a source or a diode that switches
+MID_STOP = 1e-3
 _FROM_STATE = {"time": "t", "force": "P", "stroke": "x", "velocity": "v"}
 _FROM_OUTPUT = {"voltage": "terminal_voltage", **{k: k for k in ("charge", "capacitance", "separation", "max_field",
                                                                "ring_hoop_stress", "free_energy", "wrinkled_length")}}
@@ -59,6 +79,13 @@ class Results:
     steps: int = 0
     max_residual: float = 0.0
     failure: bool = False
+    solves: int = 0           # charge- or voltage-controlled tube solves (FMU output reads after an input change)
+    step_s: list = field(default_factory=list)      # wall time of each macro step (the benchmark's median)
+    step_cpu_s: list = field(default_factory=list)  # and the process's CPU time (robust on a shared machine)
+
+    def median_step_ms(self, cpu=False):
+        x = self.step_cpu_s if cpu else self.step_s
+        return 1e3 * float(np.median(x)) if x else float("nan")
 
     def array(self, name):
         return np.asarray(self.columns[name], dtype=float)
@@ -71,10 +98,15 @@ class Master:
             raise DetubeError("without a circuit the scenario needs a prescribed voltage")
         if load is None and force is None:
             raise DetubeError("without a mechanical load the scenario needs a prescribed force")
-        if coupling not in ("implicit", "explicit"):
-            raise DetubeError(f"coupling = {coupling!r} must be 'implicit' or 'explicit'")
+        if coupling not in COUPLINGS:
+            raise DetubeError(f"coupling = {coupling!r} must be one of {', '.join(COUPLINGS)}")
         self.circuit, self.load, self.force, self.voltage = circuit, load, force, voltage
-        self.coupling, self.tol, self.max_iter = coupling, tol, max_iter
+        # "-restart": the circuit as a fresh transient per pass (the scheme before the running transient; kept as
+        # the benchmark's baseline)
+        self.restart = coupling.endswith("-restart")
+        self.coupling, self.tol, self.max_iter = coupling.replace("-restart", ""), tol, max_iter
+        self.solves = 0
+        self.rt = None
         self.progress = progress
         p = dict(params or {})
         p["control"] = 1 if circuit is not None else 0
@@ -96,6 +128,7 @@ class Master:
         else:
             f.set("voltage", elec)
         out = f.reals(OUTPUTS)
+        self.solves += 1
         out["status"] = f.get("solver_status")
         if out["status"] != 0:
             raise _StepFailure(f.get("solver_message") or f.last_message() or "the FMU reported a problem")
@@ -129,6 +162,8 @@ class Master:
         raise _StepFailure(f"the mechanical loop did not converge at t = {t + h:.6g} s (residual {r:.3e} m)")
 
     def _step(self, t, h, s, prev):
+        if self.circuit is not None and not self.restart:
+            return self._step_running(t, h, s)
         implicit = self.coupling == "implicit"
         if self.circuit is None:
             V1 = self.voltage(t + h)
@@ -160,6 +195,123 @@ class Master:
         raise _StepFailure(f"the electrical loop did not converge in {self.max_iter} passes at t = {t + h:.6g} s "
                            f"(capacitance residual {cres:.2e})")
 
+    def _step_running(self, t, h, s):
+        """One macro step on the running transient (``self.rt``): ngspice advances once over [t, t + h], in pieces;
+        returns the accepted state as ``_step`` does (``iters``: the tube solves of the step).
+
+        Implicit. The bulk, up to t + h - h/100: the capacitance linear in time from the value ngspice sees at t to
+        the end value extrapolated (quadratically) from the last three steps, the restarted scheme's path to a
+        predicted end. Where the charge followed the capacitance at once in the last step (a port that clamps the
+        voltage: a conducting diode), the bulk law carries the charge too, C = a(t) + D q, its fixed-charge part
+        a extrapolated cubically: a path in time alone would move such a charge with the extrapolation's error.
+        Where the last step's extrapolation missed by more than ``MID_STOP`` (coarse steps, a source or a diode
+        switching), a first stop at t + h/2 re-aims the path at the tube's capacitance there.
+
+        At each stop the charge at t + h is predicted from ngspice's charge, current and current slope (an error
+        of order (h/100)^3), the tube and the mechanics are solved at that charge (``_mechanics``: Newton on the
+        force), and ngspice gets the tube's capacitance linearised in the charge for the rest of the step,
+        C = C_t + D (q - q_t) (D = dC/dq along the mechanics' solution: a secant between two solves of the step,
+        else the last one), blended in from the law in force: ngspice closes the electrical loop itself at each
+        of its time points. One check follows, at h/1000 before the end: where the prediction moved by more than
+        ``tol`` (relative) the tube is solved again there and the law re-centred, and a last check at h/10000;
+        a Newton iteration in time whose function evaluations are ngspice's own advance. The step ends with the
+        tube at the predicted charge, which ngspice's charge at t + h matches to the reported residual; where it
+        does not (a diode that switches in the last piece), the tube is solved again at ngspice's charge and the
+        capacitance mismatch is the residual.
+
+        Explicit: the capacitance of the last step held over the step, the mechanics as in ``_mechanics``."""
+        rt, tol = self.rt, self.tol
+        t1 = t + h
+        if self.coupling == "explicit":
+            C0 = s["C"]
+            rt.law(t, C0 * 1e9, 0.0, t1, C0 * 1e9, 0.0)
+            r = rt.advance(t1)
+            P, x1, v1, out, mres = self._mechanics(t, h, s, r["q"], s["P"], False)
+            self._c_seen = C0
+            return dict(P=P, x=x1, v=v1, out=out, circ=None, iters=1, res=max(abs(out["capacitance"] - C0) /
+                        out["capacitance"], mres), w_el=r["w_el"])
+        hist = self._hist
+        Cs = self._c_seen
+        C1 = _extrapolate([hk["C"] for hk in hist[-2:]] + [s["C"]])
+        if not (C1 > 0):
+            C1 = s["C"]
+        P = _extrapolate([hk["P"] for hk in hist[-2:]] + [s["P"]]) if self.load is not None else s["P"]
+        if not (P > 0):
+            P = s["P"]
+        stops = [t1 - f * h for f in ((0.5,) if self._coarse else ()) + TAILS]
+        tb = stops[0]
+        rt.breakpoints(stops[1:] if self._stiff else stops[1:3 if self._coarse else 2])
+        rt.breakpoints([t1])
+        D = self._D
+        if self._stiff and D:
+            # where the charge follows the capacitance at once, the bulk too closes the loop, around the path
+            # extrapolated in both: C = C_lin(t) + D (q - q_lin(t)); a path in time alone would move the charge
+            # with the extrapolation's error, and the prediction at the first stop with it
+            q0 = self._q_seen
+            seq = hist + [s]
+            # the law's part at fixed charge, C - D q, follows the mechanics (smooth, inertial): extrapolated
+            # cubically; the charge along it quadratically
+            a1 = _extrapolate([hk["C"] - D * hk["Q"] for hk in seq], cubic=not self._coarse)
+            q1e = _extrapolate([hk["Q"] for hk in seq[-3:]])
+            C1 = a1 + D * q1e
+            cb, qb = Cs + (C1 - Cs) * (tb - t) / h, q0 + (q1e - q0) * (tb - t) / h
+            rt.law(t, (Cs - D * q0) * 1e9, D, tb, (cb - D * qb) * 1e9, D)
+        else:
+            rt.law(t, Cs * 1e9, 0.0, tb, (Cs + (C1 - Cs) * (tb - t) / h) * 1e9, 0.0)
+        r = rt.advance(tb, exact=False)
+        w_el = r["w_el"]
+        n0 = self.solves
+        last, qp, moved = None, None, False
+        for j in range(len(stops)):
+            dt = t1 - r["t"]
+            if dt <= 0.0:
+                break                                          # ngspice merged the stop with the step's end
+            q_new = r["q"] + r["i"] * dt + 0.5 * r["di"] * dt * dt
+            if qp is not None and abs(q_new - qp) <= tol * max(abs(q_new), abs(qp)):
+                break                                          # the prediction holds: on to t + h
+            moved = qp is not None
+            qp = q_new
+            P, x1, v1, out, mres = self._mechanics(t, h, s, qp, P, True)
+            Ct = out["capacitance"]
+            if last is not None and abs(Ct - last[1]) > 1e-8 * Ct:
+                D = (Ct - last[1]) / (qp - last[0])            # dC/dq along the mechanics' solution at t + h
+            elif D is None:
+                V, Ci = out["terminal_voltage"], out["incremental_capacitance"]
+                D = (1.0 - Ct / Ci) / V if V != 0 and Ci > 0 else 0.0   # at fixed force: a start
+            if last is None:
+                C_first = Ct
+            last = (qp, Ct)
+            c_now, d_now = rt.capacitance(r["q"]), rt.slope()
+            if t1 - r["t"] > 0.1 * h:
+                # the middle of the step: aim the path at the tube's capacitance at the predicted charge, with the
+                # slope in force (the law's slope over half a step would bend the path with its own error)
+                rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (Ct - d_now * qp) * 1e9, d_now)
+            else:
+                # from the law ngspice sees now to the tube's, linearised at qp, blended over the rest of the step
+                rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (Ct - D * qp) * 1e9, D)
+            if j + 1 == len(stops):
+                break
+            # one check nearer t + h always (a diode that starts to conduct makes the charge follow the law at
+            # once); more after one that moved the prediction
+            r = rt.advance(stops[j + 1], exact=False)
+            w_el += r["w_el"]
+        if r["t"] < t1:
+            r = rt.advance(t1)
+            w_el += r["w_el"]
+        self._D = D
+        q1 = r["q"]
+        self._stiff = moved
+        res_el = abs(q1 - qp) / max(abs(q1), abs(qp)) if qp is not None and q1 != qp else 0.0
+        if qp is None or res_el > tol:
+            # the charge moved off the prediction in the last piece: the tube at ngspice's charge, and the
+            # capacitance mismatch as the residual
+            self._stiff = True
+            P, x1, v1, out, mres = self._mechanics(t, h, s, q1, P, True)
+            res_el = abs(out["capacitance"] - rt.capacitance(q1)) / out["capacitance"]
+        self._c_seen, self._q_seen = rt.capacitance(q1), q1
+        self._coarse = qp is None or abs(C_first - C1) > MID_STOP * C_first
+        return dict(P=P, x=x1, v=v1, out=out, circ=None, iters=self.solves - n0, res=max(res_el, mres), w_el=w_el)
+
     # ------------------------------------------------------------------ the run
     def run(self, t_end, h, until=None):
         """Advance to ``t_end`` in steps of ``h`` (or until ``until(results)``, asked after every step, is true);
@@ -187,9 +339,8 @@ class Master:
             for node in self.circuit.cap_nodes:
                 cols[f"v({node})"] = []
         res = Results(cols)
-        w_mech = w_el = 0.0
 
-        def record(st, o, iters, resid):
+        def record(st, o, iters, resid, w_mech=0.0, w_el=0.0):
             run = {"iterations": iters, "residual": resid, "work_mech": w_mech, "work_el": w_el}
             for k in COLUMNS:
                 cols[k].append(st[_FROM_STATE[k]] if k in _FROM_STATE else o[_FROM_OUTPUT[k]] if k in _FROM_OUTPUT
@@ -200,10 +351,29 @@ class Master:
 
         record(s, out, 0, 0.0)
         t0 = time.perf_counter()
+        self.solves = 0
+        if self.circuit is not None and not self.restart:
+            self.rt = self.circuit.running(t_end, h, s["C"])
+            self._c_seen, self._q_seen, self._hist, self._D, self._stiff = s["C"], s["Q"], [], None, True
+            self._coarse = True
+        try:
+            self._loop(n, h, s, res, record, until)
+        finally:
+            if self.rt is not None:
+                self.rt.close()
+                self.rt = None
+        res.runtime_s = time.perf_counter() - t0
+        res.solves = self.solves
+        return res
+
+    def _loop(self, n, h, s, res, record, until=None):
+        f = self.fmu
+        w_mech = w_el = 0.0
         prev = None
         report_every = max(1, n // 10)
         for i in range(n):
             t = i * h
+            t_start, c_start = time.perf_counter(), time.process_time()
             saved = f.s.getFMUstate()
             try:
                 st = self._step(t, h, s, prev)
@@ -228,17 +398,19 @@ class Master:
             w_mech += 0.5 * (s["P"] + st["P"]) * (st["x"] - s["x"])
             w_el += st["w_el"]
             prev = s
+            if self.rt is not None:
+                self._hist = (self._hist + [s])[-3:]
             s = dict(t=t + h, P=st["P"], x=st["x"], v=st["v"], Q=o["charge"], V=o["terminal_voltage"],
                      C=o["capacitance"], compliance=o["compliance"])
             res.max_residual = max(res.max_residual, st["res"])
-            record(s, o, st["iters"], st["res"])
+            record(s, o, st["iters"], st["res"], w_mech, w_el)
             res.steps = i + 1
+            res.step_s.append(time.perf_counter() - t_start)
+            res.step_cpu_s.append(time.process_time() - c_start)
             if self.progress and (i + 1) % report_every == 0:
                 self.progress(i + 1, n)
             if until is not None and until(res):
                 break
-        res.runtime_s = time.perf_counter() - t0
-        return res
 
     def close(self):
         self.fmu.close()
@@ -246,3 +418,15 @@ class Master:
 
 class _StepFailure(Exception):
     pass
+
+
+def _extrapolate(ys, cubic=False):
+    """The next value of an equally spaced sequence: quadratic through its last three values (linear through two,
+    the last one alone); ``cubic``: cubic through the last four where there are four."""
+    if cubic and len(ys) >= 4:
+        return 4.0 * ys[-1] - 6.0 * ys[-2] + 4.0 * ys[-3] - ys[-4]
+    if len(ys) >= 3:
+        return 3.0 * ys[-1] - 3.0 * ys[-2] + ys[-3]
+    if len(ys) == 2:
+        return 2.0 * ys[-1] - ys[-2]
+    return ys[-1]

@@ -337,20 +337,27 @@ class TubeCoSim:
         no ramp: the fast path of a step. None if it does not converge."""
         solver = self.solver
         g = solver.transfer(base)
-        y0 = g.y
+        y0, phi0 = g.y, g.voltage
         prev = self.previous
-        if (not charge and isinstance(prev, TubeState) and base is self.committed
-                and prev.solver.grid.n == solver.grid.n):
-            dold = np.array([g.voltage - prev.voltage, g.force - prev.force])
-            dnew = np.array([load - g.voltage, f - g.force])
+        if (isinstance(prev, TubeState) and base is self.committed
+                and _grid_key(prev.solver) == _grid_key(solver)):
+            # extrapolated along the load path in (voltage, force), or (charge, force) under charge control: about
+            # one Newton iteration less a step
+            if charge:
+                dold = np.array([g.charge - prev.charge, g.force - prev.force])
+                dnew = np.array([load - g.charge, f - g.force])
+            else:
+                dold = np.array([g.voltage - prev.voltage, g.force - prev.force])
+                dnew = np.array([load - g.voltage, f - g.force])
             nn = dold @ dold
             if nn > 0:
-                y1 = g.y + (dold @ dnew / nn) * (g.y - prev.y)
+                a = dold @ dnew / nn
+                y1 = g.y + a * (g.y - prev.y)
                 if solver._admissible(y1):
-                    y0 = y1
+                    y0, phi0 = y1, g.voltage + a * (g.voltage - prev.voltage)
         try:
             if charge:
-                y, phi, it, lin = solver.newton(y0, g.voltage, f, extra=ChargeEquation(load), max_iter=_WARM_ITER)
+                y, phi, it, lin = solver.newton(y0, phi0, f, extra=ChargeEquation(load), max_iter=_WARM_ITER)
                 if phi < 0:
                     return None
             else:
