@@ -69,7 +69,9 @@ def curve_summary(curve):
     }
 
 
-def cmd_curve(args):
+def curve_json(args):
+    """What ``detube curve`` computes for its parsed arguments (any object with their attributes): the JSON object
+    of ``--json``. Also the ``curve`` case of ``detube sweep``."""
     from .breakdown import BreakdownStrength
     from .continuation import trace_curve
     from .tube import Tube, TubeSolver
@@ -79,7 +81,11 @@ def cmd_curve(args):
     curve = trace_curve(solver, args.force, breakdown_field=bd, gent_margin=args.gent_margin,
                         stop_at_snap_through=args.stop_at_snap_through, points=args.points,
                         past_loss_of_tension=args.past_loss_of_tension)
-    out = curve_summary(curve)
+    return curve_summary(curve)
+
+
+def cmd_curve(args):
+    out = curve_json(args)
     if args.json:
         print(json.dumps(out))
     else:
@@ -196,6 +202,28 @@ def cmd_check(args):
     return 0 if all(r["passed"] for r in rows) else 1
 
 
+def cmd_sweep(args):
+    import os
+
+    from .sweep import SweepError, SweepInterrupted, load_sweep, run_sweep
+
+    try:
+        sw = load_sweep(args.sweep)
+        out = args.out or os.path.join("out", f"sweep-{sw.name}")
+        print(f"{sw.name}: {len(sw.cases)} {sw.kind.name} cases -> {out}", flush=True)
+        s = run_sweep(sw, out, scheduler=args.scheduler, workers=args.workers, timeout=args.timeout,
+                      retry_failed=args.retry_failed)
+    except SweepError as e:
+        print(f"detube: error: {e}", file=sys.stderr)
+        return 2
+    except SweepInterrupted as e:
+        print(f"detube: {e}", file=sys.stderr)
+        return 130
+    print(f"{s['ran']} cases run in {s['seconds']:.1f} s ({s['failed']} failed or lost: see the status and error "
+          f"columns), {s['done_before']} done before; results in {out}")
+    return 0
+
+
 def cmd_bench(args):
     from . import bench
 
@@ -252,8 +280,18 @@ def build_parser():
     k.add_argument("--fmu", default=None, help="use this FMU instead of building one")
     k.set_defaults(func=cmd_check)
 
+    w = sub.add_parser("sweep", help="run a sweep file's cases on Dask (a LocalCluster, or --scheduler)")
+    w.add_argument("sweep", help="the sweep file (.toml)")
+    w.add_argument("--out", default=None, help="results folder (default out/sweep-NAME); a rerun skips what is done")
+    w.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (tcp://HOST:8786)")
+    w.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes of the LocalCluster (default: one per core)")
+    w.add_argument("--timeout", type=_finite, default=10.0, help="seconds to wait for --scheduler (default 10)")
+    w.add_argument("--retry-failed", action="store_true", help="run failed and lost cases again")
+    w.set_defaults(func=cmd_sweep)
+
     b = sub.add_parser("bench", help="print benchmark figures")
-    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling"])
+    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling", "sweep"])
     b.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     b.set_defaults(func=cmd_bench)
     return p

@@ -110,8 +110,9 @@ def _positive(path, where, key, v):
     return v
 
 
-def load_scenario(path):
-    """Read and check a scenario file; return a Scenario."""
+def load_scenario(path, edit=None):
+    """Read and check a scenario file; return a Scenario. ``edit``, if given, maps the file's parsed TOML to the
+    data to check and use instead (``detube sweep`` overrides values this way)."""
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(f"{path}: no such scenario file")
@@ -119,6 +120,8 @@ def load_scenario(path):
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    if edit is not None:
+        data = edit(data)
     for sec in data:
         if sec not in SECTIONS:
             close = difflib.get_close_matches(sec, list(SECTIONS), n=1)

@@ -1,0 +1,928 @@
+"""Sweeps of cases on Dask (``detube sweep SWEEP.toml``): designs, loads and circuits, on this machine or a cluster.
+
+A sweep file (TOML, data only: nothing in it runs code) names the kind of case, the parameters and the outputs::
+
+    [sweep]   name, description, case ("curve" or "scenario"), scenario (for case = "scenario": a scenario folder
+              or .toml, relative to the sweep file, or a name in scenarios/), outputs (keys of the case's result)
+    [fixed]   parameters with one value for every case
+    [vary]    parameters that take each of their values: a list, or a range {from, to, n[, log]}; the cases are
+              every combination (a product) of these and of the two groups below
+    [zip]     lists (or ranges) of one length, taken together: the i-th value of each is one entry of the product
+    [sample]  a seeded Latin hypercube: n, seed, and ranges {from, to[, log]}: n points, one entry of the product
+    [plot]    output, x[, y]: the figures (map.png of the output over x and y, lines.png of it over x)
+
+A value may carry its unit ("10 mm"); it must fit the parameter (normalised curve parameters are pure numbers,
+scenario keys have the units of the scenario file). A case kind (``KINDS``) says what its parameters and outputs are
+called and runs one case; adding a kind is one class and one entry.
+
+Results go to ``results.csv`` (one line appended and flushed per case as it arrives) and ``results.parquet``
+(rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs, ``status`` (ok,
+failed, lost: its worker died three times running it), ``error``, ``run_s`` (time of the case on its worker) and
+``worker``. Each case is identified by a content hash of its kind, inputs (and scenario and netlist text) and of
+the detube version and sources, so a second run into the same folder skips what is done.
+"""
+import argparse
+import copy
+import csv
+import difflib
+import hashlib
+import io
+import itertools
+import json
+import logging
+import math
+import os
+import sys
+import time
+import tomllib
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+from distributed import WorkerPlugin
+
+from . import __version__, units
+from .errors import DetubeError, check_finite
+
+SECTIONS = ("sweep", "fixed", "vary", "zip", "sample", "plot")
+SWEEP_KEYS = ("name", "description", "case", "scenario", "outputs")
+META = ("case", "hash")
+TAIL = ("status", "error", "run_s", "worker")
+PARQUET_EVERY_S = 5.0
+
+
+class SweepError(DetubeError):
+    """A sweep file, results folder or scheduler that cannot be used; the message names the file, key and value."""
+
+
+class SweepInterrupted(DetubeError):
+    """The sweep was stopped (Ctrl-C); the results so far are written and a rerun with the same folder completes it."""
+
+
+def _nearest(name, known):
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.5)
+    return f"; did you mean {close[0]!r}?" if close else f"; known: {', '.join(sorted(known))}"
+
+
+def _one_line(exc):
+    msg = str(exc).strip().splitlines()
+    text = msg[0] if msg else ""
+    if not isinstance(exc, DetubeError):
+        text = f"{type(exc).__name__}: {text}"
+    return text[:500]
+
+
+def _pick(d, dotted):
+    """The value at a dotted key of a nested dict, None where a level is missing or null."""
+    for part in dotted.split("."):
+        if not isinstance(d, dict) or part not in d:
+            return None
+        d = d[part]
+    return d
+
+
+def _flatten(table, prefix=""):
+    """Dotted keys of a TOML table; a table with 'from' or 'to' is a range (a leaf)."""
+    out = {}
+    for k, v in table.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and not ({"from", "to"} & set(v)):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------- case kinds
+
+class CaseKind:
+    """One kind of case. A subclass sets ``name`` and implements:
+
+    ``parameters()``  names it accepts -> "real", "int", "bool" or "any" (what a range needs: "real")
+    ``outputs()``     names of its result (dotted for nested keys) -> column type ("float", "int", "bool", "str",
+                      "json": a list or table kept as JSON text)
+    ``value(name, v)``  check a value given for ``name``; return what the case gets (SI numbers); raise ValueError
+    ``check(params)``   cheap check of a whole case, in the parent before any case runs; raise DetubeError
+    ``run(params)``     run one case on a worker: a dict of results (nested); raise on failure
+    ``setup()``         once per worker process (imports, FMU, ngspice); ``prepare()`` once in the parent
+    ``identity()``      text that, besides the parameters, makes a case what it is (in its content hash)
+    """
+
+    name = None
+
+    def __init__(self, sweep_path, table):
+        self.sweep_path = Path(sweep_path)
+
+    def check(self, params):
+        pass
+
+    def prepare(self, log):
+        pass
+
+    def setup(self):
+        pass
+
+    def identity(self):
+        return ""
+
+    def status(self, result):
+        return "ok", None
+
+
+def _curve_actions():
+    """The options of ``detube curve`` (the curve case's parameters are exactly these), by destination."""
+    from .cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return {a.dest: a for a in sub.choices["curve"]._actions if a.dest not in ("help", "json")}
+
+
+#: the keys of ``detube curve --json`` and their types (tests check these against a real curve)
+CURVE_OUTPUTS = {
+    "rest_separation": "float", "max_actuation_strain": "float", "end_voltage": "float", "end_reason": "str",
+    "end_strain": "float", "field_ratio": "float", "snap_through_voltage": "float", "loss_of_tension": "json",
+    "loss_of_tension.voltage": "float", "loss_of_tension.strain": "float",
+    "loss_of_tension.wrinkle_boundary_Z": "float", "loss_of_tension.whole_tube": "bool",
+    "loss_of_tension.uniaxial_stiffness": "float", "loss_of_tension.jump": "bool",
+    "loss_of_tension.jump_strain": "float", "runtime_s": "float", "nodes": "int", "points": "json",
+}
+
+
+class CurveCase(CaseKind):
+    """``detube curve`` for one set of its (normalised) options: aspect, prestretch, force, jlim, breakdown, ..."""
+
+    name = "curve"
+
+    def __init__(self, sweep_path, table):
+        super().__init__(sweep_path, table)
+        acts = _curve_actions()
+        self.types = {d: "bool" if a.nargs == 0 else "int" if a.type.__name__ == "_positive_int" else "real"
+                      for d, a in acts.items()}
+        self.defaults = {d: a.default for d, a in acts.items()}
+        self.required = [d for d, a in acts.items() if a.required]
+
+    def parameters(self):
+        return self.types
+
+    def outputs(self):
+        return CURVE_OUTPUTS
+
+    def value(self, name, v):
+        t = self.types[name]
+        if t == "bool":
+            if not isinstance(v, bool):
+                raise ValueError(f"{v!r} is not true or false")
+            return v
+        if t == "int":
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{v!r} is not a whole number >= 1")
+            return v
+        try:
+            return check_finite(name, units.parse(v, "1"))
+        except units.UnitError as e:
+            raise ValueError(str(e)) from None
+        except DetubeError as e:
+            raise ValueError(str(e)) from None
+
+    def check(self, params):
+        from .breakdown import BreakdownStrength
+        from .tube import Tube, check_force
+
+        missing = [k for k in self.required if k not in params]
+        if missing:
+            raise SweepError(f"a curve case needs {', '.join(missing)} (in [fixed], [vary], [zip] or [sample])")
+        p = dict(self.defaults, **params)
+        Tube(p["aspect"], p["prestretch"], p["jlim"])
+        check_force(p["force"])
+        if p["breakdown"] is not None:
+            BreakdownStrength(p["breakdown"], p["breakdown_exponent"])
+
+    def setup(self):
+        from . import continuation  # noqa: F401  (numpy, scipy and the solver imported once per worker)
+
+    def run(self, params):
+        from .cli import curve_json
+
+        return curve_json(SimpleNamespace(**dict(self.defaults, **params)))
+
+
+#: summary.json keys of a scenario run (detube.cosim.runner.summarise), and those of generator and frequency sweeps
+SCENARIO_OUTPUTS = {
+    "scenario": "str", "description": "str", "coupling": "str", "step_s": "float", "duration_s": "float",
+    "steps": "int", "peak_stroke_m": "float", "final_stroke_m": "float", "max_coupling_residual": "float",
+    "mean_iterations": "float", "flags": "json", "wrinkling": "json", "stopped": "str", "failed": "bool",
+    "runtime_s": "float",
+}
+GENERATOR_OUTPUTS = {
+    "energy_per_cycle_J": "float", "energy_per_cycle_J_per_g": "float", "mechanical_work_per_cycle_J": "float",
+    "free_energy_change_per_cycle_J": "float", "energy_balance_error": "float", "cycles_completed": "int",
+    "energy_by_cycle_J": "json", "elastomer_mass_g": "float",
+}
+_WORKER = {}  # per worker process: the FMU path and whatever else is loaded once
+
+
+def _override(data, params):
+    """A copy of a scenario's parsed TOML with the dotted keys of ``params`` set."""
+    data = copy.deepcopy(data)
+    for key, v in params.items():
+        *head, leaf = key.split(".")
+        t = data
+        for part in head:
+            t = t.setdefault(part, {})
+        t[leaf] = v
+    return data
+
+
+def _dimension(v):
+    """The dimension of a quantity string ('10 mm' -> that of m), None for a bare number."""
+    if not isinstance(v, str):
+        return None
+    m = units._NUMBER.match(v)
+    return units._unit(m.group(2) or "1")[1] if m else None
+
+
+class ScenarioCase(CaseKind):
+    """A scenario file run by ``detube run``'s runner; parameters are its dotted keys (``tube.L``, ``load.mass``,
+    ``circuit.params.Rout``, ``circuit.sources.Vsrc.end``...) whose values replace the file's."""
+
+    name = "scenario"
+
+    def __init__(self, sweep_path, table):
+        from .cli import _scenario_path
+        from .scenario import TUBE_UNITS, load_scenario
+
+        super().__init__(sweep_path, table)
+        if "scenario" not in table:
+            raise SweepError(f"{sweep_path}: [sweep] case = 'scenario' needs scenario = 'FOLDER or FILE.toml'")
+        p = self.sweep_path.parent / table["scenario"]
+        p = p / "scenario.toml" if p.is_dir() else p
+        self.path = p if p.is_file() else _scenario_path(table["scenario"])
+        self.base = load_scenario(self.path)  # a bad scenario is a ScenarioError (exit 2) here
+        self.path = self.path.resolve()
+        self.data = tomllib.loads(self.path.read_text())
+        self.names = {k: "any" for k in _flatten(self.data)}
+        self.names.update({f"tube.{k}": "any" for k in TUBE_UNITS})
+        self.fmu = None
+
+    def parameters(self):
+        return self.names
+
+    def outputs(self):
+        out = dict(SCENARIO_OUTPUTS)
+        if self.base.kind == "generator":
+            out.update(GENERATOR_OUTPUTS)
+        if self.base.kind == "frequency_sweep":
+            out["sweep"] = "json"
+        return out
+
+    def load(self, params):
+        from .scenario import load_scenario
+
+        return load_scenario(self.path, edit=lambda d: _override(d, params))
+
+    def value(self, name, v):
+        from .scenario import ScenarioError
+
+        try:
+            self.load({name: v})
+        except ScenarioError as e:
+            raise ValueError(str(e)) from None
+        if _dimension(v) is not None:
+            return units.parse_any(v)
+        return v
+
+    def same_dimension(self, a, b):
+        return _dimension(a) is None or _dimension(b) is None or _dimension(a) == _dimension(b)
+
+    def check(self, params):
+        self.load(params)
+
+    def identity(self):
+        text = self.path.read_text()
+        if self.base.circuit is not None:
+            text += Path(self.base.circuit["netlist"]).read_text()
+        return text
+
+    def prepare(self, log):
+        if self.fmu is None:
+            from .fmu.build import cached_fmu
+
+            self.fmu = str(cached_fmu(log=log))  # built here once, not by every worker at the same time
+
+    def setup(self):
+        if "fmu" not in _WORKER:
+            from .fmu.build import cached_fmu
+
+            _WORKER["fmu"] = self.fmu if self.fmu and os.path.exists(self.fmu) else str(cached_fmu(log=lambda m: None))
+        if self.base.circuit is not None and "ngspice" not in _WORKER:
+            from .cosim.ngspice import engine
+
+            _WORKER["ngspice"] = engine()  # PySpice's ngspice is one per process: loaded once, kept
+
+    def run(self, params):
+        from .cosim.runner import run_scenario
+        from .report import _clean
+
+        self.setup()
+        _, summary = run_scenario(self.load(params), _WORKER["fmu"])
+        return _clean(summary)
+
+    def status(self, result):
+        if result.get("failed"):
+            return "failed", result.get("stopped") or "the run failed"
+        return "ok", None
+
+
+#: case kinds by name: ``case = NAME`` in a sweep file. An envelope kind is one more class and entry.
+KINDS = {"curve": CurveCase, "scenario": ScenarioCase}
+
+
+# ---------------------------------------------------------------------------------------------------- sweep file
+
+class Sweep:
+    """A checked sweep file: ``kind`` (a CaseKind), ``cases`` (list of parameter dicts), ``outputs``, ``plot``."""
+
+    def __init__(self, path, name, description, kind, cases, varied, outputs, plot):
+        self.path, self.name, self.description, self.kind = path, name, description, kind
+        self.cases, self.varied, self.outputs, self.plot = cases, varied, outputs, plot
+
+    def case_hash(self, params):
+        return _case_hash(self.kind, params)
+
+
+def _case_hash(kind, params):
+    """The content hash of a case: detube's version and sources (``fmu.build.source_hash``), the kind, its
+    identity (a scenario's and netlist's text) and the parameters."""
+    from .fmu.build import source_hash
+
+    if getattr(kind, "_digest", None) is None:
+        kind._digest = hashlib.sha256((source_hash() + kind.identity()).encode()).hexdigest()
+    blob = json.dumps([__version__, kind.name, kind._digest, sorted(params.items())], default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def _range(fail, kind, where, name, spec, need_n=True):
+    allowed = {"from", "to", "n", "log"} if need_n else {"from", "to", "log"}
+    for k in spec:
+        if k not in allowed:
+            fail(where, f"{name}: unknown key {k!r} in a range{_nearest(k, allowed)}")
+    for k in ("from", "to") + (("n",) if need_n else ()):
+        if k not in spec:
+            fail(where, f"{name}: a range needs {k!r}")
+    if kind.parameters()[name] not in ("real", "any"):
+        fail(where, f"{name}: a range needs a real-valued parameter; give a list")
+    ends = []
+    for k in ("from", "to"):
+        try:
+            ends.append(kind.value(name, spec[k]))
+        except ValueError as e:
+            fail(where, f"{name}.{k} = {spec[k]!r}: {e}")
+        if isinstance(ends[-1], bool) or not isinstance(ends[-1], (int, float)):
+            fail(where, f"{name}.{k} = {spec[k]!r} is not a number")
+    if hasattr(kind, "same_dimension") and not kind.same_dimension(spec["from"], spec["to"]):
+        fail(where, f"{name}: from = {spec['from']!r} and to = {spec['to']!r} have units of different kinds")
+    log = spec.get("log", False)
+    if not isinstance(log, bool):
+        fail(where, f"{name}.log = {log!r} must be true or false")
+    if log and not (ends[0] > 0 and ends[1] > 0):
+        fail(where, f"{name}: a log range needs from and to > 0 (from = {ends[0]:g}, to = {ends[1]:g})")
+    if not need_n:
+        return ends[0], ends[1], log
+    n = spec["n"]
+    if isinstance(n, bool) or not isinstance(n, int):
+        fail(where, f"{name}.n = {n!r} is not a whole number")
+    if n < 1:
+        fail(where, f"{name}.n = {n}: the grid is empty (n must be >= 1)")
+    vals = np.geomspace(*ends, n) if log else np.linspace(*ends, n)
+    return [float(x) for x in vals]
+
+
+def _axis_values(fail, kind, where, name, spec):
+    if isinstance(spec, dict):
+        return _range(fail, kind, where, name, spec)
+    vals = spec if isinstance(spec, list) else [spec]
+    if not vals:
+        fail(where, f"{name} = []: the grid is empty")
+    out = []
+    for v in vals:
+        try:
+            out.append(kind.value(name, v))
+        except ValueError as e:
+            fail(where, f"{name} = {v!r}: {e}")
+    return out
+
+
+def _lhs(fail, kind, table):
+    """The [sample] group: a Latin hypercube (scipy.stats.qmc, seeded): each range is cut into n equal strata
+    (in log for log = true) and each stratum holds exactly one of the n points."""
+    from scipy.stats import qmc
+
+    n, seed = table.get("n"), table.get("seed", 0)
+    if isinstance(n, bool) or not isinstance(n, int):
+        fail("sample", f"n = {n!r}: give the number of points, a whole number")
+    if n < 1:
+        fail("sample", f"n = {n}: the grid is empty (n must be >= 1)")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        fail("sample", f"seed = {seed!r} is not a whole number")
+    ranges = {k: v for k, v in _flatten({k: v for k, v in table.items() if k not in ("n", "seed")}).items()}
+    if not ranges:
+        fail("sample", "no ranges to sample: the grid is empty")
+    bounds = {}
+    for name, spec in ranges.items():
+        if not isinstance(spec, dict):
+            fail("sample", f"{name} = {spec!r}: give a range {{from = ..., to = ...}}")
+        bounds[name] = _range(fail, kind, "sample", name, spec, need_n=False)
+    u = qmc.LatinHypercube(d=len(bounds), seed=seed).random(n)
+    pts = []
+    for row in u:
+        pt = {}
+        for x, (name, (lo, hi, log)) in zip(row, bounds.items()):
+            pt[name] = float(math.exp(math.log(lo) + x * (math.log(hi) - math.log(lo))) if log
+                             else lo + x * (hi - lo))
+        pts.append(pt)
+    return pts
+
+
+def load_sweep(path):
+    """Read and check a sweep file: every name, unit and value, and every case (``kind.check``), before anything
+    runs. Raises SweepError (or the kind's DetubeError, e.g. a ScenarioError) naming the file, section and key."""
+    path = Path(path)
+    if not path.is_file():
+        raise SweepError(f"{path}: no such sweep file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SweepError(f"{path}: not valid TOML: {e}") from None
+
+    def fail(where, msg):
+        raise SweepError(f"{path}: [{where}] {msg}")
+
+    for sec in data:
+        if sec not in SECTIONS:
+            raise SweepError(f"{path}: unknown section [{sec}]{_nearest(sec, SECTIONS)}")
+        if not isinstance(data[sec], dict):
+            raise SweepError(f"{path}: {sec} must be a section [{sec}]")
+    head = data.get("sweep")
+    if head is None:
+        raise SweepError(f"{path}: missing section [sweep]")
+    for k in head:
+        if k not in SWEEP_KEYS:
+            fail("sweep", f"unknown key {k!r}{_nearest(k, SWEEP_KEYS)}")
+    kname = head.get("case")
+    if kname not in KINDS:
+        fail("sweep", f"case = {kname!r} is not a kind of case{_nearest(str(kname), KINDS)}")
+    kind = KINDS[kname](path, head)
+    known = kind.parameters()
+
+    def known_name(where, name):
+        if name not in known:
+            fail(where, f"{name!r} is not a parameter of a {kname} case{_nearest(name, known)}")
+
+    fixed = {}
+    for name, v in _flatten(data.get("fixed", {})).items():
+        known_name("fixed", name)
+        try:
+            fixed[name] = kind.value(name, v)
+        except ValueError as e:
+            fail("fixed", f"{name} = {v!r}: {e}")
+    axes, seen = [], dict.fromkeys(fixed, "fixed")
+    varied = []
+
+    def claim(where, name):
+        known_name(where, name)
+        if name in seen:
+            fail(where, f"{name} is given in [{seen[name]}] too")
+        seen[name] = where
+        varied.append(name)
+
+    for name, spec in _flatten(data.get("vary", {})).items():
+        claim("vary", name)
+        axes.append([{name: v} for v in _axis_values(fail, kind, "vary", name, spec)])
+    if data.get("zip"):
+        cols = {}
+        for name, spec in _flatten(data["zip"]).items():
+            claim("zip", name)
+            cols[name] = _axis_values(fail, kind, "zip", name, spec)
+        lens = {len(v) for v in cols.values()}
+        if len(lens) > 1:
+            fail("zip", "the lists have different lengths: " + ", ".join(f"{k} {len(v)}" for k, v in cols.items()))
+        axes.append([dict(zip(cols, vals)) for vals in zip(*cols.values())])
+    if "sample" in data:
+        for name in _flatten({k: v for k, v in data["sample"].items() if k not in ("n", "seed")}):
+            claim("sample", name)
+        axes.append(_lhs(fail, kind, data["sample"]))
+
+    cases = []
+    for combo in itertools.product(*axes):
+        p = dict(fixed)
+        for part in combo:
+            p.update(part)
+        cases.append(p)
+    if not varied:
+        fail("vary", "nothing varies: give [vary], [zip] or [sample]")
+    for i, p in enumerate(cases):
+        try:
+            kind.check(p)
+        except DetubeError as e:
+            raise SweepError(f"{path}: case {i} ({_describe(p, varied)}): {_one_line(e)}") from None
+
+    outs = kind.outputs()
+    wanted = head.get("outputs", [k for k, t in outs.items() if t != "json"])
+    if not isinstance(wanted, list) or not wanted:
+        fail("sweep", f"outputs = {wanted!r}: give a list of output names")
+    for o in wanted:
+        if o not in outs:
+            fail("sweep", f"output {o!r} is not an output of a {kname} case{_nearest(str(o), outs)}")
+    plot = _plot_spec(fail, data.get("plot", {}), wanted, outs, varied, cases)
+    return Sweep(path, head.get("name", path.stem), head.get("description", ""), kind, cases, varied, wanted, plot)
+
+
+def _describe(p, names):
+    return ", ".join(f"{k} = {p[k]:.6g}" if isinstance(p[k], float) else f"{k} = {p[k]}" for k in names if k in p)
+
+
+def _numeric(cases, name):
+    return all(isinstance(c.get(name), (int, float)) and not isinstance(c.get(name), bool) for c in cases)
+
+
+def _plot_spec(fail, table, wanted, outs, varied, cases):
+    for k in table:
+        if k not in ("output", "x", "y"):
+            fail("plot", f"unknown key {k!r}{_nearest(k, ('output', 'x', 'y'))}")
+    numeric_out = [o for o in wanted if outs[o] in ("float", "int")]
+    numeric_par = [v for v in varied if _numeric(cases, v)]
+    spec = {"output": table.get("output", numeric_out[0] if numeric_out else None),
+            "x": table.get("x", numeric_par[0] if numeric_par else None),
+            "y": table.get("y", numeric_par[1] if len(numeric_par) > 1 and "x" not in table else None)}
+    if spec["output"] is not None and spec["output"] not in numeric_out:
+        fail("plot", f"output = {spec['output']!r} is not a numeric output of this sweep{_nearest(spec['output'], numeric_out)}")
+    for k in ("x", "y"):
+        if spec[k] is not None and spec[k] not in numeric_par:
+            fail("plot", f"{k} = {spec[k]!r} is not a varied numeric parameter{_nearest(spec[k], numeric_par)}")
+    return spec
+
+
+# ---------------------------------------------------------------------------------------------------- the table
+
+_ARROW = {"float": "float64", "int": "int64", "bool": "bool_", "str": "string", "json": "string"}
+
+
+def _column_types(sweep):
+    """Column name -> type. Inputs by their values; outputs by the kind (prefixed ``out.`` when a parameter has the
+    same name)."""
+    types = {"case": "int", "hash": "str"}
+    params = sorted({k for c in sweep.cases for k in c}, key=lambda k: (k not in sweep.varied, k))
+    for k in params:
+        vals = [c[k] for c in sweep.cases if k in c]
+        types[k] = ("bool" if all(isinstance(v, bool) for v in vals) else
+                    "int" if all(isinstance(v, int) and not isinstance(v, bool) for v in vals) else
+                    "float" if _numeric(sweep.cases, k) else "str")
+    outs = sweep.kind.outputs()
+    for o in sweep.outputs:
+        types[f"out.{o}" if o in types else o] = outs[o]
+    types.update({"status": "str", "error": "str", "run_s": "float", "worker": "str"})
+    return types
+
+
+def _cell(v, t):
+    if v is None:
+        return ""
+    if t == "json":
+        return json.dumps(v)
+    if t == "bool":
+        return "true" if v else "false"
+    if t == "float":
+        return repr(float(v))
+    return str(v)
+
+
+def _uncell(s, t):
+    if s == "":
+        return None
+    if t == "float":
+        return float(s)
+    if t == "int":
+        return int(s)
+    if t == "bool":
+        return s == "true"
+    return s
+
+
+class ResultTable:
+    """``results.csv`` (appended, one flushed line per case: the journal a rerun reads) and ``results.parquet``
+    (rewritten from all rows, through a temporary file and a rename, so a reader never sees half a file)."""
+
+    def __init__(self, folder, types):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.types = types
+        self.csv = self.folder / "results.csv"
+        self.parquet = self.folder / "results.parquet"
+        self.rows = {}
+        cols = list(types)
+        if self.csv.exists() and self.csv.stat().st_size:
+            raw = self.csv.read_bytes()
+            if not raw.endswith(b"\n"):  # the parent was killed in the middle of a line: drop that line
+                raw = raw[: raw.rfind(b"\n") + 1]
+                self.csv.write_bytes(raw)
+            reader = csv.reader(io.StringIO(raw.decode()))
+            head = next(reader, None)
+            if head != cols:
+                raise SweepError(f"{self.csv} holds the results of another sweep (columns {head}); "
+                                 "use another --out")
+            for rec in reader:
+                if len(rec) == len(cols):
+                    row = {k: _uncell(s, t) for (k, t), s in zip(types.items(), rec)}
+                    self.rows[row["hash"]] = row
+            self.fh = open(self.csv, "a", newline="")
+        else:
+            self.fh = open(self.csv, "w", newline="")
+            csv.writer(self.fh).writerow(cols)
+            self.fh.flush()
+        self.writer = csv.writer(self.fh)
+        self._last_parquet = 0.0
+
+    def add(self, row):
+        self.writer.writerow([_cell(row.get(k), t) for k, t in self.types.items()])
+        self.fh.flush()
+        self.rows[row["hash"]] = row
+        if time.monotonic() - self._last_parquet > PARQUET_EVERY_S:
+            self.write_parquet()
+
+    def sorted_rows(self):
+        return sorted(self.rows.values(), key=lambda r: (r["case"] is None, r["case"]))
+
+    def write_parquet(self):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        schema = pa.schema([(k, getattr(pa, _ARROW[t])()) for k, t in self.types.items()])
+        rows = [{k: (_cell(r.get(k), t) if t == "json" and r.get(k) is not None else r.get(k))
+                 for k, t in self.types.items()} for r in self.sorted_rows()]
+        tmp = self.parquet.with_suffix(".parquet.part")
+        pq.write_table(pa.Table.from_pylist(rows, schema=schema), tmp)
+        os.replace(tmp, self.parquet)
+        self._last_parquet = time.monotonic()
+
+    def close(self):
+        """Write the final Parquet and a compacted CSV (one line per case, in case order)."""
+        self.fh.close()
+        self.write_parquet()
+        tmp = self.csv.with_suffix(".csv.part")
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(list(self.types))
+            for r in self.sorted_rows():
+                w.writerow([_cell(r.get(k), t) for k, t in self.types.items()])
+        os.replace(tmp, self.csv)
+
+
+def read_results(folder):
+    """The rows of a sweep's ``results.parquet`` as a list of dicts (JSON columns stay text)."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(Path(folder) / "results.parquet").to_pylist()
+
+
+# ---------------------------------------------------------------------------------------------------- running
+
+def execute(kind, params, outputs):
+    """Run one case where this is called (a Dask worker, or this process): a dict with ``outputs`` (the chosen
+    ones, dotted), ``status``, ``error``, ``run_s`` and ``worker``. A failure of the case is recorded, not raised."""
+    t0 = time.perf_counter()
+    try:
+        kind.setup()
+        res = kind.run(params)
+        status, error = kind.status(res)
+    except Exception as e:  # the case's failure is its result; the sweep goes on
+        res, status, error = {}, "failed", _one_line(e)
+    try:
+        from distributed import get_worker
+
+        worker = get_worker().address
+    except (ImportError, ValueError):
+        worker = f"pid {os.getpid()}"
+    return {"outputs": {o: _pick(res, o) for o in outputs}, "status": status, "error": error,
+            "run_s": time.perf_counter() - t0, "worker": worker}
+
+
+class _Setup(WorkerPlugin):
+    """A Dask worker plugin: ``kind.setup()`` on every worker when it starts (also on one restarted after a
+    crash), so the FMU and ngspice are loaded once per worker and not inside the first case's time."""
+
+    def __init__(self, kind):
+        self.kind = kind
+
+    def setup(self, worker):
+        self.kind.setup()
+
+
+class Progress:
+    """One line on stderr: done/total, failed, rate and time left (rewritten in place on a terminal, printed every
+    few seconds otherwise)."""
+
+    def __init__(self, total, skipped, stream=sys.stderr):
+        self.total, self.skipped, self.stream = total, skipped, stream
+        self.done = self.failed = 0
+        self.t0 = time.monotonic()
+        self.last = 0.0
+        self.tty = getattr(stream, "isatty", lambda: False)()
+
+    def update(self, status, final=False):
+        if status is not None:
+            self.done += 1
+            self.failed += status != "ok"
+        now = time.monotonic()
+        if not final and now - self.last < (0.2 if self.tty else 5.0):
+            return
+        self.last = now
+        el = now - self.t0
+        left = (self.total - self.done) * el / self.done if self.done else float("nan")
+        width = 24
+        fill = int(width * self.done / self.total) if self.total else width
+        line = (f"[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} done, {self.failed} failed, "
+                f"{el:.0f} s, {'?' if left != left else f'{left:.0f}'} s left")
+        if self.skipped:
+            line += f" ({self.skipped} done before)"
+        self.stream.write(("\r" + line + ("\n" if final else "")) if self.tty else line + "\n")
+        self.stream.flush()
+
+
+def connect(scheduler=None, workers=None, timeout=10.0):
+    """A Dask client: on the scheduler at ``scheduler`` (an existing cluster; SweepError if it does not answer within
+    ``timeout`` s), or on a new LocalCluster of ``workers`` single-threaded worker processes (default: one per core;
+    processes, because PySpice's ngspice is one per process). Returns (client, cluster or None)."""
+    from distributed import Client, LocalCluster
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    if scheduler:
+        try:
+            return Client(scheduler, timeout=timeout), None
+        except Exception as e:  # distributed raises OSError/TimeoutError/ValueError depending on the address
+            raise SweepError(f"scheduler {scheduler!r} did not answer within {timeout:g} s: {_one_line(e)}") from None
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_failed=False, client=None,
+              on_result=None, progress=True, log=None):
+    """Run the cases of ``sweep`` not yet in ``out`` (by content hash; with ``retry_failed`` also those that failed
+    or were lost) on Dask, writing each result as it arrives; then the Parquet table and the figures.
+
+    A worker that dies in a case has it run again by the scheduler on another worker (up to
+    ``distributed.scheduler.allowed-failures`` times, then the case is ``lost``). Ctrl-C (KeyboardInterrupt) writes
+    the tables and raises SweepInterrupted; a rerun completes them. ``on_result(row, client)`` is called after each
+    row is written (the tests use it to kill a worker). Returns a dict: total, done_before, ran, failed, seconds
+    (from the first case submitted to the last result), out."""
+    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
+    types = _column_types(sweep)
+    table = ResultTable(out, types)
+    renames = {o: (f"out.{o}" if f"out.{o}" in types else o) for o in sweep.outputs}
+    todo, seen = [], set()
+    for i, p in enumerate(sweep.cases):
+        h = sweep.case_hash(p)
+        if h in seen:
+            continue
+        seen.add(h)
+        old = table.rows.get(h)
+        if old is not None and (old["status"] == "ok" or not retry_failed):
+            continue
+        todo.append((i, h, p))
+    skipped = len(seen) - len(todo)
+    summary = {"total": len(seen), "done_before": skipped, "ran": 0, "failed": 0, "seconds": 0.0, "out": str(out)}
+    own = cluster = None
+    try:
+        if todo:
+            if client is None:
+                if not scheduler:
+                    sweep.kind.prepare(log)
+                client, cluster = own = connect(scheduler, workers, timeout)
+            summary.update(_run(sweep, table, todo, skipped, client, renames, on_result, progress))
+    finally:
+        table.close()
+        if own:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    plot_results(sweep, table.sorted_rows(), out, types)
+    return summary
+
+
+def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
+    from distributed import as_completed
+    from distributed.scheduler import KilledWorker
+
+    client.register_plugin(_Setup(sweep.kind), name=f"detube-sweep-setup-{sweep.kind._digest}")
+    bar = Progress(len(todo), skipped) if progress else None
+    nthreads = sum(client.nthreads().values()) or 1
+    window = max(4 * nthreads, 16)
+    pending = iter(todo)
+    meta = {}
+    ac = as_completed()
+    t0 = time.perf_counter()
+    ran = failed = 0
+
+    def submit():
+        nxt = next(pending, None)
+        if nxt is None:
+            return
+        i, h, p = nxt
+        f = client.submit(execute, sweep.kind, p, sweep.outputs, key=f"case-{h}", pure=False)
+        meta[f.key] = nxt
+        ac.add(f)
+
+    for _ in range(window):
+        submit()
+    try:
+        for f in ac:
+            i, h, p = meta.pop(f.key)
+            try:
+                r = f.result()
+            except KilledWorker as e:
+                r = {"outputs": {}, "status": "lost", "error": _one_line(e), "run_s": None, "worker": None}
+            except Exception as e:
+                r = {"outputs": {}, "status": "failed", "error": _one_line(e), "run_s": None, "worker": None}
+            f.release()
+            row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
+                   "status": r["status"], "error": r["error"], "run_s": r["run_s"], "worker": r["worker"]}
+            table.add(row)
+            ran += 1
+            failed += r["status"] != "ok"
+            if bar:
+                bar.update(r["status"])
+            if on_result:
+                on_result(row, client)
+            submit()
+    except KeyboardInterrupt:
+        for f in list(ac.futures):
+            f.cancel()
+        if bar:
+            bar.update(None, final=True)
+        raise SweepInterrupted(f"interrupted: {ran} of {len(todo)} cases run, {skipped} done before; the table is "
+                               f"written; run the same command again to finish") from None
+    if bar:
+        bar.update(None, final=True)
+    return {"ran": ran, "failed": failed, "seconds": time.perf_counter() - t0}
+
+
+# ---------------------------------------------------------------------------------------------------- figures
+
+def plot_results(sweep, rows, out, types=None):
+    """``map.png``: the plot output over parameters x and y (a mesh when the cases fill a grid, else coloured
+    points); ``lines.png``: the output over x, one line per value of y. With more varied parameters, the cases
+    where the others take their first value. Failed cases are gaps. Returns the paths written."""
+    spec = sweep.plot
+    if spec["output"] is None or spec["x"] is None:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    types = types or _column_types(sweep)
+    ocol = f"out.{spec['output']}" if f"out.{spec['output']}" in types else spec["output"]
+    x, y = spec["x"], spec["y"]
+    first = {k: sweep.cases[0][k] for k in sweep.varied if k not in (x, y)}
+    sel = [r for r in rows if all(r.get(k) == v for k, v in first.items()) and r.get(x) is not None]
+    where = f" ({_describe(first, list(first))})" if first else ""
+    val = np.array([np.nan if r.get(ocol) is None else float(r[ocol]) for r in sel])
+    xs = np.array([r[x] for r in sel], dtype=float)
+    written = []
+    title = f"{sweep.name}: {spec['output']}{where}"
+    if y is not None and sel:
+        ys = np.array([r[y] for r in sel], dtype=float)
+        ux, uy = np.unique(xs), np.unique(ys)
+        fig, ax = plt.subplots(figsize=(6.5, 5))
+        if len(ux) * len(uy) == len(sel) and len(ux) > 1 and len(uy) > 1:
+            grid = np.full((len(uy), len(ux)), np.nan)
+            grid[np.searchsorted(uy, ys), np.searchsorted(ux, xs)] = val
+            m = ax.pcolormesh(ux, uy, np.ma.masked_invalid(grid), shading="nearest")
+        else:
+            m = ax.scatter(xs, ys, c=val, s=30)
+        fig.colorbar(m, ax=ax, label=spec["output"])
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+        ax.set_title(title, fontsize=9)
+        fig.tight_layout()
+        written.append(Path(out) / "map.png")
+        fig.savefig(written[-1], dpi=90)
+        plt.close(fig)
+    if sel:
+        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        groups = sorted({r[y] for r in sel}) if y is not None else [None]
+        for g in groups:
+            idx = [k for k, r in enumerate(sel) if y is None or r[y] == g]
+            o = np.argsort(xs[idx])
+            ax.plot(xs[idx][o], val[idx][o], "o-", ms=3, label=None if g is None else f"{y} = {g:.4g}")
+        if y is not None and len(groups) <= 12:
+            ax.legend(fontsize=8)
+        ax.set_xlabel(x)
+        ax.set_ylabel(spec["output"])
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        written.append(Path(out) / "lines.png")
+        fig.savefig(written[-1], dpi=90)
+        plt.close(fig)
+    return written
