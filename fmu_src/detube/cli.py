@@ -221,6 +221,10 @@ def cmd_sweep(args):
         return 130
     print(f"{s['ran']} cases run in {s['seconds']:.1f} s ({s['failed']} failed or lost: see the status and error "
           f"columns), {s['done_before']} done before; results in {out}")
+    if args.reference:
+        from .sweep import write_reference
+
+        print(f"reference table written to {write_reference(sw, out)}")
     return 0
 
 
@@ -288,6 +292,8 @@ def build_parser():
                    help="worker processes of the LocalCluster (default: one per core)")
     w.add_argument("--timeout", type=_finite, default=10.0, help="seconds to wait for --scheduler (default 10)")
     w.add_argument("--retry-failed", action="store_true", help="run failed and lost cases again")
+    w.add_argument("--reference", action="store_true",
+                   help="also store the table as the sweep's reference (reference.csv beside the sweep file)")
     w.set_defaults(func=cmd_sweep)
 
     b = sub.add_parser("bench", help="print benchmark figures")

@@ -32,6 +32,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import sys
 import time
 import tomllib
@@ -124,6 +125,9 @@ class CaseKind:
 
     def identity(self):
         return ""
+
+    def label(self):
+        return f"a {self.name} case"
 
     def status(self, result):
         return "ok", None
@@ -266,6 +270,9 @@ class ScenarioCase(CaseKind):
 
     def parameters(self):
         return self.names
+
+    def label(self):
+        return f"scenario {self.path}"
 
     def outputs(self):
         out = dict(SCENARIO_OUTPUTS)
@@ -476,7 +483,7 @@ def load_sweep(path):
 
     def known_name(where, name):
         if name not in known:
-            fail(where, f"{name!r} is not a parameter of a {kname} case{_nearest(name, known)}")
+            fail(where, f"{name!r} is not a parameter of {kind.label()}{_nearest(name, known)}")
 
     fixed = {}
     for name, v in _flatten(data.get("fixed", {})).items():
@@ -532,7 +539,7 @@ def load_sweep(path):
         fail("sweep", f"outputs = {wanted!r}: give a list of output names")
     for o in wanted:
         if o not in outs:
-            fail("sweep", f"output {o!r} is not an output of a {kname} case{_nearest(str(o), outs)}")
+            fail("sweep", f"output {o!r} is not an output of {kind.label()}{_nearest(str(o), outs)}")
     plot = _plot_spec(fail, data.get("plot", {}), wanted, outs, varied, cases)
     return Sweep(path, head.get("name", path.stem), head.get("description", ""), kind, cases, varied, wanted, plot)
 
@@ -568,8 +575,8 @@ _ARROW = {"float": "float64", "int": "int64", "bool": "bool_", "str": "string", 
 
 
 def _column_types(sweep):
-    """Column name -> type. Inputs by their values; outputs by the kind (prefixed ``out.`` when a parameter has the
-    same name)."""
+    """Column name -> type. Inputs by their values; outputs by the kind (prefixed ``out.`` when a parameter of the
+    kind has the same name, e.g. the curve's ``nodes``)."""
     types = {"case": "int", "hash": "str"}
     params = sorted({k for c in sweep.cases for k in c}, key=lambda k: (k not in sweep.varied, k))
     for k in params:
@@ -579,7 +586,7 @@ def _column_types(sweep):
                     "float" if _numeric(sweep.cases, k) else "str")
     outs = sweep.kind.outputs()
     for o in sweep.outputs:
-        types[f"out.{o}" if o in types else o] = outs[o]
+        types[f"out.{o}" if o in types or o in sweep.kind.parameters() else o] = outs[o]
     types.update({"status": "str", "error": "str", "run_s": "float", "worker": "str"})
     return types
 
@@ -675,6 +682,32 @@ class ResultTable:
             for r in self.sorted_rows():
                 w.writerow([_cell(r.get(k), t) for k, t in self.types.items()])
         os.replace(tmp, self.csv)
+
+
+def write_reference(sweep, folder):
+    """``reference.csv`` beside the sweep file: the inputs, outputs and status of every case of ``folder``'s table
+    (not the hash, run time or worker, which change from run to run), for the tests to compare against; and the
+    figures as ``reference-map.png``, ``reference-lines.png``."""
+    types = {k: t for k, t in _column_types(sweep).items() if k not in ("hash", "run_s", "worker")}
+    rows = sorted(read_results(folder), key=lambda r: r["case"])
+    path = sweep.path.parent / "reference.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(types))
+        for r in rows:
+            w.writerow([r[k] if t == "json" and r[k] is not None else _cell(r.get(k), t) for k, t in types.items()])
+    for fig in ("map.png", "lines.png"):
+        if (Path(folder) / fig).exists():
+            shutil.copy(Path(folder) / fig, sweep.path.parent / f"reference-{fig}")
+    return path
+
+
+def read_csv_table(path, types):
+    """Rows of a CSV written by this module, typed by ``types`` (column -> type)."""
+    with open(path, newline="") as fh:
+        rd = csv.reader(fh)
+        head = next(rd)
+        return [{k: _uncell(s, types.get(k, "str")) for k, s in zip(head, rec)} for rec in rd]
 
 
 def read_results(folder):

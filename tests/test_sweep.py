@@ -1,0 +1,293 @@
+"""``detube sweep``: sweep files, a real 2-worker Dask LocalCluster, a worker killed in the middle of a case, resume
+by content hash, Ctrl-C, failed cases, bad input. Cases are cheap curves (tens of ms) and one small scenario."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from detube import sweep as sw
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def detube(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "detube", *args], capture_output=True, text=True, timeout=300, **kw)
+
+
+def write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def csv_rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def client():
+    c, cluster = sw.connect(workers=2)
+    yield c
+    c.close()
+    cluster.close()
+
+
+CURVES = """
+[sweep]
+name = "t"
+case = "curve"
+outputs = ["max_actuation_strain", "end_voltage", "end_reason", "nodes"]
+[fixed]
+force = 1.0
+points = {points}
+[vary]
+aspect = {aspects}
+prestretch = [2.0, 3.0]
+"""
+
+
+# ------------------------------------------------------------------------------------------------- the sweep file
+
+def test_ranges_with_units_zip_and_product(tmp_path):
+    p = write(tmp_path, """
+[sweep]
+case = "scenario"
+scenario = "force-sweep"
+outputs = ["final_stroke_m"]
+[vary]
+"tube.L" = { from = "10 mm", to = "40 mm", n = 7 }
+[zip]
+"tube.H" = ["0.5 mm", "1 mm"]
+"tube.mu" = { from = "40 kPa", to = "60 kPa", n = 2 }
+""")
+    s = sw.load_sweep(p)
+    assert len(s.cases) == 7 * 2
+    assert sorted({c["tube.L"] for c in s.cases}) == pytest.approx(np.linspace(0.01, 0.04, 7), rel=1e-15)
+    pairs = {(c["tube.H"], c["tube.mu"]) for c in s.cases}
+    assert pairs == {(0.5e-3, 40e3), (1e-3, 60e3)}  # zipped: the i-th with the i-th, not every combination
+
+
+def test_log_range(tmp_path):
+    s = sw.load_sweep(write(tmp_path, CURVES.format(points=10, aspects="{ from = 0.5, to = 8, n = 5, log = true }")))
+    a = sorted({c["aspect"] for c in s.cases})
+    assert a == pytest.approx([0.5, 1.0, 2.0, 4.0, 8.0], rel=1e-14)
+
+
+def test_latin_hypercube_puts_one_point_in_each_stratum(tmp_path):
+    s = sw.load_sweep(write(tmp_path, """
+[sweep]
+case = "curve"
+[fixed]
+force = 1.0
+[sample]
+n = 16
+seed = 3
+aspect = { from = 0.5, to = 6 }
+prestretch = { from = 1.5, to = 4, log = true }
+"""))
+    a = np.array([c["aspect"] for c in s.cases])
+    b = np.array([c["prestretch"] for c in s.cases])
+    assert len(a) == 16
+    # the definition of a Latin hypercube: each of the n equal strata of each range holds exactly one point
+    assert sorted(np.floor((a - 0.5) / 5.5 * 16).astype(int)) == list(range(16))
+    assert sorted(np.floor(np.log(b / 1.5) / np.log(4 / 1.5) * 16).astype(int)) == list(range(16))
+    again = sw.load_sweep(write(tmp_path, (tmp_path / "s.toml").read_text(), "s2.toml"))
+    assert [c["aspect"] for c in again.cases] == list(a)  # seeded: the same points
+
+
+def test_curve_outputs_are_the_keys_of_curve_json():
+    p = detube("curve", "--aspect", "0.5", "--prestretch", "3", "--force", "1", "--past-loss-of-tension",
+               "--breakdown", "5.77", "--json")
+    d = json.loads(p.stdout)
+    top = {k for k in sw.CURVE_OUTPUTS if "." not in k}
+    assert top == set(d)
+    nested = {k.split(".", 1)[1] for k in sw.CURVE_OUTPUTS if k.startswith("loss_of_tension.")}
+    assert nested == set(d["loss_of_tension"])
+
+
+@pytest.mark.parametrize("body,needle", [
+    ("[vary]\naspct = [1, 2]", "[vary] 'aspct' is not a parameter of a curve case; did you mean 'aspect'?"),
+    ("[vary]\naspect = [1, 2]\n[plot]\nouptut = 'x'", "[plot] unknown key 'ouptut'; did you mean 'output'?"),
+    ("[vary]\naspect = { from = '10 mm', to = '40 mm', n = 4 }",
+     "[vary] aspect.from = '10 mm': '10 mm' has the unit mm, expected 1"),
+    ("[vary]\naspect = []", "[vary] aspect = []: the grid is empty"),
+    ("[vary]\naspect = { from = 1, to = 2, n = 0 }", "aspect.n = 0: the grid is empty"),
+    ("[vary]\naspect = [1, 30]", "case 1 (aspect = 30): aspect L/B = 30 is out of range: it must be <= 20"),
+    ("[zip]\naspect = [1, 2]\njlim = [50, 60, 70]", "[zip] the lists have different lengths: aspect 2, jlim 3"),
+])
+def test_bad_sweep_file_is_one_line_and_status_2(tmp_path, body, needle):
+    p = write(tmp_path, "[sweep]\ncase = 'curve'\n[fixed]\nforce = 1\nprestretch = 2\n" + body + "\n")
+    r = detube("sweep", str(p), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr and str(p) in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # nothing ran
+
+
+def test_unknown_output_and_scenario_key_name_the_nearest(tmp_path):
+    p = write(tmp_path, "[sweep]\ncase = 'curve'\noutputs = ['max_actuation_strian']\n[fixed]\nforce = 1\n"
+                        "prestretch = 2\n[vary]\naspect = [1, 2]\n")
+    r = detube("sweep", str(p), "--out", str(tmp_path / "o1"))
+    assert r.returncode == 2 and "did you mean 'max_actuation_strain'?" in r.stderr
+    p = write(tmp_path, "[sweep]\ncase = 'scenario'\nscenario = 'actuator-step'\n[vary]\n"
+                        "'load.mas' = ['100 g', '200 g']\n", "s2.toml")
+    r = detube("sweep", str(p), "--out", str(tmp_path / "o2"))
+    assert r.returncode == 2 and "'load.mas' is not a parameter of scenario" in r.stderr
+    assert "did you mean 'load.mass'?" in r.stderr
+    p = write(tmp_path, "[sweep]\ncase = 'scenario'\nscenario = 'actuator-step'\n[vary]\n"
+                        "'load.mass' = { from = '100 g', to = '2 N', n = 3 }\n", "s3.toml")
+    r = detube("sweep", str(p), "--out", str(tmp_path / "o3"))
+    assert r.returncode == 2 and "mass = '2 N': '2 N' has the unit N, expected g" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_scheduler_that_does_not_answer(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    p = write(tmp_path, CURVES.format(points=10, aspects="[1.0]"))
+    t0 = time.monotonic()
+    r = detube("sweep", str(p), "--out", str(tmp_path / "out"), "--scheduler", f"tcp://127.0.0.1:{port}",
+               "--timeout", "2")
+    assert r.returncode == 2
+    assert f"scheduler 'tcp://127.0.0.1:{port}' did not answer within 2 s" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert time.monotonic() - t0 < 60
+    assert len(csv_rows(tmp_path / "out" / "results.csv")) == 0  # no case ran
+
+
+# ------------------------------------------------------------------------------------------------- running
+
+def test_curve_cases_equal_detube_curve(tmp_path, client):
+    """The sweep adds nothing to a case: its outputs are those of ``detube curve --json`` run on its own."""
+    s = sw.load_sweep(write(tmp_path, CURVES.format(points=10, aspects="[1.0, 4.0]")))
+    res = sw.run_sweep(s, tmp_path / "out", client=client, progress=False)
+    assert res["ran"] == 4 and res["failed"] == 0
+    rows = sw.read_results(tmp_path / "out")
+    assert len({r["worker"] for r in rows}) == 2  # both workers took cases
+    for r in rows:
+        d = json.loads(detube("curve", "--aspect", repr(r["aspect"]), "--prestretch", repr(r["prestretch"]),
+                              "--force", "1", "--points", "10", "--json").stdout)
+        for k in ("max_actuation_strain", "end_voltage", "end_reason"):
+            assert r[k] == d[k]
+        assert r["out.nodes"] == d["nodes"]  # 'nodes' is a parameter name too, so its output column is out.nodes
+    assert (tmp_path / "out" / "map.png").stat().st_size > 1000
+    assert (tmp_path / "out" / "lines.png").stat().st_size > 1000
+
+
+def test_killed_worker_case_runs_again_and_rerun_skips_what_is_done(tmp_path, client):
+    s = sw.load_sweep(write(tmp_path, CURVES.format(points=200, aspects="[1.0, 1.5, 2.0, 2.5, 3.0, 4.0]")))
+    pids = client.run(os.getpid)
+    killed = {}
+
+    def kill_one(row, c):
+        if killed:
+            return
+        busy = {w: keys for w, keys in c.processing().items() if keys}
+        w = next(iter(busy))
+        killed.update(worker=w, keys=set(busy[w]))
+        os.kill(pids[w], signal.SIGKILL)
+
+    out = tmp_path / "out"
+    res = sw.run_sweep(s, out, client=client, on_result=kill_one, progress=False)
+    assert killed["keys"]
+    rows = {r["hash"]: r for r in sw.read_results(out)}
+    assert len(rows) == 12 and all(r["status"] == "ok" for r in rows.values()), res
+    for key in killed["keys"]:  # the cases the dead worker had were finished elsewhere
+        r = rows[key.removeprefix("case-")]
+        assert r["status"] == "ok" and r["worker"] != killed["worker"]
+
+    again = sw.run_sweep(s, out, client=client, progress=False)
+    assert again["ran"] == 0 and again["done_before"] == 12
+
+    # the journal's last line cut in half (the parent killed while writing): that case alone runs again
+    text = (out / "results.csv").read_bytes()
+    (out / "results.csv").write_bytes(text[:-15])
+    again = sw.run_sweep(s, out, client=client, progress=False)
+    assert again["ran"] == 1 and again["done_before"] == 11
+    assert sorted(r["case"] for r in csv_rows(out / "results.csv")) == sorted(str(i) for i in range(12))
+
+
+def test_failed_case_is_recorded_and_the_others_go_on(tmp_path, client):
+    p = write(tmp_path, """
+[sweep]
+case = "scenario"
+scenario = "force-sweep"
+outputs = ["final_stroke_m"]
+[fixed]
+"scenario.step" = "50 ms"
+[vary]
+"drive.voltage.value" = ["3 kV", "9 kV"]
+""")
+    s = sw.load_sweep(p)
+    res = sw.run_sweep(s, tmp_path / "out", client=client, progress=False)
+    rows = sorted(sw.read_results(tmp_path / "out"), key=lambda r: r["case"])
+    assert res["failed"] == 1
+    assert rows[0]["status"] == "ok" and rows[0]["final_stroke_m"] > 0
+    assert rows[1]["status"] == "failed" and rows[1]["final_stroke_m"] is None
+    assert "the FMU did not initialise" in rows[1]["error"]
+    again = sw.run_sweep(s, tmp_path / "out", client=client, progress=False)
+    assert again["ran"] == 0  # a failed case is a result: not run again ...
+    again = sw.run_sweep(s, tmp_path / "out", client=client, progress=False, retry_failed=True)
+    assert again["ran"] == 1  # ... unless asked
+
+
+def test_ctrl_c_leaves_a_table_that_a_rerun_completes(tmp_path):
+    p = write(tmp_path, CURVES.format(points=300, aspects="[1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0]"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "detube", "sweep", str(p), "--out", str(out), "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120:
+        if (out / "results.csv").exists() and len(csv_rows(out / "results.csv")) >= 2:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole process group
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "run the same command again" in err
+    first = csv_rows(out / "results.csv")
+    assert 2 <= len(first) < 16 and all(r["status"] == "ok" for r in first)
+    r = detube("sweep", str(p), "--out", str(out), "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    assert f"{16 - len(first)} cases run" in r.stdout and f"{len(first)} done before" in r.stdout
+    rows = csv_rows(out / "results.csv")
+    assert sorted(int(x["case"]) for x in rows) == list(range(16)) and len({x["hash"] for x in rows}) == 16
+
+
+@pytest.mark.parametrize("name", ["aspect-prestretch", "tube-length-voltage"])
+def test_examples_against_their_reference_tables(tmp_path, client, name):
+    """Regression check: the examples of sweeps/ against the tables stored from an earlier run (reference.csv)."""
+    s = sw.load_sweep(os.path.join(ROOT, "sweeps", name, "sweep.toml"))
+    sw.run_sweep(s, tmp_path / "out", client=client, progress=False)
+    types = sw._column_types(s)
+    got = {r["case"]: r for r in sw.read_results(tmp_path / "out")}
+    ref = sw.read_csv_table(os.path.join(ROOT, "sweeps", name, "reference.csv"), types)
+    assert len(ref) == len(s.cases) == len(got)
+    for r in ref:
+        g = got[r["case"]]
+        for k, v in r.items():
+            if isinstance(v, float):
+                assert g[k] == pytest.approx(v, rel=1e-9, abs=1e-15), (k, r["case"])
+            else:
+                assert g[k] == v, (k, r["case"])
+
+
+def test_scenario_case_at_the_files_values_is_the_scenarios_reference():
+    """The scenario case with the file's own values (L = 20 mm, 3 kV) against the scenario's reference result
+    (scenarios/force-sweep/reference-summary.json, written by ``detube run --reference``): the same final stroke."""
+    ref = json.load(open(os.path.join(ROOT, "scenarios", "force-sweep", "reference-summary.json")))
+    rows = {(r["tube.L"], r["drive.voltage.value"]): r
+            for r in sw.read_csv_table(os.path.join(ROOT, "sweeps", "tube-length-voltage", "reference.csv"),
+                                       {"tube.L": "float", "drive.voltage.value": "float",
+                                        "final_stroke_m": "float"})}
+    assert rows[0.02, 3000.0]["final_stroke_m"] == pytest.approx(ref["final_stroke_m"], rel=1e-9)
