@@ -254,7 +254,7 @@ def test_ctrl_c_leaves_a_table_that_a_rerun_completes(tmp_path):
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole process group
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert "interrupted" in err and "run the same command again" in err
+    assert "interrupted" in err and "run the same command again" in err and "Traceback" not in err
     first = csv_rows(out / "results.csv")
     assert 2 <= len(first) < 16 and all(r["status"] == "ok" for r in first)
     r = detube("sweep", str(p), "--out", str(out), "--workers", "2")

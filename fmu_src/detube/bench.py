@@ -374,6 +374,80 @@ def wrinkling_bench(quick=False, out=print):
     return rows
 
 
+def sweep_bench(quick=False, out=print):
+    """``detube sweep`` on Dask against the same cases in one process: 200 cheap curves (L/B 1 to 6, b/B 1.5 to 3,
+    f = 1; 40 with --quick). One process: ``sweep.execute`` in a loop (the worker's code without Dask). Then the
+    sweep on a LocalCluster of 1 and of 2 worker processes, timed from the first case submitted to the last result
+    written (starting the cluster is timed apart). Every process first runs one case (imports, caches). The three
+    are run in turn, three times (once with --quick), and the fastest of each is kept: on a shared machine the
+    fastest is the one least slowed by other processes. Overhead per case = (1-worker sweep - one process) / cases,
+    and, less exposed to the load changing between runs, (1-worker sweep - the sum of the cases' ``run_s`` on the
+    worker) / cases: what Dask, the transfer and the table add to each case.
+    """
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from . import sweep
+
+    na, nb = (8, 5) if quick else (20, 10)
+    repeat = 1 if quick else 3
+    text = (f"[sweep]\nname = 'bench'\ncase = 'curve'\noutputs = ['max_actuation_strain', 'end_voltage']\n"
+            f"[fixed]\nforce = 1.0\n[vary]\naspect = {{ from = 1, to = 6, n = {na} }}\n"
+            f"prestretch = {{ from = 1.5, to = 3, n = {nb} }}\n")
+    n = na * nb
+    times = {"one": [], 1: [], 2: []}
+    dispatch = []  # per case: the 1-worker sweep's time less the cases' own time on the worker (same run)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.toml"
+        path.write_text(text)
+        sw = sweep.load_sweep(path)
+        warm = (sweep.execute, sw.kind, sw.cases[0], sw.outputs)
+        warm[0](*warm[1:])
+        clusters, start = {}, {}
+        try:
+            for k in (1, 2):
+                t0 = time.perf_counter()
+                clusters[k] = sweep.connect(workers=k)
+                start[k] = time.perf_counter() - t0
+                clusters[k][0].run(*warm)
+            for r in range(repeat):
+                t0 = time.perf_counter()
+                alone = [sweep.execute(sw.kind, p, sw.outputs) for p in sw.cases]
+                times["one"].append(time.perf_counter() - t0)
+                assert all(a["status"] == "ok" for a in alone)
+                for k in (1, 2):
+                    s = sweep.run_sweep(sw, Path(tmp) / f"out{k}-{r}", client=clusters[k][0], progress=False)
+                    assert s["ran"] == n and s["failed"] == 0
+                    times[k].append(s["seconds"])
+                    if k == 1:
+                        own = sum(row["run_s"] for row in sweep.read_results(Path(tmp) / f"out{k}-{r}"))
+                        dispatch.append((s["seconds"] - own) / n)
+        finally:
+            for client, cluster in clusters.values():
+                client.close()
+                cluster.close()
+    one, w1, w2 = min(times["one"]), min(times[1]), min(times[2])
+    res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "all_times_s": times,
+           "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "dispatch_ms": 1e3 * min(dispatch),
+           "speedup": one / w2,
+           "load_average": os.getloadavg()}
+    out(f"{n} curves, fastest of {repeat}; all times (s): " +
+        "; ".join(f"{k if k == 'one' else f'{k} worker(s)'}: {', '.join(f'{t:.2f}' for t in v)}" for k, v in times.items()))
+    out(f"one process      {one:.2f} s ({1e3 * one / n:.1f} ms a case)")
+    out(f"sweep, 1 worker  {w1:.2f} s   (cluster start {start[1]:.1f} s)")
+    out(f"sweep, 2 workers {w2:.2f} s   (cluster start {start[2]:.1f} s)")
+    out(f"overhead per case (1 worker against one process): {res['overhead_ms']:.2f} ms")
+    out(f"overhead per case within one run (1-worker sweep time less the cases' own run time, over cases): "
+        f"{res['dispatch_ms']:.2f} ms")
+    out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} (target >= 1.8 on this 2-core machine)")
+    la = res["load_average"]
+    out(f"load average at the end: {la[0]:.1f} {la[1]:.1f} {la[2]:.1f} on {os.cpu_count()} cores (above the core "
+        "count, other processes share the cores and the figures are slower than on an idle machine)")
+    out(f"machine: {machine()}")
+    return res
+
+
 def run(what, quick=False):
     if what == "solver":
         rows = solver_bench(quick=quick)
@@ -387,5 +461,8 @@ def run(what, quick=False):
         return 0
     if what == "wrinkling":
         print("\nJSON " + json.dumps(wrinkling_bench(quick=quick)))
+        return 0
+    if what == "sweep":
+        print("\nJSON " + json.dumps(sweep_bench(quick=quick)))
         return 0
     raise ValueError(what)

@@ -793,9 +793,24 @@ def connect(scheduler=None, workers=None, timeout=10.0):
             return Client(scheduler, timeout=timeout), None
         except Exception as e:  # distributed raises OSError/TimeoutError/ValueError depending on the address
             raise SweepError(f"scheduler {scheduler!r} did not answer within {timeout:g} s: {_one_line(e)}") from None
+    import warnings
+
+    # no dashboard; the scheduler's small HTTP server moves to a free port when 8787 is taken: not worth a warning
+    warnings.filterwarnings("ignore", message="Port 8787 is already in use")
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=None, silence_logs=logging.ERROR, preload=[__name__])
     return Client(cluster), cluster
+
+
+def dask_setup(worker):
+    """Preload of the LocalCluster's workers (also of one restarted after a crash): Ctrl-C in the terminal reaches
+    the whole process group; the workers leave it to this process, which writes the tables and stops them."""
+    import signal
+
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread of the worker process: nothing to do
+        pass
 
 
 def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_failed=False, client=None,
