@@ -374,9 +374,21 @@ def wrinkling_bench(quick=False, out=print):
     return rows
 
 
+_ONE_PROCESS = """
+import json, sys, time
+from detube import sweep
+sw = sweep.load_sweep(sys.argv[1])
+sweep.execute(sw.kind, sw.cases[0], sw.outputs)
+t0 = time.perf_counter()
+ok = all(sweep.execute(sw.kind, p, sw.outputs)["status"] == "ok" for p in sw.cases)
+print(json.dumps({"s": time.perf_counter() - t0, "ok": ok}))
+"""
+
+
 def sweep_bench(quick=False, out=print):
     """``detube sweep`` on Dask against the same cases in one process: 200 cheap curves (L/B 1 to 6, b/B 1.5 to 3,
-    f = 1; 40 with --quick). One process: ``sweep.execute`` in a loop (the worker's code without Dask). Then the
+    f = 1; 40 with --quick). One process: ``sweep.execute`` in a loop (the worker's code without Dask), in a child
+    process with the workers' environment (one BLAS thread), and in this process as it is. Then the
     sweep on a LocalCluster of 1 and of 2 worker processes, timed from the first case submitted to the last result
     written (starting the cluster is timed apart). Every process first runs one case (imports, caches). The three
     are run in turn, three times (once with --quick), and the fastest of each is kept: on a shared machine the
@@ -385,8 +397,12 @@ def sweep_bench(quick=False, out=print):
     worker) / cases: what Dask, the transfer and the table add to each case.
     """
     import os
+    import subprocess
+    import sys
     import tempfile
     from pathlib import Path
+
+    import dask
 
     from . import sweep
 
@@ -396,7 +412,10 @@ def sweep_bench(quick=False, out=print):
             f"[fixed]\nforce = 1.0\n[vary]\naspect = {{ from = 1, to = 6, n = {na} }}\n"
             f"prestretch = {{ from = 1.5, to = 3, n = {nb} }}\n")
     n = na * nb
-    times = {"one": [], 1: [], 2: []}
+    times = {"one": [], "this": [], 1: [], 2: []}
+    # Dask's nanny starts its workers with one BLAS thread (distributed.nanny.pre-spawn-environ); the one-process
+    # baseline runs in a child process with the same environment, so that it differs from a worker only by Dask
+    env = dict(os.environ, **{k: str(v) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()})
     dispatch = []  # per case: the 1-worker sweep's time less the cases' own time on the worker (same run)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.toml"
@@ -414,8 +433,13 @@ def sweep_bench(quick=False, out=print):
             for r in range(repeat):
                 t0 = time.perf_counter()
                 alone = [sweep.execute(sw.kind, p, sw.outputs) for p in sw.cases]
-                times["one"].append(time.perf_counter() - t0)
+                times["this"].append(time.perf_counter() - t0)
                 assert all(a["status"] == "ok" for a in alone)
+                child = subprocess.run([sys.executable, "-c", _ONE_PROCESS, str(path)], env=env, text=True,
+                                       capture_output=True, timeout=600)
+                d = json.loads(child.stdout.strip().splitlines()[-1])
+                assert d["ok"], child.stderr
+                times["one"].append(d["s"])
                 for k in (1, 2):
                     s = sweep.run_sweep(sw, Path(tmp) / f"out{k}-{r}", client=clusters[k][0], progress=False)
                     assert s["ran"] == n and s["failed"] == 0
@@ -428,13 +452,16 @@ def sweep_bench(quick=False, out=print):
                 client.close()
                 cluster.close()
     one, w1, w2 = min(times["one"]), min(times[1]), min(times[2])
+    this = min(times["this"])
     res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "all_times_s": times,
            "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "dispatch_ms": 1e3 * min(dispatch),
            "speedup": one / w2,
-           "load_average": os.getloadavg()}
+           "one_process_default_threads_s": this, "load_average": os.getloadavg()}
+    names = {"one": "one process", "this": "one process, default BLAS threads", 1: "1 worker", 2: "2 workers"}
     out(f"{n} curves, fastest of {repeat}; all times (s): " +
-        "; ".join(f"{k if k == 'one' else f'{k} worker(s)'}: {', '.join(f'{t:.2f}' for t in v)}" for k, v in times.items()))
-    out(f"one process      {one:.2f} s ({1e3 * one / n:.1f} ms a case)")
+        "; ".join(f"{names[k]}: {', '.join(f'{t:.2f}' for t in v)}" for k, v in times.items()))
+    out(f"one process      {one:.2f} s ({1e3 * one / n:.1f} ms a case; {this:.2f} s with numpy's default BLAS "
+        "threads)")
     out(f"sweep, 1 worker  {w1:.2f} s   (cluster start {start[1]:.1f} s)")
     out(f"sweep, 2 workers {w2:.2f} s   (cluster start {start[2]:.1f} s)")
     out(f"overhead per case (1 worker against one process): {res['overhead_ms']:.2f} ms")
