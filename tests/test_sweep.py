@@ -291,3 +291,22 @@ def test_scenario_case_at_the_files_values_is_the_scenarios_reference():
                                        {"tube.L": "float", "drive.voltage.value": "float",
                                         "final_stroke_m": "float"})}
     assert rows[0.02, 3000.0]["final_stroke_m"] == pytest.approx(ref["final_stroke_m"], rel=1e-9)
+
+
+def test_a_new_kind_is_one_entry(tmp_path, client, monkeypatch):
+    """A kind made of a plain function (here ``dict``, which echoes its parameters) registered with one entry of
+    KINDS, as the envelope will be: units checked, values in SI, outputs picked from the returned dict."""
+    monkeypatch.setitem(sw.KINDS, "echo", lambda path, table: sw.FunctionCase(
+        "echo", dict, units={"u": "V", "n": "int"}, outputs={"u": "float", "n": "int"}, required=("u",),
+        defaults={"n": 1}))
+    p = write(tmp_path, "[sweep]\ncase = 'echo'\n[vary]\nu = { from = '1 kV', to = '4 kV', n = 4 }\n")
+    s = sw.load_sweep(p)
+    sw.run_sweep(s, tmp_path / "out", client=client, progress=False)
+    rows = sorted(sw.read_results(tmp_path / "out"), key=lambda r: r["case"])
+    assert [r["out.u"] for r in rows] == [1000.0, 2000.0, 3000.0, 4000.0] and all(r["out.n"] == 1 for r in rows)
+    p = write(tmp_path, "[sweep]\ncase = 'echo'\n[vary]\nu = ['3 mm']\n", "bad.toml")
+    with pytest.raises(sw.SweepError, match="u = '3 mm': '3 mm' has the unit mm, expected V"):
+        sw.load_sweep(p)
+    p = write(tmp_path, "[sweep]\ncase = 'echo'\n[vary]\nn = [1, 2]\n", "bad2.toml")
+    with pytest.raises(sw.SweepError, match="an echo case needs u"):
+        sw.load_sweep(p)

@@ -97,12 +97,13 @@ def _flatten(table, prefix=""):
 # ---------------------------------------------------------------------------------------------------- case kinds
 
 class CaseKind:
-    """One kind of case. A subclass sets ``name`` and implements:
+    """One kind of case. A subclass sets ``name`` and implements (``FunctionCase`` does it for a plain function):
 
     ``parameters()``  names it accepts -> "real", "int", "bool" or "any" (what a range needs: "real")
     ``outputs()``     names of its result (dotted for nested keys) -> column type ("float", "int", "bool", "str",
                       "json": a list or table kept as JSON text)
     ``value(name, v)``  check a value given for ``name``; return what the case gets (SI numbers); raise ValueError
+    ``label()``         how errors name it ("a curve case", "scenario PATH")
     ``check(params)``   cheap check of a whole case, in the parent before any case runs; raise DetubeError
     ``run(params)``     run one case on a worker: a dict of results (nested); raise on failure
     ``setup()``         once per worker process (imports, FMU, ngspice); ``prepare()`` once in the parent
@@ -127,10 +128,66 @@ class CaseKind:
         return ""
 
     def label(self):
-        return f"a {self.name} case"
+        return f"{'an' if self.name[0] in 'aeiou' else 'a'} {self.name} case"
 
     def status(self, result):
         return "ok", None
+
+
+class FunctionCase(CaseKind):
+    """A case that is one call ``function(params) -> dict`` (nested dicts allowed; outputs name dotted keys).
+
+    ``units``: parameter -> a unit of ``detube.units`` ("1" for a pure number, "V", "m", "Hz" ...: a value or range
+    with another dimension is refused), "int" (a whole number >= 1), "bool" or "str". ``defaults`` for those not
+    ``required``; ``outputs``: name -> column type; ``check(params)``: an optional cheap check run in the parent on
+    every case before any runs. A new kind is one entry of ``KINDS``, e.g.::
+
+        KINDS["envelope"] = lambda path, table: FunctionCase(
+            "envelope", detube.envelope.sweep_case, units={"aspect": "1", "priming": "V"},
+            outputs={"energy_per_cycle_J": "float"}, required=("aspect",), defaults={"priming": 1000.0})
+
+    ``function`` and ``check`` must be importable module-level functions (they travel to the workers by name).
+    """
+
+    def __init__(self, name, function, units, outputs, defaults=None, required=(), check=None, sweep_path="."):
+        super().__init__(sweep_path, {})
+        self.name, self.function, self.units, self._outputs = name, function, dict(units), dict(outputs)
+        self.defaults, self.required, self.checker = dict(defaults or {}), tuple(required), check
+
+    def parameters(self):
+        return {k: u if u in ("int", "bool", "str") else "real" for k, u in self.units.items()}
+
+    def outputs(self):
+        return self._outputs
+
+    def value(self, name, v):
+        u = self.units[name]
+        if u == "bool":
+            if not isinstance(v, bool):
+                raise ValueError(f"{v!r} is not true or false")
+            return v
+        if u == "int":
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{v!r} is not a whole number >= 1")
+            return v
+        if u == "str":
+            if not isinstance(v, str):
+                raise ValueError(f"{v!r} is not a string")
+            return v
+        try:
+            return check_finite(name, units.parse(v, u))
+        except (units.UnitError, DetubeError) as e:
+            raise ValueError(str(e)) from None
+
+    def check(self, params):
+        missing = [k for k in self.required if k not in params]
+        if missing:
+            raise SweepError(f"{self.label()} needs {', '.join(missing)} (in [fixed], [vary], [zip] or [sample])")
+        if self.checker is not None:
+            self.checker(dict(self.defaults, **params))
+
+    def run(self, params):
+        return self.function(dict(self.defaults, **params))
 
 
 def _curve_actions():
@@ -152,62 +209,38 @@ CURVE_OUTPUTS = {
 }
 
 
-class CurveCase(CaseKind):
-    """``detube curve`` for one set of its (normalised) options: aspect, prestretch, force, jlim, breakdown, ..."""
+def curve_case(params):
+    """One curve case: ``detube curve --json`` for the options in ``params`` (all of them, defaults included)."""
+    from .cli import curve_json
 
-    name = "curve"
+    return curve_json(SimpleNamespace(**params))
+
+
+def check_curve(params):
+    """The tube, force and breakdown law of a curve case, as the solver checks them (ParameterError)."""
+    from .breakdown import BreakdownStrength
+    from .tube import Tube, check_force
+
+    Tube(params["aspect"], params["prestretch"], params["jlim"])
+    check_force(params["force"])
+    if params["breakdown"] is not None:
+        BreakdownStrength(params["breakdown"], params["breakdown_exponent"])
+
+
+class CurveCase(FunctionCase):
+    """``detube curve`` for one set of its (normalised) options: aspect, prestretch, force, jlim, breakdown, ...;
+    the parameters, their defaults and which are required are read from the command's own options."""
 
     def __init__(self, sweep_path, table):
-        super().__init__(sweep_path, table)
         acts = _curve_actions()
-        self.types = {d: "bool" if a.nargs == 0 else "int" if a.type.__name__ == "_positive_int" else "real"
-                      for d, a in acts.items()}
-        self.defaults = {d: a.default for d, a in acts.items()}
-        self.required = [d for d, a in acts.items() if a.required]
-
-    def parameters(self):
-        return self.types
-
-    def outputs(self):
-        return CURVE_OUTPUTS
-
-    def value(self, name, v):
-        t = self.types[name]
-        if t == "bool":
-            if not isinstance(v, bool):
-                raise ValueError(f"{v!r} is not true or false")
-            return v
-        if t == "int":
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{v!r} is not a whole number >= 1")
-            return v
-        try:
-            return check_finite(name, units.parse(v, "1"))
-        except units.UnitError as e:
-            raise ValueError(str(e)) from None
-        except DetubeError as e:
-            raise ValueError(str(e)) from None
-
-    def check(self, params):
-        from .breakdown import BreakdownStrength
-        from .tube import Tube, check_force
-
-        missing = [k for k in self.required if k not in params]
-        if missing:
-            raise SweepError(f"a curve case needs {', '.join(missing)} (in [fixed], [vary], [zip] or [sample])")
-        p = dict(self.defaults, **params)
-        Tube(p["aspect"], p["prestretch"], p["jlim"])
-        check_force(p["force"])
-        if p["breakdown"] is not None:
-            BreakdownStrength(p["breakdown"], p["breakdown_exponent"])
+        kinds = {d: "bool" if a.nargs == 0 else "int" if a.type.__name__ == "_positive_int" else "1"
+                 for d, a in acts.items()}
+        super().__init__("curve", curve_case, kinds, CURVE_OUTPUTS, defaults={d: a.default for d, a in acts.items()},
+                         required=[d for d, a in acts.items() if a.required], check=check_curve,
+                         sweep_path=sweep_path)
 
     def setup(self):
         from . import continuation  # noqa: F401  (numpy, scipy and the solver imported once per worker)
-
-    def run(self, params):
-        from .cli import curve_json
-
-        return curve_json(SimpleNamespace(**dict(self.defaults, **params)))
 
 
 #: summary.json keys of a scenario run (detube.cosim.runner.summarise), and those of generator and frequency sweeps
@@ -243,6 +276,20 @@ def _dimension(v):
         return None
     m = units._NUMBER.match(v)
     return units._unit(m.group(2) or "1")[1] if m else None
+
+
+def _locked_fmu(log=lambda m: None):
+    """``cached_fmu`` under a file lock in the cache folder: workers that share it (a cluster's home on a network
+    file system) build the FMU one at a time, and the later ones find it built."""
+    import fcntl
+
+    from .fmu.build import cached_fmu
+
+    root = Path(os.environ.get("DETUBE_CACHE") or Path.home() / ".cache" / "detube")
+    root.mkdir(parents=True, exist_ok=True)
+    with open(root / "build.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        return str(cached_fmu(log=log))
 
 
 class ScenarioCase(CaseKind):
@@ -312,15 +359,11 @@ class ScenarioCase(CaseKind):
 
     def prepare(self, log):
         if self.fmu is None:
-            from .fmu.build import cached_fmu
-
-            self.fmu = str(cached_fmu(log=log))  # built here once, not by every worker at the same time
+            self.fmu = _locked_fmu(log)  # built here once, not by every worker at the same time
 
     def setup(self):
         if "fmu" not in _WORKER:
-            from .fmu.build import cached_fmu
-
-            _WORKER["fmu"] = self.fmu if self.fmu and os.path.exists(self.fmu) else str(cached_fmu(log=lambda m: None))
+            _WORKER["fmu"] = self.fmu if self.fmu and os.path.exists(self.fmu) else _locked_fmu()
         if self.base.circuit is not None and "ngspice" not in _WORKER:
             from .cosim.ngspice import engine
 
@@ -843,9 +886,8 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
     try:
         if todo:
             if client is None:
-                if not scheduler:
-                    sweep.kind.prepare(log)
                 client, cluster = own = connect(scheduler, workers, timeout)
+            sweep.kind.prepare(log)  # e.g. the FMU, built here; a worker on another machine builds its own
             summary.update(_run(sweep, table, todo, skipped, client, renames, on_result, progress))
     finally:
         table.close()
