@@ -189,22 +189,21 @@ def test_killed_worker_case_runs_again_and_rerun_skips_what_is_done(tmp_path, cl
     pids = client.run(os.getpid)
     killed = {}
 
-    def kill_one(row, c):
+    def kill_one(row, c, cases_of):
         if killed:
             return
         busy = {w: keys for w, keys in c.processing().items() if keys}
         w = next(iter(busy))
-        killed.update(worker=w, keys=set(busy[w]))
+        killed.update(worker=w, cases={h for k in busy[w] for h in cases_of(k)})
         os.kill(pids[w], signal.SIGKILL)
 
     out = tmp_path / "out"
     res = sw.run_sweep(s, out, client=client, on_result=kill_one, progress=False)
-    assert killed["keys"]
+    assert killed["cases"]
     rows = {r["hash"]: r for r in sw.read_results(out)}
     assert len(rows) == 12 and all(r["status"] == "ok" for r in rows.values()), res
-    for key in killed["keys"]:  # the cases the dead worker had were finished elsewhere
-        r = rows[key.removeprefix("case-")]
-        assert r["status"] == "ok" and r["worker"] != killed["worker"]
+    for h in killed["cases"]:  # the cases the dead worker had were finished elsewhere
+        assert rows[h]["status"] == "ok" and rows[h]["worker"] != killed["worker"]
 
     again = sw.run_sweep(s, out, client=client, progress=False)
     assert again["ran"] == 0 and again["done_before"] == 12

@@ -50,6 +50,8 @@ SWEEP_KEYS = ("name", "description", "case", "scenario", "outputs")
 META = ("case", "hash")
 TAIL = ("status", "error", "run_s", "worker")
 PARQUET_EVERY_S = 5.0
+TASK_S = 0.25  # aim for the run time of one Dask task (a batch of cheap cases)
+MAX_BATCH = 100
 
 
 class SweepError(DetubeError):
@@ -863,9 +865,10 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
 
     A worker that dies in a case has it run again by the scheduler on another worker (up to
     ``distributed.scheduler.allowed-failures`` times, then the case is ``lost``). Ctrl-C (KeyboardInterrupt) writes
-    the tables and raises SweepInterrupted; a rerun completes them. ``on_result(row, client)`` is called after each
-    row is written (the tests use it to kill a worker). Returns a dict: total, done_before, ran, failed, seconds
-    (from the first case submitted to the last result), out."""
+    the tables and raises SweepInterrupted; a rerun completes them. ``on_result(row, client, cases_of)`` is called
+    after each row is written; ``cases_of(key)`` gives the case hashes of a task (the tests kill a worker with it).
+    Returns a dict: total, done_before, ran, failed, seconds (from the first case submitted to the last result), out.
+    """
     log = log or (lambda m: print(m, file=sys.stderr, flush=True))
     types = _column_types(sweep)
     table = ResultTable(out, types)
@@ -899,61 +902,97 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
     return summary
 
 
+def execute_batch(kind, cases, outputs):
+    """``execute`` for each of ``cases`` in turn: one Dask task for several cheap cases."""
+    return [execute(kind, p, outputs) for p in cases]
+
+
+def _lost(error, n):
+    return [{"outputs": {}, "status": "lost", "error": error, "run_s": None, "worker": None}] * n
+
+
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
+    """Keep ``2 x threads`` tasks in flight. A task is a batch of cases sized from the mean case time so far to
+    take about TASK_S (one case per task until the first results; at most MAX_BATCH; small enough near the end to
+    keep every worker busy): Dask's cost per task (about a millisecond, and the scheduler's limit of some
+    thousands of tasks a second) is then small against the work even for 20-ms curves. The cases of a batch whose
+    worker died three times are sent again one per task, so that only the one that kills its worker is lost."""
+    from collections import deque
+
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
     client.register_plugin(_Setup(sweep.kind), name=f"detube-sweep-setup-{sweep.kind._digest}")
     bar = Progress(len(todo), skipped) if progress else None
     nthreads = sum(client.nthreads().values()) or 1
-    window = max(4 * nthreads, 16)
-    pending = iter(todo)
-    meta = {}
+    queue, singles, meta = deque(todo), deque(), {}
+    stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0}
     ac = as_completed()
     t0 = time.perf_counter()
-    ran = failed = 0
+
+    def batch_size():
+        if not stats["n"]:
+            return 1
+        b = int(TASK_S / max(stats["s"] / stats["n"], 1e-6))
+        return max(1, min(b, MAX_BATCH, len(queue) // (2 * nthreads)))
 
     def submit():
-        nxt = next(pending, None)
-        if nxt is None:
+        if singles:
+            batch = [singles.popleft()]
+        elif queue:
+            batch = [queue.popleft() for _ in range(min(batch_size(), len(queue)))]
+        else:
             return
-        i, h, p = nxt
-        f = client.submit(execute, sweep.kind, p, sweep.outputs, key=f"case-{h}", pure=False)
-        meta[f.key] = nxt
+        f = client.submit(execute_batch, sweep.kind, [p for _, _, p in batch], sweep.outputs,
+                          key=f"cases-{batch[0][1]}-{len(batch)}", pure=False)
+        meta[f.key] = batch
         ac.add(f)
 
-    for _ in range(window):
+    def cases_of(key):
+        return [h for _, h, _ in meta.get(key, ())]
+
+    for _ in range(2 * nthreads):
         submit()
     try:
         for f in ac:
-            i, h, p = meta.pop(f.key)
+            batch = meta[f.key]
             try:
-                r = f.result()
+                results = f.result()
             except KilledWorker as e:
-                r = {"outputs": {}, "status": "lost", "error": _one_line(e), "run_s": None, "worker": None}
+                if len(batch) > 1:
+                    singles.extend(batch)
+                    results = []
+                else:
+                    results = _lost(_one_line(e), 1)
             except Exception as e:
-                r = {"outputs": {}, "status": "failed", "error": _one_line(e), "run_s": None, "worker": None}
+                results = [{"outputs": {}, "status": "failed", "error": _one_line(e), "run_s": None,
+                            "worker": None}] * len(batch)
             f.release()
-            row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
-                   "status": r["status"], "error": r["error"], "run_s": r["run_s"], "worker": r["worker"]}
-            table.add(row)
-            ran += 1
-            failed += r["status"] != "ok"
-            if bar:
-                bar.update(r["status"])
-            if on_result:
-                on_result(row, client)
+            for (i, h, p), r in zip(batch if results else (), results):
+                row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
+                       "status": r["status"], "error": r["error"], "run_s": r["run_s"], "worker": r["worker"]}
+                table.add(row)
+                stats["ran"] += 1
+                stats["failed"] += r["status"] != "ok"
+                if r["run_s"] is not None:
+                    stats["n"] += 1
+                    stats["s"] += r["run_s"]
+                if bar:
+                    bar.update(r["status"])
+                if on_result:
+                    on_result(row, client, cases_of)
+            del meta[f.key]
             submit()
     except KeyboardInterrupt:
         for f in list(ac.futures):
             f.cancel()
         if bar:
             bar.update(None, final=True)
-        raise SweepInterrupted(f"interrupted: {ran} of {len(todo)} cases run, {skipped} done before; the table is "
-                               f"written; run the same command again to finish") from None
+        raise SweepInterrupted(f"interrupted: {stats['ran']} of {len(todo)} cases run, {skipped} done before; the "
+                               f"table is written; run the same command again to finish") from None
     if bar:
         bar.update(None, final=True)
-    return {"ran": ran, "failed": failed, "seconds": time.perf_counter() - t0}
+    return {"ran": stats["ran"], "failed": stats["failed"], "seconds": time.perf_counter() - t0}
 
 
 # ---------------------------------------------------------------------------------------------------- figures
