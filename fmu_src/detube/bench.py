@@ -379,22 +379,25 @@ import json, sys, time
 from detube import sweep
 sw = sweep.load_sweep(sys.argv[1])
 sweep.execute(sw.kind, sw.cases[0], sw.outputs)
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 ok = all(sweep.execute(sw.kind, p, sw.outputs)["status"] == "ok" for p in sw.cases)
-print(json.dumps({"s": time.perf_counter() - t0, "ok": ok}))
+print(json.dumps({"s": time.perf_counter() - t0, "cpu": time.process_time() - c0, "ok": ok}))
 """
 
 
 def sweep_bench(quick=False, out=print):
     """``detube sweep`` on Dask against the same cases in one process: 200 cheap curves (L/B 1 to 6, b/B 1.5 to 3,
-    f = 1; 40 with --quick). One process: ``sweep.execute`` in a loop (the worker's code without Dask), in a child
-    process with the workers' environment (one BLAS thread), and in this process as it is. Then the
-    sweep on a LocalCluster of 1 and of 2 worker processes, timed from the first case submitted to the last result
-    written (starting the cluster is timed apart). Every process first runs one case (imports, caches). The three
-    are run in turn, three times (once with --quick), and the fastest of each is kept: on a shared machine the
-    fastest is the one least slowed by other processes. Overhead per case = (1-worker sweep - one process) / cases,
-    and, less exposed to the load changing between runs, (1-worker sweep - the sum of the cases' ``run_s`` on the
-    worker) / cases: what Dask, the transfer and the table add to each case.
+    f = 1; 40 with --quick).
+
+    One process: ``sweep.execute`` in a loop (the worker's code without Dask) in a child process with the workers'
+    environment (Dask's nanny gives its workers one BLAS thread). Then the sweep on a LocalCluster of 1 and of 2
+    worker processes, timed from the first case submitted to the last result written (starting the cluster is
+    timed apart). Every process first runs one case (imports, caches). The three are run in turn, three times
+    (once with --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed
+    by other processes. Wall-clock figures depend on that load; CPU times much less: the CPU overhead per case is
+    (CPU of this process, which holds the scheduler, and of the workers, during the sweep - CPU of the one
+    process) / cases, and the speed-up an idle machine would give is estimated as the one process's CPU time over
+    max(the busiest worker's CPU time, all the sweep's CPU time / 2 cores).
     """
     import os
     import subprocess
@@ -412,17 +415,13 @@ def sweep_bench(quick=False, out=print):
             f"[fixed]\nforce = 1.0\n[vary]\naspect = {{ from = 1, to = 6, n = {na} }}\n"
             f"prestretch = {{ from = 1.5, to = 3, n = {nb} }}\n")
     n = na * nb
-    times = {"one": [], "this": [], 1: [], 2: []}
-    # Dask's nanny starts its workers with one BLAS thread (distributed.nanny.pre-spawn-environ); the one-process
-    # baseline runs in a child process with the same environment, so that it differs from a worker only by Dask
+    runs = {"one": [], 1: [], 2: []}  # (wall s, cpu s, busiest worker cpu s)
     env = dict(os.environ, **{k: str(v) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()})
-    dispatch = []  # per case: the 1-worker sweep's time less the cases' own time on the worker (same run)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.toml"
         path.write_text(text)
         sw = sweep.load_sweep(path)
         warm = (sweep.execute, sw.kind, sw.cases[0], sw.outputs)
-        warm[0](*warm[1:])
         clusters, start = {}, {}
         try:
             for k in (1, 2):
@@ -431,46 +430,46 @@ def sweep_bench(quick=False, out=print):
                 start[k] = time.perf_counter() - t0
                 clusters[k][0].run(*warm)
             for r in range(repeat):
-                t0 = time.perf_counter()
-                alone = [sweep.execute(sw.kind, p, sw.outputs) for p in sw.cases]
-                times["this"].append(time.perf_counter() - t0)
-                assert all(a["status"] == "ok" for a in alone)
                 child = subprocess.run([sys.executable, "-c", _ONE_PROCESS, str(path)], env=env, text=True,
                                        capture_output=True, timeout=600)
                 d = json.loads(child.stdout.strip().splitlines()[-1])
                 assert d["ok"], child.stderr
-                times["one"].append(d["s"])
+                runs["one"].append((d["s"], d["cpu"], d["cpu"]))
                 for k in (1, 2):
-                    s = sweep.run_sweep(sw, Path(tmp) / f"out{k}-{r}", client=clusters[k][0], progress=False)
+                    client = clusters[k][0]
+                    w0, c0 = client.run(time.process_time), time.process_time()
+                    s = sweep.run_sweep(sw, Path(tmp) / f"out{k}-{r}", client=client, progress=False, plot=False)
+                    parent, w1 = time.process_time() - c0, client.run(time.process_time)
                     assert s["ran"] == n and s["failed"] == 0
-                    times[k].append(s["seconds"])
-                    if k == 1:
-                        own = sum(row["run_s"] for row in sweep.read_results(Path(tmp) / f"out{k}-{r}"))
-                        dispatch.append((s["seconds"] - own) / n)
+                    wcpu = [w1[a] - w0[a] for a in w0]
+                    runs[k].append((s["seconds"], parent + sum(wcpu), max(wcpu)))
         finally:
             for client, cluster in clusters.values():
                 client.close()
                 cluster.close()
-    one, w1, w2 = min(times["one"]), min(times[1]), min(times[2])
-    this = min(times["this"])
-    res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "all_times_s": times,
-           "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "dispatch_ms": 1e3 * min(dispatch),
-           "speedup": one / w2,
-           "one_process_default_threads_s": this, "load_average": os.getloadavg()}
-    names = {"one": "one process", "this": "one process, default BLAS threads", 1: "1 worker", 2: "2 workers"}
-    out(f"{n} curves, fastest of {repeat}; all times (s): " +
-        "; ".join(f"{names[k]}: {', '.join(f'{t:.2f}' for t in v)}" for k, v in times.items()))
-    out(f"one process      {one:.2f} s ({1e3 * one / n:.1f} ms a case; {this:.2f} s with numpy's default BLAS "
-        "threads)")
-    out(f"sweep, 1 worker  {w1:.2f} s   (cluster start {start[1]:.1f} s)")
-    out(f"sweep, 2 workers {w2:.2f} s   (cluster start {start[2]:.1f} s)")
-    out(f"overhead per case (1 worker against one process): {res['overhead_ms']:.2f} ms")
-    out(f"overhead per case within one run (1-worker sweep time less the cases' own run time, over cases): "
-        f"{res['dispatch_ms']:.2f} ms")
-    out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} (target >= 1.8 on this 2-core machine)")
+    best = {k: min(v) for k, v in runs.items()}
+    one, w1, w2 = best["one"][0], best[1][0], best[2][0]
+    cpu_one = min(x[1] for x in runs["one"])
+    cpu1, cpu2 = min(x[1] for x in runs[1]), min(runs[2], key=lambda x: x[1])
+    res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "runs": runs,
+           "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "speedup": one / w2,
+           "cpu_one_process_s": cpu_one, "cpu_overhead_ms_1": 1e3 * (cpu1 - cpu_one) / n,
+           "cpu_overhead_ms_2": 1e3 * (cpu2[1] - cpu_one) / n,
+           "speedup_idle_estimate": cpu_one / max(cpu2[2], cpu2[1] / 2), "load_average": os.getloadavg()}
+    names = {"one": "one process", 1: "1 worker", 2: "2 workers"}
+    out(f"{n} curves, {repeat} run(s) of each, wall s / CPU s: " + "; ".join(
+        f"{names[k]}: {', '.join(f'{x[0]:.2f}/{x[1]:.2f}' for x in v)}" for k, v in runs.items()))
+    out(f"one process      {one:.2f} s  ({1e3 * one / n:.1f} ms a case; CPU {1e3 * cpu_one / n:.1f} ms a case)")
+    out(f"sweep, 1 worker  {w1:.2f} s  (cluster start {start[1]:.1f} s)")
+    out(f"sweep, 2 workers {w2:.2f} s  (cluster start {start[2]:.1f} s)")
+    out(f"overhead per case, wall (1 worker against one process): {res['overhead_ms']:.2f} ms")
+    out(f"overhead per case, CPU (scheduler, client, table and workers against one process): "
+        f"{res['cpu_overhead_ms_1']:.2f} ms with 1 worker, {res['cpu_overhead_ms_2']:.2f} ms with 2")
+    out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} measured; "
+        f"{res['speedup_idle_estimate']:.2f} estimated for an idle machine from the CPU times (target >= 1.8)")
     la = res["load_average"]
     out(f"load average at the end: {la[0]:.1f} {la[1]:.1f} {la[2]:.1f} on {os.cpu_count()} cores (above the core "
-        "count, other processes share the cores and the figures are slower than on an idle machine)")
+        "count, other processes share the cores: wall times are longer than on an idle machine)")
     out(f"machine: {machine()}")
     return res
 

@@ -50,7 +50,7 @@ SWEEP_KEYS = ("name", "description", "case", "scenario", "outputs")
 META = ("case", "hash")
 TAIL = ("status", "error", "run_s", "worker")
 PARQUET_EVERY_S = 5.0
-TASK_S = 0.25  # aim for the run time of one Dask task (a batch of cheap cases)
+TASK_S = 0.5  # aim for the run time of one Dask task (a batch of cheap cases)
 MAX_BATCH = 100
 
 
@@ -840,6 +840,11 @@ def connect(scheduler=None, workers=None, timeout=10.0):
             raise SweepError(f"scheduler {scheduler!r} did not answer within {timeout:g} s: {_one_line(e)}") from None
     import warnings
 
+    import dask
+
+    # Dask's statistical profiler samples each task's stack every 10 ms, holding the GIL: a few percent of every
+    # case for a dashboard this cluster does not show. Off; the nannies pass the setting to the workers.
+    dask.config.set({"distributed.worker.profile.enabled": False})
     # no dashboard; the scheduler's small HTTP server moves to a free port when 8787 is taken: not worth a warning
     warnings.filterwarnings("ignore", message="Port 8787 is already in use")
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
@@ -859,7 +864,7 @@ def dask_setup(worker):
 
 
 def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_failed=False, client=None,
-              on_result=None, progress=True, log=None):
+              on_result=None, progress=True, log=None, plot=True):
     """Run the cases of ``sweep`` not yet in ``out`` (by content hash; with ``retry_failed`` also those that failed
     or were lost) on Dask, writing each result as it arrives; then the Parquet table and the figures.
 
@@ -898,7 +903,8 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
             client.close()
             if cluster is not None:
                 cluster.close()
-    plot_results(sweep, table.sorted_rows(), out, types)
+    if plot:
+        plot_results(sweep, table.sorted_rows(), out, types)
     return summary
 
 
@@ -913,7 +919,7 @@ def _lost(error, n):
 
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     """Keep ``2 x threads`` tasks in flight. A task is a batch of cases sized from the mean case time so far to
-    take about TASK_S (one case per task until the first results; at most MAX_BATCH; small enough near the end to
+    take about TASK_S = 0.5 s (one case per task until the first results; at most MAX_BATCH; small enough near the end to
     keep every worker busy): Dask's cost per task (about a millisecond, and the scheduler's limit of some
     thousands of tasks a second) is then small against the work even for 20-ms curves. The cases of a batch whose
     worker died three times are sent again one per task, so that only the one that kills its worker is lost."""
