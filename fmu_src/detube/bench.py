@@ -416,6 +416,7 @@ def sweep_bench(quick=False, out=print):
             f"prestretch = {{ from = 1.5, to = 3, n = {nb} }}\n")
     n = na * nb
     runs = {"one": [], 1: [], 2: []}  # (wall s, cpu s, busiest worker cpu s)
+    split = {1: [], 2: []}  # CPU s: the cases' own threads, the rest of the workers, this process
     env = dict(os.environ, **{k: str(v) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()})
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.toml"
@@ -443,6 +444,8 @@ def sweep_bench(quick=False, out=print):
                     assert s["ran"] == n and s["failed"] == 0
                     wcpu = [w1[a] - w0[a] for a in w0]
                     runs[k].append((s["seconds"], parent + sum(wcpu), max(wcpu)))
+                    cases = sum(row["cpu_s"] for row in sweep.read_results(Path(tmp) / f"out{k}-{r}"))
+                    split[k].append((cases, sum(wcpu) - cases, parent))
         finally:
             for client, cluster in clusters.values():
                 client.close()
@@ -455,7 +458,8 @@ def sweep_bench(quick=False, out=print):
            "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "speedup": one / w2,
            "cpu_one_process_s": cpu_one, "cpu_overhead_ms_1": 1e3 * (cpu1 - cpu_one) / n,
            "cpu_overhead_ms_2": 1e3 * (cpu2[1] - cpu_one) / n,
-           "speedup_idle_estimate": cpu_one / max(cpu2[2], cpu2[1] / 2), "load_average": os.getloadavg()}
+           "speedup_idle_estimate": cpu_one / max(cpu2[2], cpu2[1] / 2), "cpu_split_s": split,
+           "load_average": os.getloadavg()}
     names = {"one": "one process", 1: "1 worker", 2: "2 workers"}
     out(f"{n} curves, {repeat} run(s) of each, wall s / CPU s: " + "; ".join(
         f"{names[k]}: {', '.join(f'{x[0]:.2f}/{x[1]:.2f}' for x in v)}" for k, v in runs.items()))
@@ -465,6 +469,10 @@ def sweep_bench(quick=False, out=print):
     out(f"overhead per case, wall (1 worker against one process): {res['overhead_ms']:.2f} ms")
     out(f"overhead per case, CPU (scheduler, client, table and workers against one process): "
         f"{res['cpu_overhead_ms_1']:.2f} ms with 1 worker, {res['cpu_overhead_ms_2']:.2f} ms with 2")
+    for k in (1, 2):
+        c, w, p = min(split[k])
+        out(f"CPU with {k} worker(s), per case: {1e3 * c / n:.1f} ms in the cases, {1e3 * w / n:.2f} ms in the rest of "
+            f"the workers (Dask), {1e3 * p / n:.2f} ms in this process (scheduler, client, table)")
     out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} measured; "
         f"{res['speedup_idle_estimate']:.2f} estimated for an idle machine from the CPU times (target >= 1.8)")
     la = res["load_average"]

@@ -17,9 +17,10 @@ called and runs one case; adding a kind is one class and one entry.
 
 Results go to ``results.csv`` (one line appended and flushed per case as it arrives) and ``results.parquet``
 (rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs, ``status`` (ok,
-failed, lost: its worker died three times running it), ``error``, ``run_s`` (time of the case on its worker) and
-``worker``. Each case is identified by a content hash of its kind, inputs (and scenario and netlist text) and of
-the detube version and sources, so a second run into the same folder skips what is done.
+failed, lost: its worker died three times running it), ``error``, ``run_s`` and ``cpu_s`` (wall and CPU time of
+the case on its worker: their ratio shows how much other processes slowed it) and ``worker``. Each case is
+identified by a content hash of its kind, inputs (and scenario and netlist text) and of the detube version and
+sources, so a second run into the same folder skips what is done.
 """
 import argparse
 import copy
@@ -47,10 +48,10 @@ from .errors import DetubeError, check_finite
 
 SECTIONS = ("sweep", "fixed", "vary", "zip", "sample", "plot")
 SWEEP_KEYS = ("name", "description", "case", "scenario", "outputs")
-META = ("case", "hash")
-TAIL = ("status", "error", "run_s", "worker")
+#: the last columns: status (ok, failed, lost), error message, run time and CPU time of the case on its worker
+TAIL = {"status": "str", "error": "str", "run_s": "float", "cpu_s": "float", "worker": "str"}
 PARQUET_EVERY_S = 5.0
-TASK_S = 0.5  # aim for the run time of one Dask task (a batch of cheap cases)
+TASK_S = 1.0  # aim for the CPU time of one Dask task (a batch of cheap cases)
 MAX_BATCH = 100
 
 
@@ -632,7 +633,7 @@ def _column_types(sweep):
     outs = sweep.kind.outputs()
     for o in sweep.outputs:
         types[f"out.{o}" if o in types or o in sweep.kind.parameters() else o] = outs[o]
-    types.update({"status": "str", "error": "str", "run_s": "float", "worker": "str"})
+    types.update(TAIL)
     return types
 
 
@@ -733,7 +734,7 @@ def write_reference(sweep, folder):
     """``reference.csv`` beside the sweep file: the inputs, outputs and status of every case of ``folder``'s table
     (not the hash, run time or worker, which change from run to run), for the tests to compare against; and the
     figures as ``reference-map.png``, ``reference-lines.png``."""
-    types = {k: t for k, t in _column_types(sweep).items() if k not in ("hash", "run_s", "worker")}
+    types = {k: t for k, t in _column_types(sweep).items() if k not in ("hash", "run_s", "cpu_s", "worker")}
     rows = sorted(read_results(folder), key=lambda r: r["case"])
     path = sweep.path.parent / "reference.csv"
     with open(path, "w", newline="") as fh:
@@ -766,8 +767,9 @@ def read_results(folder):
 
 def execute(kind, params, outputs):
     """Run one case where this is called (a Dask worker, or this process): a dict with ``outputs`` (the chosen
-    ones, dotted), ``status``, ``error``, ``run_s`` and ``worker``. A failure of the case is recorded, not raised."""
-    t0 = time.perf_counter()
+    ones, dotted), ``status``, ``error``, ``run_s`` (wall), ``cpu_s`` (CPU time of this thread) and ``worker``.
+    A failure of the case is recorded, not raised."""
+    t0, c0 = time.perf_counter(), time.thread_time()
     try:
         kind.setup()
         res = kind.run(params)
@@ -781,7 +783,7 @@ def execute(kind, params, outputs):
     except (ImportError, ValueError):
         worker = f"pid {os.getpid()}"
     return {"outputs": {o: _pick(res, o) for o in outputs}, "status": status, "error": error,
-            "run_s": time.perf_counter() - t0, "worker": worker}
+            "run_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0, "worker": worker}
 
 
 class _Setup(WorkerPlugin):
@@ -842,9 +844,13 @@ def connect(scheduler=None, workers=None, timeout=10.0):
 
     import dask
 
-    # Dask's statistical profiler samples each task's stack every 10 ms, holding the GIL: a few percent of every
-    # case for a dashboard this cluster does not show. Off; the nannies pass the setting to the workers.
-    dask.config.set({"distributed.worker.profile.enabled": False})
+    # This cluster shares its cores with its own cases: Dask's statistical profiler (it samples each task's stack
+    # every 10 ms, holding the GIL) is off, and the event-loop health check (every 20 ms), the system monitor
+    # (500 ms) and the memory monitor (100 ms) run less often. Idle, scheduler and two workers then take 2% of a
+    # core instead of 11% (measured here); the nannies pass the settings to the workers.
+    dask.config.set({"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                     "distributed.admin.system-monitor.interval": "5s",
+                     "distributed.worker.memory.monitor-interval": "1s"})
     # no dashboard; the scheduler's small HTTP server moves to a free port when 8787 is taken: not worth a warning
     warnings.filterwarnings("ignore", message="Port 8787 is already in use")
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
@@ -913,15 +919,13 @@ def execute_batch(kind, cases, outputs):
     return [execute(kind, p, outputs) for p in cases]
 
 
-def _lost(error, n):
-    return [{"outputs": {}, "status": "lost", "error": error, "run_s": None, "worker": None}] * n
-
-
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
-    """Keep ``2 x threads`` tasks in flight. A task is a batch of cases sized from the mean case time so far to
-    take about TASK_S = 0.5 s (one case per task until the first results; at most MAX_BATCH; small enough near the end to
-    keep every worker busy): Dask's cost per task (about a millisecond, and the scheduler's limit of some
-    thousands of tasks a second) is then small against the work even for 20-ms curves. The cases of a batch whose
+    """Keep ``2 x threads`` tasks in flight. A task is a batch of cases sized from the mean CPU time of a case so
+    far to take about TASK_S (one case per task until the first results; at most MAX_BATCH; at most a quarter of
+    what is left per thread, so that the batches shrink towards the end and every worker stays busy). Dask's cost
+    per task (measured by ``detube bench sweep``: some milliseconds of CPU in the scheduler's process, and a
+    scheduler handles some thousands of tasks a second) is then small against the work even for 20-ms curves.
+    CPU time rather than wall time, because other processes on the machine stretch the wall time. The cases of a batch whose
     worker died three times are sent again one per task, so that only the one that kills its worker is lost."""
     from collections import deque
 
@@ -969,20 +973,21 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
                     singles.extend(batch)
                     results = []
                 else:
-                    results = _lost(_one_line(e), 1)
+                    results = [{"outputs": {}, "status": "lost", "error": _one_line(e), "run_s": None,
+                                "worker": None}]
             except Exception as e:
                 results = [{"outputs": {}, "status": "failed", "error": _one_line(e), "run_s": None,
                             "worker": None}] * len(batch)
             f.release()
-            for (i, h, p), r in zip(batch if results else (), results):
+            for (i, h, p), r in zip(batch, results):
                 row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
-                       "status": r["status"], "error": r["error"], "run_s": r["run_s"], "worker": r["worker"]}
+                       **{k: r.get(k) for k in TAIL}}
                 table.add(row)
                 stats["ran"] += 1
                 stats["failed"] += r["status"] != "ok"
-                if r["run_s"] is not None:
+                if r.get("cpu_s") is not None:
                     stats["n"] += 1
-                    stats["s"] += r["run_s"]
+                    stats["s"] += r["cpu_s"]
                 if bar:
                     bar.update(r["status"])
                 if on_result:
