@@ -395,9 +395,9 @@ def sweep_bench(quick=False, out=print):
     timed apart). Every process first runs one case (imports, caches). The three are run in turn, three times
     (once with --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed
     by other processes. Wall-clock figures depend on that load; CPU times much less: the CPU overhead per case is
-    (CPU of this process, which holds the scheduler, and of the workers, during the sweep - CPU of the one
-    process) / cases, and the speed-up an idle machine would give is estimated as the one process's CPU time over
-    max(the busiest worker's CPU time, all the sweep's CPU time / 2 cores).
+    what the workers spend besides the cases' own threads (``cpu_s``) plus what this process (scheduler, client,
+    table) spends, over the cases; the speed-up 2 workers give on 2 otherwise idle cores is estimated as
+    2 x (the cases' CPU) / (all the sweep's CPU).
     """
     import os
     import subprocess
@@ -450,31 +450,31 @@ def sweep_bench(quick=False, out=print):
             for client, cluster in clusters.values():
                 client.close()
                 cluster.close()
-    best = {k: min(v) for k, v in runs.items()}
-    one, w1, w2 = best["one"][0], best[1][0], best[2][0]
-    cpu_one = min(x[1] for x in runs["one"])
-    cpu1, cpu2 = min(x[1] for x in runs[1]), min(runs[2], key=lambda x: x[1])
-    res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "runs": runs,
+    one, w1, w2 = (min(x[0] for x in runs[k]) for k in ("one", 1, 2))
+    cpu_one = float(np.median([x[1] for x in runs["one"]]))
+    # per run: (the workers' and this process's CPU besides the cases) per case, and the speed-up that 2 workers
+    # give on 2 otherwise idle cores if the cases cost what they cost in one process: 2 x cases / everything
+    over = {k: float(np.median([(w + p) / n for c, w, p in split[k]])) for k in (1, 2)}
+    idle = float(np.median([2 * c / (c + w + p) for c, w, p in split[2]]))
+    res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "runs": runs, "cpu_split_s": split,
            "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "speedup": one / w2,
-           "cpu_one_process_s": cpu_one, "cpu_overhead_ms_1": 1e3 * (cpu1 - cpu_one) / n,
-           "cpu_overhead_ms_2": 1e3 * (cpu2[1] - cpu_one) / n,
-           "speedup_idle_estimate": cpu_one / max(cpu2[2], cpu2[1] / 2), "cpu_split_s": split,
-           "load_average": os.getloadavg()}
+           "cpu_one_process_s": cpu_one, "cpu_overhead_ms_1": 1e3 * over[1], "cpu_overhead_ms_2": 1e3 * over[2],
+           "speedup_idle_estimate": idle, "load_average": os.getloadavg()}
     names = {"one": "one process", 1: "1 worker", 2: "2 workers"}
     out(f"{n} curves, {repeat} run(s) of each, wall s / CPU s: " + "; ".join(
         f"{names[k]}: {', '.join(f'{x[0]:.2f}/{x[1]:.2f}' for x in v)}" for k, v in runs.items()))
     out(f"one process      {one:.2f} s  ({1e3 * one / n:.1f} ms a case; CPU {1e3 * cpu_one / n:.1f} ms a case)")
     out(f"sweep, 1 worker  {w1:.2f} s  (cluster start {start[1]:.1f} s)")
     out(f"sweep, 2 workers {w2:.2f} s  (cluster start {start[2]:.1f} s)")
-    out(f"overhead per case, wall (1 worker against one process): {res['overhead_ms']:.2f} ms")
-    out(f"overhead per case, CPU (scheduler, client, table and workers against one process): "
-        f"{res['cpu_overhead_ms_1']:.2f} ms with 1 worker, {res['cpu_overhead_ms_2']:.2f} ms with 2")
+    out(f"overhead per case, wall (fastest 1-worker sweep against fastest one process): {res['overhead_ms']:.2f} ms")
     for k in (1, 2):
-        c, w, p = min(split[k])
+        c, w, p = split[k][int(np.argsort([sum(x) for x in split[k]])[len(split[k]) // 2])]
         out(f"CPU with {k} worker(s), per case: {1e3 * c / n:.1f} ms in the cases, {1e3 * w / n:.2f} ms in the rest of "
-            f"the workers (Dask), {1e3 * p / n:.2f} ms in this process (scheduler, client, table)")
-    out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} measured; "
-        f"{res['speedup_idle_estimate']:.2f} estimated for an idle machine from the CPU times (target >= 1.8)")
+            f"the workers (Dask), {1e3 * p / n:.2f} ms in this process (scheduler, client, table); median run")
+    out(f"overhead per case, CPU (Dask and the table): {1e3 * over[1]:.2f} ms with 1 worker, {1e3 * over[2]:.2f} ms "
+        "with 2")
+    out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} measured (fastest runs); {idle:.2f} "
+        "estimated for 2 idle cores from the CPU times, 2 x cases / (cases + overhead) (target >= 1.8)")
     la = res["load_average"]
     out(f"load average at the end: {la[0]:.1f} {la[1]:.1f} {la[2]:.1f} on {os.cpu_count()} cores (above the core "
         "count, other processes share the cores: wall times are longer than on an idle machine)")

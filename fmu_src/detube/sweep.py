@@ -693,14 +693,14 @@ class ResultTable:
             csv.writer(self.fh).writerow(cols)
             self.fh.flush()
         self.writer = csv.writer(self.fh)
-        self._last_parquet = 0.0
+        self._last_parquet = self._parquet_s = 0.0
 
     def add(self, row):
         self.writer.writerow([_cell(row.get(k), t) for k, t in self.types.items()])
         self.fh.flush()
         self.rows[row["hash"]] = row
-        if time.monotonic() - self._last_parquet > PARQUET_EVERY_S:
-            self.write_parquet()
+        if time.monotonic() - self._last_parquet > max(PARQUET_EVERY_S, 20 * self._parquet_s):
+            self.write_parquet()  # at most 5% of the time goes to snapshots, however long the table
 
     def sorted_rows(self):
         return sorted(self.rows.values(), key=lambda r: (r["case"] is None, r["case"]))
@@ -709,6 +709,7 @@ class ResultTable:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        t0 = time.monotonic()
         schema = pa.schema([(k, getattr(pa, _ARROW[t])()) for k, t in self.types.items()])
         rows = [{k: (_cell(r.get(k), t) if t == "json" and r.get(k) is not None else r.get(k))
                  for k, t in self.types.items()} for r in self.sorted_rows()]
@@ -716,6 +717,7 @@ class ResultTable:
         pq.write_table(pa.Table.from_pylist(rows, schema=schema), tmp)
         os.replace(tmp, self.parquet)
         self._last_parquet = time.monotonic()
+        self._parquet_s = self._last_parquet - t0
 
     def close(self):
         """Write the final Parquet and a compacted CSV (one line per case, in case order)."""
