@@ -309,3 +309,34 @@ def test_a_new_kind_is_one_entry(tmp_path, client, monkeypatch):
     p = write(tmp_path, "[sweep]\ncase = 'echo'\n[vary]\nn = [1, 2]\n", "bad2.toml")
     with pytest.raises(sw.SweepError, match="an echo case needs u"):
         sw.load_sweep(p)
+
+
+def test_on_an_existing_cluster_started_with_dask_scheduler_and_dask_worker(tmp_path):
+    """What a user does on a cluster, on this machine: ``dask scheduler``, ``dask worker`` (2 processes), then
+    ``detube sweep --scheduler``; the results are those of a LocalCluster run."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    dask_cli = os.path.join(os.path.dirname(sys.executable), "dask")
+    addr = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([dask_cli, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([dask_cli, "worker", addr, "--nworkers", "2", "--nthreads", "1",
+                                       "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        p = write(tmp_path, CURVES.format(points=10, aspects="[1.0]"))
+        r = detube("sweep", str(p), "--out", str(tmp_path / "remote"), "--scheduler", addr, "--timeout", "60")
+        assert r.returncode == 0, r.stderr
+        r = detube("sweep", str(p), "--out", str(tmp_path / "local"), "--workers", "1")
+        assert r.returncode == 0, r.stderr
+    finally:
+        for pr in reversed(procs):
+            pr.terminate()
+            pr.wait(timeout=60)
+    remote, local = (sorted(sw.read_results(tmp_path / d), key=lambda x: x["case"]) for d in ("remote", "local"))
+    assert [x["status"] for x in remote] == ["ok", "ok"]
+    for a, b in zip(remote, local):
+        assert (a["hash"], a["max_actuation_strain"], a["end_voltage"]) == (b["hash"], b["max_actuation_strain"],
+                                                                          b["end_voltage"])
