@@ -52,15 +52,18 @@ aspect = {aspects}
 prestretch = [2.0, 3.0]
 """
 
-
-# ------------------------------------------------------------------------------------------------- the sweep file
-
-def test_ranges_with_units_zip_and_product(tmp_path):
-    p = write(tmp_path, """
+FORCE_SWEEP = """
 [sweep]
 case = "scenario"
 scenario = "force-sweep"
 outputs = ["final_stroke_m"]
+"""
+
+
+# ------------------------------------------------------------------------------------------------- the sweep file
+
+def test_ranges_with_units_zip_and_product(tmp_path):
+    p = write(tmp_path, FORCE_SWEEP + """
 [vary]
 "tube.L" = { from = "10 mm", to = "40 mm", n = 7 }
 [zip]
@@ -217,11 +220,7 @@ def test_killed_worker_case_runs_again_and_rerun_skips_what_is_done(tmp_path, cl
 
 
 def test_failed_case_is_recorded_and_the_others_go_on(tmp_path, client):
-    p = write(tmp_path, """
-[sweep]
-case = "scenario"
-scenario = "force-sweep"
-outputs = ["final_stroke_m"]
+    p = write(tmp_path, FORCE_SWEEP + """
 [fixed]
 "scenario.step" = "50 ms"
 [vary]

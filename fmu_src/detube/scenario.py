@@ -110,16 +110,22 @@ def _positive(path, where, key, v):
     return v
 
 
+def read_toml(path, error, what):
+    """The parsed TOML file at ``path``; ``error`` (an exception class) naming the file if it is missing or not TOML
+    (``what``: the kind of file, for the message)."""
+    if not path.is_file():
+        raise error(f"{path}: no such {what} file")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+
+
 def load_scenario(path, edit=None):
     """Read and check a scenario file; return a Scenario. ``edit``, if given, maps the file's parsed TOML to the
     data to check and use instead (``detube sweep`` overrides values this way)."""
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"{path}: no such scenario file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    data = read_toml(path, ScenarioError, "scenario")
     if edit is not None:
         data = edit(data)
     for sec in data:

@@ -36,7 +36,6 @@ import os
 import shutil
 import sys
 import time
-import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -303,7 +302,7 @@ class ScenarioCase(CaseKind):
 
     def __init__(self, sweep_path, table):
         from .cli import _scenario_path
-        from .scenario import TUBE_UNITS, load_scenario
+        from .scenario import TUBE_UNITS, load_scenario, read_toml
 
         super().__init__(sweep_path, table)
         if "scenario" not in table:
@@ -313,7 +312,7 @@ class ScenarioCase(CaseKind):
         self.path = p if p.is_file() else _scenario_path(table["scenario"])
         self.base = load_scenario(self.path)  # a bad scenario is a ScenarioError (exit 2) here
         self.path = self.path.resolve()
-        self.data = tomllib.loads(self.path.read_text())
+        self.data = read_toml(self.path, SweepError, "scenario")
         self.names = {k: "any" for k in _flatten(self.data)}
         self.names.update({f"tube.{k}": "any" for k in TUBE_UNITS})
         self.fmu = None
@@ -499,13 +498,10 @@ def _lhs(fail, kind, table):
 def load_sweep(path):
     """Read and check a sweep file: every name, unit and value, and every case (``kind.check``), before anything
     runs. Raises SweepError (or the kind's DetubeError, e.g. a ScenarioError) naming the file, section and key."""
+    from .scenario import read_toml
+
     path = Path(path)
-    if not path.is_file():
-        raise SweepError(f"{path}: no such sweep file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SweepError(f"{path}: not valid TOML: {e}") from None
+    data = read_toml(path, SweepError, "sweep")
 
     def fail(where, msg):
         raise SweepError(f"{path}: [{where}] {msg}")
