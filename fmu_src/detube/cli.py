@@ -207,6 +207,10 @@ def cmd_sweep(args):
 
     from .sweep import SweepError, SweepInterrupted, load_sweep, run_sweep
 
+    if args.scheduler and args.workers:
+        print("detube: error: --workers sets the size of the LocalCluster; with --scheduler the cluster has its own "
+              "workers", file=sys.stderr)
+        return 2
     try:
         sw = load_sweep(args.sweep)
         out = args.out or os.path.join("out", f"sweep-{sw.name}")
@@ -218,6 +222,9 @@ def cmd_sweep(args):
         return 2
     except SweepInterrupted as e:
         print(f"detube: {e}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:  # before the first case or while the tables were being closed: nothing half done
+        print("detube: interrupted; run the same command again to go on", file=sys.stderr)
         return 130
     print(f"{s['ran']} cases run in {s['seconds']:.1f} s ({s['failed']} failed or lost: see the status and error "
           f"columns), {s['done_before']} done before; results in {out}")
