@@ -1,5 +1,6 @@
-"""Coupled scenarios: real ngspice, the real FMU through fmpy; against references, physics and the monolithic
-solution."""
+"""Coupled scenarios: real ngspice, the real FMU through fmpy; against independent values (the load's linear
+resonance, the voltage of loss of tension, the monolithic solution), physics, and - as regression checks, not
+validation - the results saved by ``detube run --reference`` in each scenario folder."""
 import json
 import math
 import os
@@ -11,10 +12,8 @@ import pytest
 
 from detube.cosim.runner import run_scenario, run_transient
 from detube.report import read_csv, write
-from detube.scenario import ScenarioError, load_scenario
+from detube.scenario import REPO_ROOT as ROOT, SCENARIOS as SCEN, ScenarioError, load_scenario
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCEN = os.path.join(ROOT, "scenarios")
 NAMES = ["actuator-step", "sine-drive", "generator-cycle", "buoy-roll", "force-sweep", "wrinkle-hysteresis"]
 
 
@@ -35,7 +34,9 @@ def runs(fmu, tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_scenario_matches_its_reference_result(runs, name):
+def test_scenario_matches_its_saved_regression_result(runs, name):
+    """A regression check: the run against the result the code itself saved (``reference.csv``,
+    ``reference-summary.json``, ``reference-response.csv`` for a sweep) when it was last regenerated, to 1e-6."""
     sc, res, summary, d = runs[name]
     ref = read_csv(os.path.join(SCEN, name, "reference.csv"))
     new = read_csv(d / "timeseries.csv")
@@ -45,6 +46,11 @@ def test_scenario_matches_its_reference_result(runs, name):
         assert np.max(np.abs(new[k] - ref[k])) <= 1e-6 * scale, k
     refsum = json.load(open(os.path.join(SCEN, name, "reference-summary.json")))
     assert summary["steps"] == refsum["steps"] and summary["flags"] == refsum["flags"]
+    if summary.get("sweep"):
+        ref, new = read_csv(os.path.join(SCEN, name, "reference-response.csv")), read_csv(d / "response.csv")
+        assert set(new) == set(ref)
+        for k in new:
+            assert new[k] == pytest.approx(ref[k], rel=1e-6, abs=1e-300), k
     assert summary["max_coupling_residual"] <= 1e-8
     assert os.path.exists(os.path.join(SCEN, name, "README.md"))
 
@@ -70,24 +76,83 @@ def test_generator_energy_balance_closes(runs, name):
 
 
 def test_generator_holds_the_charge_while_both_diodes_block(runs):
+    """Just past the peak stretch of the second cycle the capacitance falls and both diodes block: the charge
+    stays put (1e-6) for at least five steps while the voltage rises (by Q/C) by more than 2%, until the store's
+    diode opens."""
     sc, res, s, d = runs["generator-cycle"]
-    q, v = res.array("charge"), res.array("voltage")
-    # right after the peak stretch the charge is trapped: it stays at its value while the voltage rises
-    k0 = int(np.argmax(q[: len(q) // 3]))
-    seg = slice(k0, k0 + 1)
-    rising = [k for k in range(k0 + 1, len(q)) if v[k] > v[k - 1]]
-    held = [k for k in rising[:5] if abs(q[k] / q[k0] - 1) < 1e-6]
-    assert held, "no open-circuit phase found"
-    assert np.all(np.isfinite(q[seg]))
+    q, v, t, F = res.array("charge"), res.array("voltage"), res.array("time"), res.array("force")
+    assert np.all(np.isfinite(q)) and np.all(np.isfinite(v))
+    cycle = np.flatnonzero((t >= 1.0) & (t < 2.0))
+    peak = int(cycle[np.argmax(F[cycle])])
+
+    def held_until(k):   # the last step with the charge of step k
+        j = k
+        while j + 1 < len(q) and abs(q[j + 1] / q[k] - 1) <= 1e-6:
+            j += 1
+        return j
+
+    starts = [k for k in range(peak, peak + 6) if held_until(k) - k >= 5]   # D1 may conduct a step or two longer
+    assert starts, [held_until(k) - k for k in range(peak, peak + 6)]
+    k0 = starts[0]
+    k1 = held_until(k0)
+    assert np.all(np.diff(v[k0:k1 + 1]) > 0) and v[k1] > 1.02 * v[k0], (k0, k1, v[k0], v[k1])
 
 
-def test_sine_drive_peaks_near_the_loads_resonance(runs):
+def test_sine_drive_follows_the_load_quasi_statically_below_and_linearly_above_resonance(runs):
+    """Each frequency is run until its start-up transient has decayed (``settled``); its steady stroke amplitude
+    is held to values from the tube solver and the load's equation alone (not the FMU, ngspice or the run), given
+    the terminal voltage's amplitude Va about its mean V0 = 2 kV:
+
+    * 0.5 Hz, far below resonance: the mass sits where the spring and the tube balance at each voltage, x_s(V);
+      amplitude (x_s(V0 + Va) - x_s(V0 - Va))/2 times the small dynamic gain K/|K - m w^2 + i c w| (0.7%), to
+      0.5% (the drive swings 0-4 kV: only this quasi-static value captures the nonlinear tube);
+    * 20 and 50 Hz, small swings (Va/V0 < 0.4): the mass-spring-damper linearised at the static state at V0, the
+      tube adding the stiffness k_t = dP/dl and the force per volt G = dP/dPhi at fixed separation:
+      X = G Va / |k + k_t - m w^2 + i c w|, to 2%;
+    * the largest amplitude at the grid frequency nearest the damped resonance sqrt(K/m - c^2/(2 m^2))/(2 pi)."""
+    from scipy.optimize import brentq
+
+    from detube.params import TubeDesign
+    from detube.tube import TubeSolver
+
     sc, res, s, d = runs["sine-drive"]
-    amp = {r["frequency_Hz"]: r["stroke_amplitude_m"] for r in s["sweep"]}
-    f_peak = max(amp, key=amp.get)
-    m, k = sc.load.mass, sc.load.stiffness
-    assert 2.0 <= f_peak <= 10.0
-    assert amp[50.0] < 0.05 * amp[f_peak]     # the RC drive and the mass filter high frequencies
+    design = TubeDesign.from_set(**sc.tube) if sc.tube else TubeDesign()
+    m, k, c, T = sc.load.mass, sc.load.stiffness, sc.load.damping, sc.load.tension
+    solver = TubeSolver(design.tube)
+    rest, _ = solver.solve_resolved(0.0, T / design.force_scale)
+
+    def static(V):
+        """The tube's state where the mass rests at voltage V: tube force P = T - k x, x its stroke."""
+        def state(P):
+            return solver.solve_resolved(V / design.voltage_scale, P / design.force_scale, guess=rest)[0]
+
+        P = brentq(lambda P: T - k * (state(P).separation - rest.separation) * design.B - P, 0.5 * T, T,
+                   xtol=1e-12)
+        return state(P), (T - P) / k
+
+    st, _ = static(2000.0)
+    sens = st.sensitivities()
+    k_t = design.force_scale / (design.B * sens["dsep_df"])
+    G = abs(sens["dsep_dphi"] / sens["dsep_df"]) * design.force_scale / design.voltage_scale
+    K = k + k_t
+
+    def response(f):
+        w = 2 * math.pi * f
+        return 1.0 / abs(K - m * w * w + 1j * c * w)
+
+    rows = s["sweep"]
+    assert all(r["settled"] for r in rows) and [r["frequency_Hz"] for r in rows] == sc.sweep["frequencies"]
+    amp = {r["frequency_Hz"]: r["stroke_amplitude_m"] for r in rows}
+    va = {r["frequency_Hz"]: r["voltage_amplitude_V"] for r in rows}
+    quasi = 0.5 * (static(2000.0 + va[0.5])[1] - static(2000.0 - va[0.5])[1]) * K * response(0.5)
+    assert amp[0.5] == pytest.approx(quasi, rel=5e-3)
+    for f in (20.0, 50.0):
+        assert va[f] < 0.4 * 2000.0
+        assert amp[f] == pytest.approx(G * va[f] * response(f), rel=0.02), f
+    f_res = math.sqrt(K / m - c * c / (2 * m * m)) / (2 * math.pi)
+    nearest = min(amp, key=lambda f: abs(math.log(f / f_res)))
+    assert s["peak_frequency_Hz"] == nearest == max(amp, key=amp.get)
+    assert s["peak_stroke_m"] == amp[nearest]
 
 
 def test_a_scene_without_a_circuit_starts_no_ngspice(fmu):
@@ -149,6 +214,12 @@ BAD = [
      "start='1 N'\nend='2 N'\n[drive]\nvoltage={shape='constant',value='1 kV'}\n", r"t1 = 0 s must be after t0 = 1 s"),
     ("[scenario]\nname='x'\ndescription='d'\nduration='1 s'\nstep='1 ms'\n[drive]\nvoltage={shape='constant',value='1 kV'}\n",
      r"a scenario without \[load\] needs a prescribed \[force\]"),
+    ("[scenario]\nname='x'\ndescription='d'\nduration='1 s'\nstep='1 ms'\n[sweep]\nsource='V'\nfrequencies=['1 Hz']\n"
+     "cycles=6\nmax_cycles=3\n", r"\[sweep\] max_cycles = 3 must be >= cycles = 6"),
+    ("[scenario]\nname='x'\ndescription='d'\nduration='1 s'\nstep='1 ms'\n[sweep]\nsource='V'\nfrequencies=['1 Hz']\n"
+     "settle=0\n", r"\[sweep\] settle = 0 must be > 0"),
+    ("[scenario]\nname='x'\ndescription='d'\nduration='1 s'\nstep='1 ms'\n[sweep]\nsource='V'\nfrequencies=['1 Hz']\n"
+     "max_cycles='many'\n", r"\[sweep\] max_cycles = 'many' must be a whole number >= 1"),
 ]
 
 
@@ -169,6 +240,7 @@ def test_broken_scenario_from_the_command_line_gives_status_2(tmp_path):
 
 
 def test_wrinkle_hysteresis_snaps_up_at_loss_of_tension_and_back_at_the_branch_minimum(runs):
+    from detube.check import loss_of_tension_voltage
     from detube.params import TubeDesign
     from detube.wrinkling import CylinderBranch
 
@@ -177,7 +249,9 @@ def test_wrinkle_hysteresis_snaps_up_at_loss_of_tension_and_back_at_the_branch_m
     assert [e["to"] for e in ev] == ["wrinkled", "taut"] * 2
     design = TubeDesign(breakdown_field=1e10)
     v_min = CylinderBranch(design.tube, 1.0).voltage_minimum * design.voltage_scale
-    lot, dv = 5059.54, 2 * math.pi * 1.1e3 * 5e-3          # the voltage moves at most dv per step
+    f = sc.force.p["value"] / design.force_scale
+    lot = loss_of_tension_voltage(design.tube, f) * design.voltage_scale   # located without the FMU
+    dv = 2 * math.pi * 1.1e3 * 5e-3          # the voltage moves at most dv per step
     for e in ev:
         if e["to"] == "wrinkled":
             assert lot <= e["voltage_V"] <= lot + dv

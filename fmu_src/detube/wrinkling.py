@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from scipy.optimize import brentq
+from scipy.optimize import brentq, minimize_scalar
 
 from .errors import SolverError
 from .material import GENT_MARGIN, uniaxial_stiffness
@@ -158,11 +158,12 @@ class WrinkledCylinder:
         df = np.linalg.solve(J, [1.0, 0.0])
         L, a = self.tube.aspect, self.l1 * self.m2
 
-        def dq(d):
-            return self.voltage * L * 2.0 * a * (self.m2 * d[0] + self.l1 * d[1])
+        def dcap(d):
+            return L * 2.0 * a * (self.m2 * d[0] + self.l1 * d[1])
 
         return {"dsep_dphi": float(L * dphi[0]), "dsep_df": float(L * df[0]),
-                "dq_dphi": float(self.capacitance + dq(dphi)), "dq_df": float(dq(df))}
+                "dq_dphi": float(self.capacitance + self.voltage * dcap(dphi)),
+                "dq_df": float(self.voltage * dcap(df)), "dcap_dphi": float(dcap(dphi)), "dcap_df": float(dcap(df))}
 
 
 def critical_aspect(mat, prestretch, force):
@@ -188,10 +189,6 @@ class Onset:
     cylinder: bool           # the whole tube is the uniform cylinder with zero hoop stress
     uniaxial_stiffness: float  # d s1/d l1 along s2 = 0 there; < 0: the film is past its local stability
 
-    def as_dict(self):
-        return dict(self.__dict__)
-
-
 def onset(state, tol=1e-7):
     """Classify the loss of tension of a taut ``TubeState`` (one with min sigma2 = 0)."""
     Z, _ = state.hoop_stress_minimum
@@ -209,7 +206,7 @@ class CylinderBranch:
     membrane's loss of tension (m2 = b) to the Gent margin. Voltage as a function of l1 along it rises, falls
     past a maximum where det H = 0, and rises again as the Gent law stiffens."""
 
-    SAMPLES = 600
+    SAMPLES = 200  # brackets for the roots and events, each then found by Brent's method
 
     def __init__(self, tube, force, gent_margin=GENT_MARGIN):
         self.tube, self.force, self.gent_margin = tube, float(force), gent_margin
@@ -263,7 +260,14 @@ class CylinderBranch:
         falling = np.nonzero(k < 0)[0]
         if falling.size == 0:
             return None
-        return float(np.min(self.phi[falling[0]:]))
+        i = falling[0] + int(np.argmin(self.phi[falling[0]:]))
+        if i == len(self.phi) - 1:
+            return float(self.phi[i])
+        # the sampled minimum, refined between its neighbours
+        lo, hi = self.l1[max(i - 1, falling[0])], self.l1[i + 1]
+        r = minimize_scalar(lambda x: self.at_stretch(x).voltage, bounds=(lo, hi), method="bounded",
+                            options={"xatol": 1e-13 * hi})
+        return float(min(r.fun, self.phi[i]))
 
     def trace(self, l1_start, breakdown=None, stop_at_snap_through=False, points=80):
         """Follow the branch from ``l1_start`` to its end. Returns ``(states, events, end_reason)`` with events
