@@ -394,9 +394,10 @@ KINDS = {"curve": CurveCase, "scenario": ScenarioCase}
 class Sweep:
     """A checked sweep file: ``kind`` (a CaseKind), ``cases`` (list of parameter dicts), ``outputs``, ``plot``."""
 
-    def __init__(self, path, name, description, kind, cases, varied, outputs, plot):
+    def __init__(self, path, name, description, kind, cases, varied, outputs, plot, sampled=()):
         self.path, self.name, self.description, self.kind = path, name, description, kind
         self.cases, self.varied, self.outputs, self.plot = cases, varied, outputs, plot
+        self.sampled = tuple(sampled)  # the parameters of [sample]: continuous, not on a grid
 
     def case_hash(self, params):
         return _case_hash(self.kind, params)
@@ -583,7 +584,8 @@ def load_sweep(path):
         if o not in outs:
             fail("sweep", f"output {o!r} is not an output of {kind.label()}{_nearest(str(o), outs)}")
     plot = _plot_spec(fail, data.get("plot", {}), wanted, outs, varied, cases)
-    return Sweep(path, head.get("name", path.stem), head.get("description", ""), kind, cases, varied, wanted, plot)
+    return Sweep(path, head.get("name", path.stem), head.get("description", ""), kind, cases, varied, wanted, plot,
+                 sampled=[k for k, w in seen.items() if w == "sample"])
 
 
 def _describe(p, names):
@@ -689,7 +691,7 @@ class ResultTable:
             csv.writer(self.fh).writerow(cols)
             self.fh.flush()
         self.writer = csv.writer(self.fh)
-        self._last_parquet = self._parquet_s = 0.0
+        self._last_parquet, self._parquet_s = time.monotonic(), 0.0  # the first snapshot after PARQUET_EVERY_S
 
     def add(self, row):
         self.writer.writerow([_cell(row.get(k), t) for k, t in self.types.items()])
@@ -889,8 +891,10 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
             continue
         seen.add(h)
         old = table.rows.get(h)
-        if old is not None and (old["status"] == "ok" or not retry_failed):
-            continue
+        if old is not None:
+            old["case"] = i  # its number in this sweep file (an edited file may number the cases anew)
+            if old["status"] == "ok" or not retry_failed:
+                continue
         todo.append((i, h, p))
     skipped = len(seen) - len(todo)
     summary = {"total": len(seen), "done_before": skipped, "ran": 0, "failed": 0, "seconds": 0.0, "out": str(out)}
@@ -908,7 +912,7 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
             if cluster is not None:
                 cluster.close()
     if plot:
-        plot_results(sweep, table.sorted_rows(), out, types)
+        plot_results(sweep, [r for r in table.sorted_rows() if r["hash"] in seen], out, types)
     return summary
 
 
@@ -1008,8 +1012,9 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
 
 def plot_results(sweep, rows, out, types=None):
     """``map.png``: the plot output over parameters x and y (a mesh when the cases fill a grid, else coloured
-    points); ``lines.png``: the output over x, one line per value of y. With more varied parameters, the cases
-    where the others take their first value. Failed cases are gaps. Returns the paths written."""
+    points); ``lines.png``: the output over x, one line per value of y (points coloured by y when y takes more
+    than 12 values). With more varied parameters on a grid, the cases where the others take their first value;
+    sampled parameters are not fixed. Failed cases are gaps. Returns the paths written."""
     spec = sweep.plot
     if spec["output"] is None or spec["x"] is None:
         return []
@@ -1021,7 +1026,7 @@ def plot_results(sweep, rows, out, types=None):
     types = types or _column_types(sweep)
     ocol = f"out.{spec['output']}" if f"out.{spec['output']}" in types else spec["output"]
     x, y = spec["x"], spec["y"]
-    first = {k: sweep.cases[0][k] for k in sweep.varied if k not in (x, y)}
+    first = {k: sweep.cases[0][k] for k in sweep.varied if k not in (x, y) and k not in sweep.sampled}
     sel = [r for r in rows if all(r.get(k) == v for k, v in first.items()) and r.get(x) is not None]
     where = f" ({_describe(first, list(first))})" if first else ""
     val = np.array([np.nan if r.get(ocol) is None else float(r[ocol]) for r in sel])
@@ -1032,7 +1037,8 @@ def plot_results(sweep, rows, out, types=None):
         ys = np.array([r[y] for r in sel], dtype=float)
         ux, uy = np.unique(xs), np.unique(ys)
         fig, ax = plt.subplots(figsize=(6.5, 5))
-        if len(ux) * len(uy) == len(sel) and len(ux) > 1 and len(uy) > 1:
+        grid = len(ux) * len(uy) == len(sel) and len(ux) > 1 and len(uy) > 1
+        if grid and x not in sweep.sampled and y not in sweep.sampled:
             grid = np.full((len(uy), len(ux)), np.nan)
             grid[np.searchsorted(uy, ys), np.searchsorted(ux, xs)] = val
             m = ax.pcolormesh(ux, uy, np.ma.masked_invalid(grid), shading="nearest")
@@ -1049,12 +1055,16 @@ def plot_results(sweep, rows, out, types=None):
     if sel:
         fig, ax = plt.subplots(figsize=(6.5, 4.5))
         groups = sorted({r[y] for r in sel}) if y is not None else [None]
-        for g in groups:
-            idx = [k for k, r in enumerate(sel) if y is None or r[y] == g]
-            o = np.argsort(xs[idx])
-            ax.plot(xs[idx][o], val[idx][o], "o-", ms=3, label=None if g is None else f"{y} = {g:.4g}")
-        if y is not None and len(groups) <= 12:
-            ax.legend(fontsize=8)
+        if len(groups) > 12:  # scattered (sampled) y: points coloured by y rather than a line per value
+            m = ax.scatter(xs, val, c=[r[y] for r in sel], s=12)
+            fig.colorbar(m, ax=ax, label=y)
+        else:
+            for g in groups:
+                idx = [k for k, r in enumerate(sel) if y is None or r[y] == g]
+                o = np.argsort(xs[idx])
+                ax.plot(xs[idx][o], val[idx][o], "o-", ms=3, label=None if g is None else f"{y} = {g:.4g}")
+            if y is not None:
+                ax.legend(fontsize=8)
         ax.set_xlabel(x)
         ax.set_ylabel(spec["output"])
         ax.set_title(title, fontsize=9)
