@@ -458,6 +458,7 @@ def sweep_bench(quick=False, out=print):
     n = na * nb
     runs = {"one": [], 1: [], 2: []}  # (wall s, cpu s, busiest worker cpu s)
     split = {1: [], 2: []}  # CPU s: the cases' own threads, the rest of the workers, this process
+    busy = {1: [], 2: []}  # the cases' wall time over the sweep's: how many workers were in a case, on average
     env = dict(os.environ, **{k: str(v) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()})
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.toml"
@@ -485,8 +486,10 @@ def sweep_bench(quick=False, out=print):
                     assert s["ran"] == n and s["failed"] == 0
                     wcpu = [w1[a] - w0[a] for a in w0]
                     runs[k].append((s["seconds"], parent + sum(wcpu), max(wcpu)))
-                    cases = sum(row["cpu_s"] for row in sweep.read_results(Path(tmp) / f"out{k}-{r}"))
+                    rows = sweep.read_results(Path(tmp) / f"out{k}-{r}")
+                    cases = sum(row["cpu_s"] for row in rows)
                     split[k].append((cases, sum(wcpu) - cases, parent))
+                    busy[k].append(sum(row["run_s"] for row in rows) / s["seconds"])
         finally:
             for client, cluster in clusters.values():
                 client.close()
@@ -500,7 +503,7 @@ def sweep_bench(quick=False, out=print):
     res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "runs": runs, "cpu_split_s": split,
            "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "speedup": one / w2,
            "cpu_one_process_s": cpu_one, "cpu_overhead_ms_1": 1e3 * over[1], "cpu_overhead_ms_2": 1e3 * over[2],
-           "speedup_idle_estimate": idle, "load_average": os.getloadavg()}
+           "speedup_idle_estimate": idle, "busy_workers": busy, "load_average": os.getloadavg()}
     names = {"one": "one process", 1: "1 worker", 2: "2 workers"}
     out(f"{n} curves, {repeat} run(s) of each, wall s / CPU s: " + "; ".join(
         f"{names[k]}: {', '.join(f'{x[0]:.2f}/{x[1]:.2f}' for x in v)}" for k, v in runs.items()))
@@ -512,6 +515,9 @@ def sweep_bench(quick=False, out=print):
         c, w, p = split[k][int(np.argsort([sum(x) for x in split[k]])[len(split[k]) // 2])]
         out(f"CPU with {k} worker(s), per case: {1e3 * c / n:.1f} ms in the cases, {1e3 * w / n:.2f} ms in the rest of "
             f"the workers (Dask), {1e3 * p / n:.2f} ms in this process (scheduler, client, table); median run")
+    out("workers in a case at a time, on average (sum of the cases' wall times over the sweep's): " +
+        "; ".join(f"{k} worker(s): {', '.join(f'{b:.2f}' for b in busy[k])}" for k in (1, 2)) +
+        " (near 2 with 2 workers: the sweep keeps both busy, and the wall time is set by the CPU they get)")
     out(f"overhead per case, CPU (Dask and the table): {1e3 * over[1]:.2f} ms with 1 worker, {1e3 * over[2]:.2f} ms "
         "with 2")
     out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} measured (fastest runs); {idle:.2f} "
