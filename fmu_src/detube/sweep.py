@@ -606,7 +606,8 @@ def _plot_spec(fail, table, wanted, outs, varied, cases):
             "x": table.get("x", numeric_par[0] if numeric_par else None),
             "y": table.get("y", numeric_par[1] if len(numeric_par) > 1 and "x" not in table else None)}
     if spec["output"] is not None and spec["output"] not in numeric_out:
-        fail("plot", f"output = {spec['output']!r} is not a numeric output of this sweep{_nearest(spec['output'], numeric_out)}")
+        fail("plot", f"output = {spec['output']!r} is not a numeric output of this sweep"
+                     f"{_nearest(spec['output'], numeric_out)}")
     for k in ("x", "y"):
         if spec[k] is not None and spec[k] not in numeric_par:
             fail("plot", f"{k} = {spec[k]!r} is not a varied numeric parameter{_nearest(spec[k], numeric_par)}")
@@ -923,12 +924,12 @@ def execute_batch(kind, cases, outputs):
 
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     """Keep ``2 x threads`` tasks in flight. A task is a batch of cases sized from the mean CPU time of a case so
-    far to take about TASK_S (one case per task until the first results; at most MAX_BATCH; at most a quarter of
-    what is left per thread, so that the batches shrink towards the end and every worker stays busy). Dask's cost
-    per task (measured by ``detube bench sweep``: some milliseconds of CPU in the scheduler's process, and a
-    scheduler handles some thousands of tasks a second) is then small against the work even for 20-ms curves.
-    CPU time rather than wall time, because other processes on the machine stretch the wall time. The cases of a batch whose
-    worker died three times are sent again one per task, so that only the one that kills its worker is lost."""
+    far to take about TASK_S (one case per task until the first results; at most MAX_BATCH; at most half of what
+    is left per thread, so that the batches shrink towards the end and every worker stays busy): Dask's cost per
+    task (milliseconds of CPU in the scheduler's process and the worker; a scheduler handles some thousands of
+    tasks a second) is then small against the work even for 20-ms curves. CPU time rather than wall time, because
+    other processes on the machine stretch the wall time. The cases of a batch whose worker died three times are
+    sent again one per task, so that only the one that kills its worker is lost."""
     from collections import deque
 
     from distributed import as_completed
