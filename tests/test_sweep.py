@@ -280,15 +280,15 @@ def test_examples_against_their_reference_tables(tmp_path, client, name):
                 assert g[k] == v, (k, r["case"])
 
 
-def test_scenario_case_at_the_files_values_is_the_scenarios_reference():
-    """The scenario case with the file's own values (L = 20 mm, 3 kV) against the scenario's reference result
-    (scenarios/force-sweep/reference-summary.json, written by ``detube run --reference``): the same final stroke."""
+def test_scenario_case_at_the_files_values_is_the_scenarios_reference(tmp_path, client):
+    """A scenario case with the file's own values (L = 20 mm, 3 kV), run by the sweep, against the scenario's
+    reference result (scenarios/force-sweep/reference-summary.json, written by ``detube run --reference``)."""
     ref = json.load(open(os.path.join(ROOT, "scenarios", "force-sweep", "reference-summary.json")))
-    rows = {(r["tube.L"], r["drive.voltage.value"]): r
-            for r in sw.read_csv_table(os.path.join(ROOT, "sweeps", "tube-length-voltage", "reference.csv"),
-                                       {"tube.L": "float", "drive.voltage.value": "float",
-                                        "final_stroke_m": "float"})}
-    assert rows[0.02, 3000.0]["final_stroke_m"] == pytest.approx(ref["final_stroke_m"], rel=1e-9)
+    p = write(tmp_path, FORCE_SWEEP + '[vary]\n"tube.L" = ["20 mm"]\n"drive.voltage.value" = ["3 kV"]\n')
+    sw.run_sweep(sw.load_sweep(p), tmp_path / "out", client=client, progress=False)
+    (row,) = sw.read_results(tmp_path / "out")
+    assert row["status"] == "ok" and row["tube.L"] == 0.02 and row["drive.voltage.value"] == 3000.0
+    assert row["final_stroke_m"] == pytest.approx(ref["final_stroke_m"], rel=1e-9)
 
 
 def test_a_new_kind_is_one_entry(tmp_path, client, monkeypatch):
