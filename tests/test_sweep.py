@@ -115,6 +115,12 @@ def test_curve_outputs_are_the_keys_of_curve_json():
     assert nested == set(d["loss_of_tension"])
 
 
+def test_scenario_outputs_are_the_keys_of_summary_json(tmp_path):
+    s = sw.load_sweep(write(tmp_path, FORCE_SWEEP + '[vary]\n"scenario.step" = ["50 ms"]\n'))
+    res = s.kind.run(s.cases[0])  # in this process: the runner's summary of a real run
+    assert set(res) == set(s.kind.outputs())
+
+
 @pytest.mark.parametrize("body,needle", [
     ("[vary]\naspct = [1, 2]", "[vary] 'aspct' is not a parameter of a curve case; did you mean 'aspect'?"),
     ("[vary]\naspect = [1, 2]\n[plot]\nouptut = 'x'", "[plot] unknown key 'ouptut'; did you mean 'output'?"),

@@ -1,14 +1,23 @@
 """Command line: the subcommands of ``detube`` (``build_parser``; ``detube --help`` lists them with a line each).
 
-Bad arguments give a one-line error on stderr and exit status 2; a solver failure gives a one-line error and
-exit status 1.
+Exit status: 0 done; 1 a failure during a run (the solver, ngspice, the coupling), with a one-line error;
+2 bad input (an argument, a scenario file, a netlist, an FMU file, a results folder that cannot be written), with a
+one-line error naming the value, the limit and, for files, the file and key, before anything runs;
+3 (``detube run``) the run stopped at a limit of the model (the flag and its time in summary.json, the results up
+to then written). Never a traceback: an unexpected exception is one line too (``DETUBE_TRACEBACK=1`` shows it).
 """
 import argparse
 import json
+import os
 import sys
 import time
 
-from .errors import DetubeError, ParameterError, SolverError
+from .errors import DetubeError, ParameterError, SolverError, is_bad_input
+
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_MODEL_LIMIT = 0, 1, 2, 3
+#: --points: at most half the continuation's step budget (trace_curve's max_steps = 20000), so that a request is
+#: refused up front instead of failing after the whole budget is spent
+MAX_POINTS = 10_000
 
 
 class _Parser(argparse.ArgumentParser):
@@ -26,14 +35,34 @@ def _finite(text):
     return v
 
 
-def _positive_int(text):
+def _whole(text):
     try:
-        v = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def _positive_int(text):
+    v = _whole(text)
     if v < 1:
         raise argparse.ArgumentTypeError(f"{v} must be at least 1")
     return v
+
+
+def _points(text):
+    v = _positive_int(text)
+    if v > MAX_POINTS:
+        raise argparse.ArgumentTypeError(f"{v} is out of range: it must be <= {MAX_POINTS}")
+    return v
+
+
+def _nodes(text):
+    from .params import check_nodes
+
+    try:
+        return check_nodes(_whole(text), name="--nodes")
+    except ParameterError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def curve_summary(curve):
@@ -76,7 +105,7 @@ def curve_json(args):
     from .continuation import trace_curve
     from .tube import Tube, TubeSolver
 
-    solver = TubeSolver(Tube(args.aspect, args.prestretch, args.jlim), nodes=args.nodes)
+    solver = TubeSolver(Tube(args.aspect, args.prestretch, args.jlim), nodes=args.nodes or None)
     bd = None if args.breakdown is None else BreakdownStrength(args.breakdown, args.breakdown_exponent)
     curve = trace_curve(solver, args.force, breakdown_field=bd, gent_margin=args.gent_margin,
                         stop_at_snap_through=args.stop_at_snap_through, points=args.points,
@@ -111,7 +140,9 @@ def cmd_curve(args):
 
 def cmd_figures(args):
     from .paper import figures
+    from .report import prepare_outdir
 
+    prepare_outdir(args.outdir)
     t0 = time.perf_counter()
     figures(args.outdir, log=lambda m: print(m, flush=True))
     print(f"figures and claims written to {args.outdir} in {time.perf_counter() - t0:.1f} s")
@@ -120,8 +151,9 @@ def cmd_figures(args):
 
 def cmd_build_fmu(args):
     from .fmu.build import build_fmu
+    from .report import prepare_outdir
 
-    build_fmu(args.outdir)
+    build_fmu(prepare_outdir(args.outdir))
     return 0
 
 
@@ -132,24 +164,48 @@ def _scenario_path(name):
     if p.is_dir():
         p = p / "scenario.toml"
     if not p.exists():
-        from .scenario import SCENARIOS
+        from .scenario import SCENARIOS, ScenarioError
 
         here = SCENARIOS / name / "scenario.toml"
         if here.exists():
             p = here
+        elif "/" not in name and not name.endswith(".toml"):
+            import difflib
+
+            known = sorted(d.name for d in SCENARIOS.iterdir() if (d / "scenario.toml").is_file())
+            near = difflib.get_close_matches(name, known, n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise ScenarioError(f"no scenario {name!r}: {hint}the scenarios that come with detube are "
+                                f"{', '.join(known)} (or give the path of a .toml file)")
     return p
 
 
-def cmd_run(args):
-    import os
+def _run_outdir(args, sc):
+    """The results folder, checked before the run: writable, not over the run's inputs, and not the scenario's own
+    folder unless ``--out`` names it."""
+    from .report import OutputError, prepare_outdir
 
+    out = args.out if args.out is not None else os.path.join("out", sc.name)
+    if args.out is None and os.path.realpath(out) == os.path.realpath(sc.folder):
+        raise OutputError(f"the default results folder {out} is the scenario's own folder; give --out to write there")
+    inputs = [sc.path] + list((sc.circuit or {}).get("files", []))
+    return prepare_outdir(out, protect=inputs)
+
+
+def cmd_run(args):
+    from .cosim.fmu_driver import check_fmu
     from .cosim.runner import run_scenario
     from .fmu.build import cached_fmu
     from .report import write
-    from .scenario import load_scenario
+    from .scenario import check_step, load_scenario
 
     sc = load_scenario(_scenario_path(args.scenario))
-    out = args.out or os.path.join("out", sc.name)
+    if args.step is not None:
+        check_step(sc, args.step, where="--step")
+    if args.fmu is not None:
+        check_fmu(args.fmu)
+    out_existed = os.path.isdir(args.out or os.path.join("out", sc.name))
+    out = _run_outdir(args, sc)
     fmu = args.fmu or cached_fmu(log=lambda m: print(m, flush=True))
 
     def progress(i, n):
@@ -159,6 +215,15 @@ def cmd_run(args):
     try:
         results, summary = run_scenario(sc, fmu, step=args.step, coupling=args.coupling, progress=progress)
     except DetubeError as e:  # the run could not start or go on (a limit reached is not an error: see summary)
+        if is_bad_input(e):
+            # refused before a step was taken (a netlist ngspice rejects, the FMU refusing the start): nothing
+            # written, and the results folder made for the run removed again (if it is still empty)
+            if not out_existed:
+                try:
+                    os.rmdir(out)
+                except OSError:
+                    pass
+            raise
         write(out, None, {"scenario": sc.name, "error": str(e)})
         raise
     write(out, results, summary)
@@ -182,13 +247,21 @@ def cmd_run(args):
     if summary.get("stopped"):
         print(f"  {summary['stopped']}")
     print(f"results in {out}")
-    return 1 if summary.get("failed") else 0
+    if not summary.get("stopped"):
+        return EXIT_OK
+    # a stop is a limit of the model when the FMU raised its flag (loss of tension, snap-through, breakdown);
+    # a step refused without one is a failure
+    return EXIT_FAILURE if summary.get("failed") or not summary.get("flags") else EXIT_MODEL_LIMIT
 
 
 def cmd_check(args):
     from .check import run_checks
     from .fmu.build import cached_fmu
 
+    if args.fmu is not None:
+        from .cosim.fmu_driver import check_fmu
+
+        check_fmu(args.fmu)
     fmu = args.fmu or cached_fmu(log=lambda m: print(m, flush=True, file=sys.stderr))
 
     def log(row):
@@ -204,36 +277,32 @@ def cmd_check(args):
 
 
 def cmd_sweep(args):
-    import os
-
-    from .sweep import SweepError, SweepInterrupted, load_sweep, run_sweep
+    from .report import prepare_outdir
+    from .sweep import SweepError, SweepInterrupted, load_sweep, run_sweep, write_reference
 
     if args.scheduler and args.workers:
-        print("detube: error: --workers sets the size of the LocalCluster; with --scheduler the cluster has its own "
-              "workers", file=sys.stderr)
-        return 2
+        raise SweepError("--workers sets the size of the LocalCluster; with --scheduler the cluster has its own "
+                         "workers")
+    sw = load_sweep(args.sweep)
+    out = prepare_outdir(args.out or os.path.join("out", f"sweep-{sw.name}"), protect=[sw.path])
+    print(f"{sw.name}: {len(sw.cases)} {sw.kind.name} cases -> {out}", flush=True)
     try:
-        sw = load_sweep(args.sweep)
-        out = args.out or os.path.join("out", f"sweep-{sw.name}")
-        print(f"{sw.name}: {len(sw.cases)} {sw.kind.name} cases -> {out}", flush=True)
         s = run_sweep(sw, out, scheduler=args.scheduler, workers=args.workers, timeout=args.timeout,
                       retry_failed=args.retry_failed)
-    except SweepError as e:
-        print(f"detube: error: {e}", file=sys.stderr)
-        return 2
     except SweepInterrupted as e:
         print(f"detube: {e}", file=sys.stderr)
-        return 130
-    except KeyboardInterrupt:  # before the first case or while the tables were being closed: nothing half done
-        print("detube: interrupted; run the same command again to go on", file=sys.stderr)
         return 130
     print(f"{s['ran']} cases run in {s['seconds']:.1f} s ({s['failed']} failed or lost: see the status and error "
           f"columns), {s['done_before']} done before; results in {out}")
     if args.reference:
-        from .sweep import write_reference
-
         print(f"reference table written to {write_reference(sw, out)}")
-    return 0
+    return EXIT_OK
+
+
+def cmd_envelope(args):
+    from .envelope import cli_run
+
+    return cli_run(args, scenario_path=None if args.scenario is None else _scenario_path(args.scenario))
 
 
 def cmd_bench(args):
@@ -251,7 +320,7 @@ def build_parser():
     c.add_argument("--prestretch", type=_finite, required=True, help="b/B")
     c.add_argument("--force", type=_finite, required=True, help="P/(2 pi mu B H)")
     c.add_argument("--jlim", type=_finite, default=120.0, help="Gent constant (default 120)")
-    c.add_argument("--points", type=_positive_int, default=None, help="at least this many points")
+    c.add_argument("--points", type=_points, default=None, help=f"at least this many points (at most {MAX_POINTS})")
     c.add_argument("--breakdown", type=_finite, default=None,
                    help="normalised breakdown field E_b/sqrt(mu/eps) (default: none); with --breakdown-exponent "
                         "the strength of the unstretched film")
@@ -265,7 +334,8 @@ def build_parser():
     c.add_argument("--past-loss-of-tension", action="store_true",
                    help="continue through loss of tension with the wrinkled (tension-field) membrane to the next "
                         "limit, which end_reason names")
-    c.add_argument("--nodes", type=_positive_int, default=None, help="Chebyshev intervals (odd; default by L/B)")
+    c.add_argument("--nodes", type=_nodes, default=None,
+                   help="Chebyshev intervals: odd, 5 to 401, as the FMU's nodes (default or 0: by L/B)")
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.set_defaults(func=cmd_curve)
 
@@ -304,11 +374,56 @@ def build_parser():
                    help="also store the table as the sweep's reference (reference.csv beside the sweep file)")
     w.set_defaults(func=cmd_sweep)
 
+    e = sub.add_parser("envelope", help="the tube's envelope of allowable states as a generator: the largest "
+                                        "energy per cycle (normalised, and in J and J/g with a design)")
+    e.add_argument("--aspect", type=_finite, default=None, help="L/B")
+    e.add_argument("--prestretch", type=_finite, default=None, help="b/B")
+    e.add_argument("--force-max", type=_finite, default=None, help="largest force P/(2 pi mu B H)")
+    e.add_argument("--force-min", type=_finite, default=None, help="smallest force (default 0.05, the solver's least)")
+    e.add_argument("--force-max-newton", type=_finite, default=None, help="largest force in N (with a design)")
+    e.add_argument("--force-min-newton", type=_finite, default=None, help="smallest force in N (with a design)")
+    e.add_argument("--jlim", type=_finite, default=120.0, help="Gent constant (default 120)")
+    e.add_argument("--breakdown", type=_finite, default=None,
+                   help="normalised breakdown strength E_b/sqrt(mu/eps) of the unstretched film (default: none; "
+                        "with a design: the design's)")
+    e.add_argument("--breakdown-exponent", type=_finite, default=None,
+                   help="E_b = breakdown * (lambda1 lambda2)^n (default 0; Koh et al. 2011: 0.565)")
+    e.add_argument("--breakdown-koh2011", action="store_true",
+                   help="the cited fit E_b = 30.6 MV/m (lambda1 lambda2)^0.565 (detube.breakdown.KOH_2011), in the "
+                        "design's field unit (default film without a design)")
+    e.add_argument("--gent-margin", type=_finite, default=0.01, help="(I-3)/Jlim must stay below 1 - margin")
+    e.add_argument("--past-loss-of-tension", action="store_true",
+                   help="also allow the wrinkled states that the curves reach continuously past loss of tension")
+    e.add_argument("--scenario", default=None, help="take the design ([tube]) and force range from a scenario")
+    e.add_argument("--params", choices=["vhb4910"], default=None, help="take the design from a parameter set "
+                   "(detube.params; the buoy's roll: --scenario buoy-roll)")
+    e.add_argument("--ring-mass", type=_finite, default=None, help="mass of both rings, kg (J/g with rings)")
+    e.add_argument("--boundary-points", type=_positive_int, default=32,
+                   help="Chebyshev intervals along each force curve (half as many along the limit and rest curves)")
+    e.add_argument("--nodes", type=_positive_int, default=None, help="Chebyshev intervals of the tube (odd)")
+    e.add_argument("--cycles", action="store_true",
+                   help="also run the ideal cycles (constant charge, voltage, field; the boundary) through the FMU")
+    e.add_argument("--design-map", default=None, metavar="OUTDIR",
+                   help="instead: the envelope's maximum in J/g over L/B, b/B and the force (table and figure)")
+    e.add_argument("--balance", default=None, metavar="RUNDIR",
+                   help="with --scenario: the energy balance of a run of a metered harvesting circuit, against "
+                        "the envelope at the run's force range (writes RUNDIR/balance.json)")
+    e.add_argument("--plot", default=None, help="write the figure of the region to this PNG")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.set_defaults(func=cmd_envelope)
+
     b = sub.add_parser("bench", help="print benchmark figures")
-    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling", "sweep"])
+    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling", "envelope", "sweep"])
     b.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     b.set_defaults(func=cmd_bench)
     return p
+
+
+def _say(prefix, e):
+    """One line on stderr, whatever the message holds (a hostile file name may hold a newline)."""
+    text = " ".join(str(e).split()) or type(e).__name__
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)  # no terminal escape gets through
+    print(f"detube: {prefix}{text}", file=sys.stderr)
 
 
 def main(argv=None):
@@ -316,18 +431,23 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ParameterError as e:
-        print(f"detube: error: {e}", file=sys.stderr)
-        return 2
     except DetubeError as e:
-        from .scenario import ScenarioError
-
-        if isinstance(e, ScenarioError):
-            print(f"detube: error: {e}", file=sys.stderr)
-            return 2
-        print(f"detube: {e}", file=sys.stderr)
-        return 1
-
+        if is_bad_input(e):
+            _say("error: ", e)
+            return EXIT_BAD_INPUT
+        _say("", e)
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        print("detube: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:  # a file system problem during the run (disk full, a folder removed under it)
+        _say("error: ", f"{e.strerror or e}: {e.filename}" if e.filename else e)
+        return EXIT_FAILURE
+    except Exception as e:  # a bug: still one line, with a way to see the traceback
+        if os.environ.get("DETUBE_TRACEBACK"):
+            raise
+        _say("internal error: ", f"{type(e).__name__}: {e} (DETUBE_TRACEBACK=1 shows the traceback)")
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":

@@ -54,8 +54,9 @@ TASK_S = 1.0  # aim for the CPU time of one Dask task (a batch of cheap cases)
 MAX_BATCH = 100
 
 
-class SweepError(DetubeError):
-    """A sweep file, results folder or scheduler that cannot be used; the message names the file, key and value."""
+class SweepError(DetubeError, ValueError):
+    """A sweep file, results folder or scheduler that cannot be used (bad input: exit status 2); the message names
+    the file, key and value."""
 
 
 class SweepInterrupted(DetubeError):
@@ -312,7 +313,7 @@ class ScenarioCase(CaseKind):
         self.path = p if p.is_file() else _scenario_path(table["scenario"])
         self.base = load_scenario(self.path)  # a bad scenario is a ScenarioError (exit 2) here
         self.path = self.path.resolve()
-        self.data = read_toml(self.path, SweepError, "scenario")
+        self.data = read_toml(self.path, "scenario", SweepError)
         self.names = {k: "any" for k in _flatten(self.data)}
         self.names.update({f"tube.{k}": "any" for k in TUBE_UNITS})
         self.fmu = None
@@ -328,7 +329,7 @@ class ScenarioCase(CaseKind):
         if self.base.kind == "generator":
             out.update(GENERATOR_OUTPUTS)
         if self.base.kind == "frequency_sweep":
-            out["sweep"] = "json"
+            out.update({"sweep": "json", "peak_frequency_Hz": "float"})
         return out
 
     def load(self, params):
@@ -502,7 +503,7 @@ def load_sweep(path):
     from .scenario import read_toml
 
     path = Path(path)
-    data = read_toml(path, SweepError, "sweep")
+    data = read_toml(path, "sweep", SweepError)
 
     def fail(where, msg):
         raise SweepError(f"{path}: [{where}] {msg}")

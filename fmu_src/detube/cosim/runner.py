@@ -12,6 +12,7 @@ import numpy as np
 from ..errors import DetubeError
 from .loads import Waveform
 from .master import Master, Results
+from ..scenario import steps_per_cycle
 
 
 def _parts(sc, source_override=None):
@@ -24,7 +25,7 @@ def _parts(sc, source_override=None):
             sources.update(source_override)
         circuit = Circuit(sc.circuit["netlist"], params=sc.circuit["params"], sources=sources,
                           initial=sc.circuit["initial"], transducer_node=sc.circuit["node"],
-                          capacitor_nodes=sc.circuit["capacitor_nodes"])
+                          capacitor_nodes=sc.circuit["capacitor_nodes"], roots=sc.circuit.get("roots"))
     return circuit
 
 
@@ -75,7 +76,7 @@ def run_scenario(sc, fmu_path, step=None, coupling=None, progress=None):
         maxres = 0.0
         for fr in sc.sweep["frequencies"]:
             period = 1.0 / fr
-            per = max(40, int(math.ceil(period / (step or sc.step) - 1e-9)))   # macro steps per cycle
+            per = steps_per_cycle(fr, step or sc.step)   # macro steps per cycle
             src = Waveform("sine", dict(base.p, frequency=fr))
             res = run_transient(sc, fmu_path, step=period / per, coupling=coupling,
                                 duration=sc.sweep["max_cycles"] * period, source_override={sc.sweep["source"]: src},

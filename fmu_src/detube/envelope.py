@@ -1,0 +1,1258 @@
+"""The envelope of allowable states of the tube as a generator, and its area: the most electrical energy one cycle
+can convert (Koh, Keplinger, Li, Bauer and Suo, IEEE/ASME Trans. Mechatronics 16, 33, 2011, applied to the
+inhomogeneous tube).
+
+What it computes
+----------------
+The quasi-static tube is set by two loads, the force f and the charge q (normalised as in ``tube``). A state is
+*allowable* when it is taut (the smallest hoop stress along the tube is positive; optionally, states past loss of
+tension that the relaxed membrane reaches continuously), below the breakdown strength at every point, inside the
+Gent margin, and its force lies in [f_min, f_max], the range the mechanical source can give. The region of these
+states is mapped into the (q, phi) plane and into the (l, f) plane; its area (the same in both) is the largest
+energy that one quasi-static cycle through allowable states converts, in units of 2 pi mu B^2 H.
+
+The construction, and why it is right
+-------------------------------------
+Parametrise the equilibria by (f, q). At each force, follow the curve from the rest state (q = 0) with the charge
+rising until the first limit, q_lim(f) (``continuation.trace_curve``; its events are located to solver
+precision). The allowable set is the parameter domain
+
+    D = {(f, q):  f_min <= f <= f_max,  0 <= q <= q_lim(f)}.
+
+(States past a first limit that come back inside every limit further along the curve are not counted: they
+cannot be reached from the rest state at that force without crossing a limit, and reaching them from another
+force would need q_lim(f) to be multivalued, which the construction reports if it sees it.)
+
+1. *D maps one-to-one onto the region in the (q, phi) plane.* The map (f, q) -> (q, phi(f, q)) keeps q, so two
+   points with the same image have the same q and differ in f; it is one-to-one if phi falls strictly with f at
+   fixed charge (d phi/d f |_q < 0: pulling a charged tube stretches it, raises its capacitance, lowers its
+   voltage) and if, for each q, the forces with (f, q) in D form an interval (q_lim monotone in f). Both are
+   checked on the computed states (``Envelope.injective``): d phi/d f |_q = -(dq/df|_phi)/(dq/dphi|_f) from the
+   Jacobian of the converged Newton iteration (``TubeState.sensitivities``).
+2. *Its boundary is the image of the boundary of D*, four pieces: the curve at f_max (q from 0 to q_lim(f_max)),
+   the limit curve (the states at the first limit as f goes from f_max to f_min), the curve at f_min back to
+   q = 0, and the edge q = 0, which maps to the single point q = phi = 0. So in the (q, phi) plane the region is
+   the curvilinear triangle of Koh et al.: the two force curves from the origin, closed by the limit curve. Where
+   the limit changes (breakdown at some forces, loss of tension at others) the limit curve has a corner; it is
+   split there (the switching force found by bisection to 1e-7 of the force range) and each part is smooth.
+3. *The area is the largest energy per cycle.* On the equilibrium manifold the free energy F (elastic energy +
+   q phi / 2) satisfies dF = f dl + phi dq, so around any closed path  loop(f dl) = -loop(phi dq): the mechanical
+   work taken in equals the electrical work given out. A quasi-static cycle through allowable states is a closed
+   curve in D; the electrical energy it gives out is the signed area it encloses in the (q, phi) plane, at most
+   the area of the region for a cycle that does not wind twice. The cycle along the boundary reaches it.
+4. *In the (l, f) plane* the same boundary maps to the rest curve (q = 0, from f_min to f_max), the horizontal
+   line at f_max, the limit curve, the horizontal line at f_min: a curvilinear quadrilateral of the same area
+   (one-to-one while the separation rises with the charge at fixed force, also checked).
+
+Both areas are computed, from independent data: loop(phi dq) from the charges and voltages, loop(f dl) from the
+forces and separations. Their agreement checks the quadrature, not the physics; the physics is checked by the
+tests against the flat membranes of the limiting cases.
+
+How accurate, and how it fails
+------------------------------
+Each piece of the boundary is sampled at Chebyshev-Lobatto points of its parameter (charge on the force curves,
+force on the limit and rest curves) and integrated exactly on the interpolating polynomial: the error falls
+geometrically with the number of points while the piece is analytic (the states are analytic in the loads while
+taut). The solver's own grid (``TubeSolver``, refined as needed) contributes its discretisation error, about
+1e-9 by default. ``detube bench envelope`` prints the error against run time for both resolutions.
+
+A force range with no taut rest state at one of its ends raises ``NoEquilibrium`` (a ParameterError: bad input);
+one whose rest states are all past a limit raises ``EmptyEnvelope``, naming the limit. A solver failure inside
+the range raises ``SolverError``.
+
+The relaxed option (``relaxed=True``) adds the wrinkled states that the curve reaches *continuously* past loss of
+tension (short tubes, below ``wrinkling.critical_aspect``: the whole tube becomes the wrinkled cylinder). Where
+the tube instead jumps to the wrinkled cylinder (a snap-through at fixed voltage, dissipative, not quasi-static),
+the region ends at loss of tension: the wrinkled cylinders beyond the jump are another sheet of equilibria,
+reachable from the rest state only through a snap.
+
+Also here: ``fmu_cycle``, the ideal cycles (constant charge, voltage, field; the boundary) through the FMU with
+their loop integrals; ``design_map``, the envelope's maximum in J/g over aspect, pre-stretch and force;
+``circuit_balance``, the energy balance of a run of the metered harvesting circuit against the envelope; and
+``cli_run``, ``detube envelope``.
+
+Limiting cases: ``ClampedMembrane`` and ``UnclampedMembrane`` are the homogeneous flat membranes (hoop stretch held
+at b; uniaxial tension), as a strip of reference length ``aspect`` B and width 2 pi B, so that their separations
+and charges are in the tube's units; a short tube tends to the clamped one.
+"""
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.polynomial import chebyshev as C
+from scipy.optimize import brentq
+
+from .breakdown import as_breakdown
+from .continuation import limit_margins, trace_curve
+from .errors import DetubeError, ParameterError, SolverError, check_range
+from .material import GENT_MARGIN
+from . import membranes
+
+#: what bounds each piece of the boundary, as the figure and the CLI name it
+LABELS = {"force_max": "largest force", "force_min": "smallest force", "rest": "no charge (rest)",
+          "loss_of_tension": "loss of tension", "breakdown": "electrical breakdown", "gent_limit": "Gent limit",
+          "breakdown_wrinkled": "electrical breakdown, wrinkled", "gent_limit_wrinkled": "Gent limit, wrinkled"}
+
+
+class NoEquilibrium(ParameterError):
+    """The force range holds no taut rest state at one of its ends (or not at all)."""
+
+
+class EmptyEnvelope(ParameterError):
+    """No state in the force range is allowable; ``reason`` is the limit that empties it."""
+
+    def __init__(self, message, reason):
+        super().__init__(message)
+        self.reason = reason
+
+
+# ----------------------------------------------------------------------------------------------- quadrature
+def cheb_points(a, b, n):
+    """n + 1 Chebyshev-Lobatto points on [a, b], ascending."""
+    x = -np.cos(np.pi * np.arange(n + 1) / n)
+    return a + 0.5 * (b - a) * (x + 1.0)
+
+
+def _fit(values):
+    """Chebyshev coefficients of the polynomial through ``values`` at ``cheb_points`` (on [-1, 1])."""
+    n = len(values) - 1
+    return C.chebfit(-np.cos(np.pi * np.arange(n + 1) / n), values, n)
+
+
+def line_integral(x, y):
+    """int y dx along a path sampled at Chebyshev-Lobatto points of its parameter (``cheb_points``), exactly on the
+    interpolating polynomials of x and y: geometric convergence for analytic paths."""
+    prim = C.chebint(C.chebmul(_fit(y), C.chebder(_fit(x))))
+    return float(C.chebval(1.0, prim) - C.chebval(-1.0, prim))
+
+
+# ----------------------------------------------------------------------------------------------- families
+@dataclass
+class FlatState:
+    """A homogeneous state of a flat membrane strip (normalised like ``TubeState``)."""
+
+    voltage: float
+    force: float
+    l1: float
+    l2: float
+    aspect: float
+
+    @property
+    def charge(self):
+        return self.voltage * self.aspect * (self.l1 * self.l2) ** 2
+
+    @property
+    def separation(self):
+        return self.aspect * self.l1
+
+    @property
+    def max_field(self):
+        return self.voltage * self.l1 * self.l2
+
+
+class _Flat:
+    """A homogeneous membrane: the state along its curve is a function of the axial stretch l1 alone."""
+
+    def __init__(self, mat, aspect=1.0, breakdown=None, gent_margin=GENT_MARGIN):
+        self.mat, self.aspect, self.bd, self.gent_margin = mat, float(aspect), as_breakdown(breakdown), gent_margin
+
+    def margins(self, st):
+        out = {"gent_limit": (1.0 - self.gent_margin) - float(self.mat.gent_fraction(st.l1, st.l2))}
+        if self.bd is not None:
+            out["breakdown"] = float(self.bd.at(st.l1, st.l2)) - st.max_field
+        return out
+
+    def rest(self, f):
+        return self.state(self.rest_stretch(f), f)
+
+    def limit(self, f):
+        """(reason, state) at the first limit along the curve at force f (scan in l1, then Brent)."""
+        lo = self.rest_stretch(f)
+        hi = self.top_stretch(f)
+        xs = np.geomspace(lo, hi, 400)[1:]
+        prev = lo
+        for x in xs:
+            g = self.margins(self.state(x, f))
+            bad = [k for k, v in g.items() if v <= 0]
+            if bad:
+                found = []
+                for k in bad:
+                    r = brentq(lambda a: self.margins(self.state(a, f))[k], prev, x, xtol=1e-15, rtol=1e-15)
+                    found.append((r, k))
+                r, k = min(found)
+                return _Limit(k, self.state(r, f))
+            prev = x
+        raise SolverError(f"no limit found along the flat membrane's curve at force {f:g}")
+
+    def at_charge(self, f, q, guess=None, upper=None):
+        """The state holding charge q at force f, by Brent's method in l1 between the rest and the first limit
+        (``upper``, or found), to 1e-15; the charge rises with l1 along the curve."""
+        lo = self.rest_stretch(f)
+        hi = upper.l1 if upper is not None else self.limit(f).state.l1
+        if q <= 0:
+            return self.state(lo, f)
+        return self.state(brentq(lambda a: self.state(a, f).charge - q, lo, hi, xtol=1e-15, rtol=1e-15), f)
+
+
+class ClampedMembrane(_Flat):
+    """The clamped flat membrane (hoop stretch held at b, s1 = f): phi(l1) in closed form; it loses tension where
+    s2 = 0 (``membranes.clamped_loss_of_tension_stretch``)."""
+
+    def __init__(self, mat, prestretch, **kw):
+        super().__init__(mat, **kw)
+        self.b = float(prestretch)
+
+    def rest_stretch(self, f):
+        return membranes.clamped_rest_stretch(self.mat, self.b, f)
+
+    def top_stretch(self, f):
+        return membranes.clamped_loss_of_tension_stretch(self.mat, self.b, f) * (1 + 1e-9)
+
+    def state(self, l1, f):
+        phi = membranes.clamped_voltage(self.mat, l1, self.b, f)
+        return FlatState(0.0 if not phi > 0 else float(phi), f, float(l1), self.b, self.aspect)
+
+    def margins(self, st):
+        out = super().margins(st)
+        out["loss_of_tension"] = float(self.mat.true_stresses(st.l1, st.l2, st.voltage)[1])
+        return out
+
+
+class UnclampedMembrane(_Flat):
+    """The unclamped flat membrane under uniaxial tension (s1 = f, s2 = 0; ``membranes.unclamped_state``): it has
+    no loss of tension; its curve ends at the Gent margin or at breakdown."""
+
+    def rest_stretch(self, f):
+        return membranes.unclamped_rest_stretch(self.mat, f)
+
+    def top_stretch(self, f):
+        return membranes.unclamped_gent_end(self.mat, f, self.gent_margin) * (1 + 1e-9)
+
+    def state(self, l1, f):
+        if l1 <= self.rest_stretch(f):
+            return FlatState(0.0, f, float(l1), float(l1) ** -0.5, self.aspect)
+        st = membranes.unclamped_state(self.mat, l1, f)
+        if st is None:
+            raise SolverError(f"no unclamped state at axial stretch {l1:g} under force {f:g}")
+        return FlatState(st[1], f, float(l1), st[0], self.aspect)
+
+
+@dataclass
+class _Limit:
+    reason: str
+    state: object
+    switch_charge: float = None   # charge where a relaxed curve passes from taut to wrinkled (continuously)
+    branch: object = None
+
+
+class TubeFamily:
+    """The tube's curves at fixed force, through the project's solver: ``trace_curve`` for the first limit,
+    ``TubeSolver.solve_charge`` (and the wrinkled ``CylinderBranch`` with ``relaxed``) for states in between."""
+
+    def __init__(self, solver, breakdown=None, gent_margin=GENT_MARGIN, relaxed=False):
+        self.solver, self.bd, self.gent_margin, self.relaxed = solver, as_breakdown(breakdown), gent_margin, relaxed
+        self.aspect = solver.tube.aspect
+        self._limits = {}
+
+    #: forces the tube solver is validated for (``tube.FORCE_RANGE``)
+    @property
+    def force_range(self):
+        from .tube import FORCE_RANGE
+
+        return FORCE_RANGE
+
+    def margins(self, st):
+        return limit_margins(st, self.bd, self.gent_margin)
+
+    def rest(self, f):
+        st, self.solver = self.solver.solve_resolved(0.0, f)
+        return st
+
+    def limit(self, f):
+        """The first limit along the curve at force f (``trace_curve``: located to solver precision), cached per
+        force. With ``relaxed``, a curve that passes continuously into the wrinkled cylinder goes on to the next
+        limit there (named ``<limit>_wrinkled``); one that would snap ends at loss of tension. Raises SolverError
+        (from the tracer) if the curve cannot be followed."""
+        f = float(f)
+        if f in self._limits:
+            return self._limits[f]
+        c = trace_curve(self.solver, f, breakdown_field=self.bd, gent_margin=self.gent_margin,
+                        past_loss_of_tension=self.relaxed)
+        if self.relaxed and c.onset is not None:
+            lot = c.states[c.lot_index]
+            if c.jump or c.end_reason == "no_relaxed_equilibrium" or not c.onset.cylinder:
+                out = _Limit("loss_of_tension", lot)   # a snap, not a quasi-static path: the region ends here
+            else:
+                from .wrinkling import CylinderBranch
+
+                # a limit met on the wrinkled branch is another piece of the limit curve than the same limit
+                # met while taut (the curve has a corner between them): named apart
+                out = _Limit(c.end_reason + "_wrinkled", c.end, switch_charge=lot.charge,
+                             branch=CylinderBranch(self.solver.tube, f, self.gent_margin))
+        else:
+            out = _Limit(c.end_reason, c.end)
+        if c.end_reason == "snap_through":  # cannot happen without stop_at_snap_through; guard the contract
+            raise SolverError(f"the curve at force {f:g} ended at a snap-through")
+        self._limits[f] = out
+        return out
+
+    def at_charge(self, f, q, guess=None, upper=None):
+        """The state holding charge q at force f on the curve below its first limit: ``solve_charge`` (warm from
+        ``guess``, on finer grids while the discretisation error estimate asks), or the wrinkled cylinder past a
+        continuous loss of tension. Raises SolverError if there is none."""
+        lim = self.limit(f)
+        if lim.switch_charge is not None and q > lim.switch_charge:
+            st = lim.branch.at_charge(q)
+            if st is None:
+                raise SolverError(f"no wrinkled cylinder holds charge {q:.6g} at force {f:g}")
+            return st
+        if guess is not None and not hasattr(guess, "solver"):
+            guess = None
+        solver = guess.solver if guess is not None else lim.state.solver if hasattr(lim.state, "solver") \
+            else self.solver
+        while True:
+            try:
+                return solver.solve_charge(q, f, guess=guess if guess is None or guess.solver is solver else
+                                           solver.transfer(guess))
+            except SolverError as e:
+                from .tube import ResolutionError
+
+                if not isinstance(e, ResolutionError):
+                    raise
+                solver = solver.refined()
+
+
+# ----------------------------------------------------------------------------------------------- the envelope
+@dataclass
+class Piece:
+    """One piece of the boundary: ``kind`` (force_max, force_min, rest, or the limit that bounds it), the force
+    interval (limit and rest pieces) or the charge interval (force pieces), and the states at the points."""
+
+    kind: str
+    f: np.ndarray
+    q: np.ndarray
+    phi: np.ndarray
+    l: np.ndarray
+    work_qphi: float = 0.0   # int phi dq along the piece, in the cycle's direction
+    work_lf: float = 0.0     # int f dl along the piece, in the cycle's direction
+
+    def as_dict(self):
+        return {"kind": self.kind, "label": LABELS.get(self.kind, self.kind), "force": self.f.tolist(),
+                "charge": self.q.tolist(), "voltage": self.phi.tolist(), "separation": self.l.tolist()}
+
+
+@dataclass
+class Envelope:
+    """The result of ``envelope``. ``area`` is the largest electrical energy per cycle in units of
+    2 pi mu B^2 H (= -loop(phi dq) around the boundary in the generating direction); ``area_lf`` the same from
+    loop(f dl); ``pieces`` the boundary in cycle order (f_max curve up, limit curve, f_min curve down, rest curve);
+    ``limits`` the (f_from, f_to, reason) parts of the limit curve; ``injective`` whether the checks of the
+    construction held (None where not checked), with ``max_dphi_df`` the largest d phi/d f|_q seen (< 0 needed)."""
+
+    f_min: float
+    f_max: float
+    area: float
+    area_lf: float
+    pieces: list
+    limits: list
+    injective: bool
+    max_dphi_df: float
+    runtime_s: float
+    resolution: dict = field(default_factory=dict)
+
+    @property
+    def quadrature_gap(self):
+        """|area - area_lf| / area: the two loop integrals' disagreement."""
+        return abs(self.area - self.area_lf) / abs(self.area)
+
+    def piece(self, kind):
+        return [p for p in self.pieces if p.kind == kind][0]
+
+    def limit_at(self, f):
+        """(q, phi, l) on the limit curve at force f, from the interpolating polynomials of its parts."""
+        for p in self.pieces:
+            if p.kind in ("force_max", "force_min", "rest"):
+                continue
+            a, b = p.f.min(), p.f.max()
+            if a - 1e-14 <= f <= b + 1e-14:
+                t = np.array([(2 * f - a - b) / (b - a)])
+                sl = slice(None, None, -1) if p.f[0] > p.f[-1] else slice(None)
+                return tuple(float(C.chebval(t, _fit(v[sl]))[0]) for v in (p.q, p.phi, p.l))
+        raise ParameterError(f"force {f:g} is outside the envelope's range [{self.f_min:g}, {self.f_max:g}]")
+
+    def si(self, design, ring_mass=None):
+        """The area in J, J per gram of elastomer and, with ``ring_mass`` (kg, both rings), per gram of elastomer
+        and rings, for a ``params.TubeDesign``."""
+        J = self.area * 2.0 * math.pi * design.mu * design.B ** 2 * design.H
+        out = {"energy_J": J, "elastomer_mass_g": design.mass * 1e3, "energy_J_per_g": J / (design.mass * 1e3),
+               "force_min_N": self.f_min * design.force_scale, "force_max_N": self.f_max * design.force_scale}
+        if ring_mass is not None:
+            m = check_range("ring mass [kg]", ring_mass, lo=0.0)
+            out["ring_mass_g"] = m * 1e3
+            out["energy_J_per_g_with_rings"] = J / ((design.mass + m) * 1e3)
+        return out
+
+    def summary(self):
+        return {"force_min": self.f_min, "force_max": self.f_max, "area": self.area, "area_from_l_f": self.area_lf,
+                "quadrature_gap": self.quadrature_gap,
+                "limits": [{"force_from": a, "force_to": b, "reason": r} for a, b, r in self.limits],
+                "corners": {k: {"charge": float(self.piece(k).q[-1 if k == "force_max" else 0]),
+                                "voltage": float(self.piece(k).phi[-1 if k == "force_max" else 0]),
+                                "separation": float(self.piece(k).l[-1 if k == "force_max" else 0])}
+                            for k in ("force_max", "force_min")},
+                "injective": self.injective, "max_dphi_df_at_fixed_charge": self.max_dphi_df,
+                "runtime_s": self.runtime_s, "resolution": self.resolution}
+
+
+def _check_rest(family, f, name):
+    """The rest state at force f, or NoEquilibrium / the limit it is past."""
+    try:
+        st = family.rest(f)
+    except ParameterError:
+        raise
+    except SolverError as e:
+        raise NoEquilibrium(f"{name} = {f:g}: no taut equilibrium at rest under this force ({e})") from None
+    return st
+
+
+def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
+    """The envelope of allowable states of ``family`` (a ``TubeFamily`` or a flat membrane) for forces in
+    [f_min, f_max] (normalised). ``n_curve`` Chebyshev intervals along each force curve (in charge), ``n_limit``
+    along each smooth part of the limit curve and ``n_rest`` along the rest curve (in force). Returns an
+    ``Envelope``; raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that has no allowable
+    state, SolverError when the solver fails inside it. See the module docstring for the construction."""
+    t0 = time.perf_counter()
+    f_min = check_range("force-min P/(2 pi mu B H)", f_min, lo=0.0, lo_open=True)
+    f_max = check_range("force-max P/(2 pi mu B H)", f_max, lo=0.0, lo_open=True)
+    if not f_min < f_max:
+        raise ParameterError(f"force-min = {f_min:g} is out of range: it must be < force-max = {f_max:g}")
+    rng = getattr(family, "force_range", None)
+    if rng is not None:
+        check_range("force-min P/(2 pi mu B H)", f_min, *rng)
+        check_range("force-max P/(2 pi mu B H)", f_max, *rng)
+    for n, name in ((n_curve, "n_curve"), (n_limit, "n_limit"), (n_rest, "n_rest")):
+        if int(n) != n or n < 2:
+            raise ParameterError(f"{name} = {n!r} is out of range: it must be a whole number >= 2")
+
+    # the ends of the force range: a taut rest state inside every limit
+    bad = {}
+    for f, name in ((f_max, "force-max"), (f_min, "force-min")):
+        rest = _check_rest(family, f, name)
+        g = family.margins(rest)
+        past = [k for k, v in g.items() if v <= 0]
+        if past:
+            bad[name] = (f, past[0])
+    if len(bad) == 2:
+        raise EmptyEnvelope(f"the envelope is empty: at force-min = {f_min:g} and force-max = {f_max:g} the rest "
+                            f"state is already past the {bad['force-min'][1]} limit", bad["force-min"][1])
+    if bad:
+        name, (f, why) = next(iter(bad.items()))
+        edge = _rest_edge(family, f_min, f_max, why, inside_at_max=(name == "force-min"))
+        raise ParameterError(f"{name} = {f:g} is out of range: the rest state there is past the {why} limit; "
+                             f"it must be {'>' if name == 'force-min' else '<'} {edge:.8g}")
+
+    # the limit curve, split where its limit changes
+    nodes = cheb_points(f_min, f_max, n_limit)
+    reasons = [family.limit(f).reason for f in nodes]
+    cuts = [f_min]
+    for i in range(n_limit):
+        if reasons[i] != reasons[i + 1]:
+            # a corner of the limit curve: an error delta in its force costs O(delta^2) in the area
+            fs = _switch(family, nodes[i], nodes[i + 1], reasons[i], tol=1e-7 * (f_max - f_min))
+            qa, qb = (family.limit(fs + d * 1e-7 * (f_max - f_min)).state.charge for d in (-1, 1))
+            if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
+                raise SolverError(f"the limit curve is discontinuous at force {fs:.8g} (charge {qa:.6g} against "
+                                  f"{qb:.6g}): the relaxed region changes there between a continuous passage into "
+                                  "the wrinkled cylinder and a snap; compute the envelope on each side of it",
+                                  value=fs)
+            cuts.append(fs)
+    cuts.append(f_max)
+    parts = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        fs = cheb_points(a, b, n_limit)[::-1]     # in the cycle's direction, f_max -> f_min
+        lims = [family.limit(f) for f in fs]
+        kinds = {x.reason for x in lims[1:-1]} or {lims[0].reason}
+        if len(kinds) > 1:
+            raise SolverError(f"the limit changes more than once between forces {a:.6g} and {b:.6g}: "
+                              f"{sorted(kinds)}; use more points (n_limit)")
+        st = [x.state for x in lims]
+        parts.append(_piece(kinds.pop(), fs, st))
+    pieces_lim = parts[::-1]  # f_max first
+
+    # the force curves, in charge, and the rest curve, in force
+    legs = {}
+    for kind, f in (("force_max", f_max), ("force_min", f_min)):
+        legs[kind] = _force_curve(family, f, n_curve, kind)
+    fr = cheb_points(f_min, f_max, n_rest)
+    rest = _piece("rest", fr, [family.rest(f) for f in fr])
+    rest.work_lf = line_integral(rest.l, rest.f)
+
+    pm, pn = legs["force_max"], legs["force_min"]
+    pm.work_lf = f_max * (pm.l[-1] - pm.l[0])
+    pn.work_lf = f_min * (pn.l[-1] - pn.l[0])
+    pieces = [pm] + pieces_lim + [pn, rest]
+    W_q = sum(p.work_qphi for p in pieces)     # electrical work done on the tube around the cycle
+    W_l = sum(p.work_lf for p in pieces)       # mechanical work done on it
+    limits = [(float(p.f[0]), float(p.f[-1]), p.kind) for p in pieces_lim]
+    inj, dmax = _check_injective(family, pieces, cuts)
+    res = {"n_curve": n_curve, "n_limit": n_limit, "n_rest": n_rest}
+    grid = getattr(pm, "_grid", None)
+    if grid is not None:
+        res["tube_intervals"] = grid
+    return Envelope(f_min, f_max, -W_q, W_l, pieces, limits, inj, dmax, time.perf_counter() - t0, res)
+
+
+def _piece(kind, fs, states):
+    p = Piece(kind, np.asarray(fs, dtype=float), np.array([s.charge for s in states]),
+              np.array([s.voltage for s in states]), np.array([s.separation for s in states]))
+    p.states = states
+    if kind not in ("rest",):
+        p.work_qphi = line_integral(p.q, p.phi)
+        p.work_lf = line_integral(p.l, p.f) if kind not in ("force_max", "force_min") else 0.0
+    return p
+
+
+def _force_curve(family, f, n, kind):
+    """The curve at force f from q = 0 to the first limit (up for force_max, down for force_min), sampled at
+    Chebyshev points of the charge (two parts if a relaxed curve passes continuously into the wrinkled
+    cylinder: the curve has a corner there)."""
+    lim = family.limit(f)
+    qe = lim.state.charge
+    bounds = [0.0, qe] if lim.switch_charge is None else [0.0, lim.switch_charge, qe]
+    states, qs = [], []
+    guess = None
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        part = []
+        for q in cheb_points(a, b, n):
+            if q == qe:
+                st = lim.state
+            else:
+                st = family.at_charge(f, q, guess=guess, upper=lim.state)
+            part.append(st)
+            guess = st
+        states.append(part)
+        qs.append(cheb_points(a, b, n))
+    work = sum(line_integral(q, np.array([s.voltage for s in part])) for q, part in zip(qs, states))
+    allst = [s for part in states for s in part]
+    p = Piece(kind, np.full(len(allst), f), np.concatenate(qs), np.array([s.voltage for s in allst]),
+              np.array([s.separation for s in allst]))
+    p.states = allst
+    p.work_qphi = work
+    solver = getattr(lim.state, "solver", None)
+    if solver is not None:
+        p._grid = solver.grid.n
+    if kind == "force_min":   # traversed from the limit down to the rest state
+        for a in ("q", "phi", "l"):
+            setattr(p, a, getattr(p, a)[::-1])
+        p.states = p.states[::-1]
+        p.work_qphi = -work
+    return p
+
+
+def _switch(family, a, b, reason_a, tol):
+    """Force in (a, b) where the first limit changes from ``reason_a`` (at a) to another (at b), to ``tol``.
+
+    At the switch both limits are met at once. So h(f) = (margin of the other limit at the state where the curve
+    meets its first limit), signed + while the first limit is ``reason_a`` and - after, is continuous and
+    vanishes there: Brent's method on h takes about 8 curves where bisection on the name takes 25. If a margin
+    cannot be evaluated (wrinkled states), bisection on the name."""
+    reason_b = family.limit(b).reason
+
+    def key(r):
+        return r.replace("_wrinkled", "")
+
+    def h(f):
+        lim = family.limit(f)
+        g = family.margins(lim.state)
+        if lim.reason == reason_a:
+            return g[key(reason_b)]
+        if lim.reason == reason_b:
+            return -g[key(reason_a)]
+        raise KeyError(lim.reason)
+
+    try:
+        if key(reason_a) != key(reason_b):
+            return brentq(h, a, b, xtol=tol, rtol=1e-15)
+    except (KeyError, ValueError, SolverError, AttributeError):
+        pass
+    while b - a > tol:
+        m = 0.5 * (a + b)
+        if family.limit(m).reason == reason_a:
+            a = m
+        else:
+            b = m
+    return 0.5 * (a + b)
+
+
+def _rest_edge(family, f_min, f_max, why, inside_at_max):
+    """Force where the rest state's margin ``why`` crosses zero, by bisection between the ends."""
+    a, b = (f_max, f_min) if inside_at_max else (f_min, f_max)  # a inside, b outside
+    while abs(b - a) > 1e-9 * abs(f_max):
+        m = 0.5 * (a + b)
+        try:
+            ok = family.margins(family.rest(m))[why] > 0
+        except SolverError:
+            ok = False
+        a, b = (m, b) if ok else (a, m)
+    return a
+
+
+def _check_injective(family, pieces, cuts):
+    """The two conditions of the construction (module docstring), on the computed states: d phi/d f|_q < 0 and
+    d l/d q|_f > 0 at every state with q > 0 that has sensitivities (tube states), and q_lim monotone in f along
+    the limit curve. Returns (held, largest d phi/d f|_q) or (None, None) where there was nothing to check."""
+    dmax, ok, seen = -np.inf, True, False
+    for p in pieces:
+        for st in getattr(p, "states", []):
+            if st.charge <= 1e-12 or not hasattr(st, "sensitivities") or getattr(st, "wrinkled", False):
+                continue
+            s = st.sensitivities()
+            if s["dq_dphi"] == 0:
+                continue
+            seen = True
+            d = -s["dq_df"] / s["dq_dphi"]
+            dmax = max(dmax, d)
+            ok &= d < 0 and s["dsep_dphi"] / s["dq_dphi"] > 0
+    qlim = np.concatenate([p.q for p in pieces if p.kind not in ("force_max", "force_min", "rest")])
+    mono = bool(np.all(np.diff(qlim) <= 0) or np.all(np.diff(qlim) >= 0))
+    if not seen:
+        return mono, None
+    return bool(ok and mono), float(dmax)
+
+
+def tube_envelope(tube, f_min, f_max, breakdown=None, gent_margin=GENT_MARGIN, relaxed=False, nodes=None, **kw):
+    """``envelope`` of a ``Tube`` (normalised breakdown: a number or ``BreakdownStrength``)."""
+    from .tube import TubeSolver
+
+    return envelope(TubeFamily(TubeSolver(tube, nodes=nodes), breakdown, gent_margin, relaxed), f_min, f_max, **kw)
+
+
+# ----------------------------------------------------------------------------------------------- figure
+COLOURS = {"force_max": "tab:blue", "force_min": "tab:green", "rest": "0.45", "loss_of_tension": "tab:red",
+           "breakdown": "tab:purple", "gent_limit": "tab:brown",
+           "breakdown_wrinkled": "tab:pink", "gent_limit_wrinkled": "tab:olive"}
+
+
+def plot(env, path, cycles=(), title=None):
+    """Draw the region in the (q, phi) and (l, f) planes, each piece of the boundary coloured and labelled by
+    what bounds it, with ``cycles`` (dicts with q, phi, l, f arrays and a label) inside it. Writes ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.6))
+    qs = np.concatenate([p.q for p in env.pieces])
+    ph = np.concatenate([p.phi for p in env.pieces])
+    ls = np.concatenate([p.l for p in env.pieces])
+    fs = np.concatenate([p.f for p in env.pieces])
+    a1.fill(qs, ph, color="0.92", zorder=0)
+    a2.fill(ls, fs, color="0.92", zorder=0)
+    seen = set()
+    for p in env.pieces:
+        lab = LABELS.get(p.kind, p.kind)
+        if p.kind == "force_max":
+            lab = f"{lab}, f = {env.f_max:g}"
+        elif p.kind == "force_min":
+            lab = f"{lab}, f = {env.f_min:g}"
+        show = lab if lab not in seen else None
+        seen.add(lab)
+        c = COLOURS.get(p.kind, "k")
+        if p.kind != "rest":
+            a1.plot(p.q, p.phi, color=c, lw=2, label=show)
+        a2.plot(p.l, p.f, color=c, lw=2, label=show if p.kind == "rest" else None)
+        i = len(p.q) // 2
+        if p.kind != "rest":
+            a1.annotate(LABELS.get(p.kind, p.kind), (p.q[i], p.phi[i]), fontsize=7, color=c,
+                        xytext=(4, 4), textcoords="offset points")
+        a2.annotate(LABELS.get(p.kind, p.kind), (p.l[i], p.f[i]), fontsize=7, color=c,
+                    xytext=(4, -10), textcoords="offset points")
+    for k, cyc in enumerate(cycles):
+        style = dict(ls=("--", "-.", ":", (0, (6, 2)))[k % 4], lw=1.3,
+                     color=("black", "tab:orange", "tab:cyan", "magenta")[k % 4], label=cyc.get("label"))
+        a1.plot(cyc["q"], cyc["phi"], **style)
+        a2.plot(cyc["l"], cyc["f"], **style)
+    a1.set_xlabel("charge Q / (2 pi B^2 sqrt(mu eps))")
+    a1.set_ylabel("voltage Phi / (H sqrt(mu/eps))")
+    a2.set_xlabel("separation l / B")
+    a2.set_ylabel("force P / (2 pi mu B H)")
+    a1.set_title(f"area {env.area:.6g} (2 pi mu B^2 H)", fontsize=9)
+    a2.set_title(f"the same region in (l, P): area {env.area_lf:.6g}", fontsize=9)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------------------------- command line
+def scenario_force_range(sc):
+    """(P_min, P_max) in N that a scenario's mechanical source gives: the extremes of its [force] waveform over
+    its duration, or, with a [load], the tension at rest plus and minus the excitation's extremes (quasi-static:
+    the mass's inertia is not counted). None if it has neither."""
+    if sc.force is not None:
+        w = [sc.force(t) for t in np.linspace(0.0, sc.duration, 4001)]
+        return min(w), max(w)
+    if sc.load is not None:
+        ex = sc.load.excitation
+        w = [0.0] if ex is None else [ex(t) for t in np.linspace(0.0, sc.duration, 4001)]
+        return sc.load.tension + min(w), sc.load.tension + max(w)
+    return None
+
+
+def _breakdown_arg(args, design):
+    """The normalised breakdown law of the command line: --breakdown [--breakdown-exponent] (normalised),
+    --breakdown-koh2011 (the cited fit, scaled by the design's field unit or the default film's), or the design's
+    own (its breakdown_field and breakdown_exponent), or none."""
+    from .breakdown import KOH_2011, BreakdownStrength
+    from .params import TubeDesign
+
+    if args.breakdown is not None and args.breakdown_koh2011:
+        raise ParameterError("give --breakdown or --breakdown-koh2011, not both")
+    if args.breakdown is not None:
+        return BreakdownStrength(args.breakdown, args.breakdown_exponent or 0.0)
+    if args.breakdown_exponent is not None:
+        raise ParameterError("--breakdown-exponent needs --breakdown (the strength of the unstretched film)")
+    if args.breakdown_koh2011:
+        return KOH_2011.scaled((design or TubeDesign()).field_scale)
+    return None if design is None else design.breakdown_normalised
+
+
+def _check_cycle_args(args):
+    if args.gent_margin != GENT_MARGIN or args.past_loss_of_tension:
+        raise ParameterError(f"--cycles runs the FMU, which holds the taut tube to the Gent margin {GENT_MARGIN:g}: "
+                             "give neither --gent-margin nor --past-loss-of-tension with it")
+
+
+def run_cycles(env, tube, bd, design, args, n=24):
+    """The four ideal cycles of ``fmu_cycle`` through the FMU for the command line. The FMU checks the design's
+    breakdown law and the default Gent margin on the taut tube, so the envelope must be the same: the design
+    (the default film with this geometry if none is given) takes the envelope's breakdown law (none: a strength
+    far above any field reached, 1e6 field units)."""
+    import dataclasses
+
+    from .fmu.build import cached_fmu
+    from .params import TubeDesign
+
+    _check_cycle_args(args)
+    if design is None:
+        d0 = TubeDesign()
+        design = TubeDesign.from_set(L=tube.aspect * d0.B, b=tube.prestretch * d0.B, Jlim=tube.jlim)
+    ref, n_exp = (1e6, 0.0) if bd is None else (bd.reference, bd.exponent)
+    design = dataclasses.replace(design, breakdown_field=ref * design.field_scale, breakdown_exponent=n_exp)
+    fmu = cached_fmu(log=lambda m: None)
+    return [fmu_cycle(env, design, fmu, kind, n=n) for kind in CYCLES]
+
+
+def _cli_design_map(args, design=None):
+    """``detube envelope --design-map OUTDIR``: the map for the film of the design (default film without one)."""
+    from .params import TubeDesign
+
+    d = design or TubeDesign()
+    bd = _breakdown_arg(args, design)
+    forces = MAP_FORCES if args.force_max is None else (args.force_max,)
+    ratio = MAP_FORCE_RATIO if args.force_min is None or args.force_max is None else args.force_min / args.force_max
+
+    def log(r):
+        v = "-" if r["J_per_g"] is None else f"{r['J_per_g']:.4g} J/g ({r['limits']})"
+        print(f"  L/B = {r['aspect']:<5g} b/B = {r['prestretch']:<4g} f in [{r['force_min']:.4g}, "
+              f"{r['force_max']:.4g}]: {v}" + (f"  {r['error']}" if r["error"] else ""), flush=True)
+
+    rows = design_map(bd, d.mu, d.density, jlim=d.Jlim, forces=forces, ratio=ratio, log=log)
+    title = (f"film mu = {d.mu:g} Pa, density {d.density:g} kg/m3, Jlim {d.Jlim:g}; breakdown "
+             f"{'none' if bd is None else bd.describe('sqrt(mu/eps)')}")
+    best = write_design_map(rows, args.design_map, title=title)
+    if best:
+        print(f"best: L/B = {best['aspect']:g}, b/B = {best['prestretch']:g}, f in [{best['force_min']:.4g}, "
+              f"{best['force_max']:.4g}]: {best['J_per_g']:.4g} J/g")
+    print(f"design map in {args.design_map}")
+    return 0
+
+
+def _cli_balance(args, sc, design):
+    """``detube envelope --scenario NAME --balance RUNDIR``: the metered circuit's energy balance of a run."""
+    import json
+    import os
+
+    from .report import read_csv
+
+    if sc is None or sc.circuit is None or "Cstore" not in sc.circuit["params"]:
+        raise ParameterError("--balance needs --scenario with a metered harvesting circuit (a Cstore parameter)")
+    path = os.path.join(args.balance, "timeseries.csv")
+    if not os.path.isfile(path):
+        raise ParameterError(f"--balance {args.balance}: no timeseries.csv there (run `detube run {sc.name}` first)")
+    wave = sc.force if sc.force is not None else sc.load.excitation if sc.load is not None else None
+    if wave is None or not wave.p.get("frequency"):
+        raise ParameterError(f"{sc.path}: a periodic force (a frequency) is needed to define a cycle")
+    out = circuit_balance(read_csv(path), sc.circuit["params"]["Cstore"], 1.0 / wave.p["frequency"], design)
+    with open(os.path.join(args.balance, "balance.json"), "w") as fh:
+        json.dump(out, fh, indent=1)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"{sc.name}, cycle {out['cycle']} ({out['from_s']:g} s to {out['to_s']:g} s), forces "
+          f"{out['force_min_N']:.4g} N to {out['force_max_N']:.4g} N")
+    print(f"  converted by the tube (-int V dQ)   {out['converted_by_tube_J']:.6g} J "
+          f"({out['converted_J_per_g']:.4g} J/g)")
+    print(f"  {METERS['e_prime']:<34}{out['priming_J']:.6g} J")
+    for k, v in out["losses_J"].items():
+        print(f"  {METERS[k]:<34}{v:.6g} J")
+    print(f"  {METERS['e_load']:<34}{out['load_J']:.6g} J")
+    print(f"  {'change of the store':<34}{out['store_change_J']:.6g} J")
+    print(f"  net harvest (load + store - prime)  {out['net_harvest_J']:.6g} J ({out['net_harvest_J_per_g']:.4g} J/g)")
+    print(f"  balance error                       {out['balance_error']:.2e}")
+    print(f"  envelope at these forces            {out['envelope_J']:.6g} J ({out['envelope_J_per_g']:.4g} J/g; "
+          f"{'+'.join(out['envelope_limits'])}): converted {out['converted_fraction_of_envelope']:.3f}, net "
+          f"{out['net_fraction_of_envelope']:.3f} of it")
+    return 0
+
+
+def cli_run(args, scenario_path=None):
+    """``detube envelope``: the envelope for the arguments (see ``cli``); prints text or JSON, writes the figure
+    with ``--plot``. Returns the exit status."""
+    import json
+
+    from .params import VHB4910_TUBE, TubeDesign
+    from .tube import Tube, TubeSolver
+
+    design, note, sc = None, None, None
+    if scenario_path is not None:
+        from .scenario import load_scenario
+
+        sc = load_scenario(scenario_path)
+        design = TubeDesign.from_set(VHB4910_TUBE, **sc.tube)
+        note = f"scenario {sc.name}"
+    elif args.params is not None:
+        design = TubeDesign.from_set({"vhb4910": VHB4910_TUBE}[args.params])
+        note = f"parameter set {args.params}"
+    if args.ring_mass is not None and design is None:
+        raise ParameterError("--ring-mass needs a design in SI: give --scenario or --params")
+    if args.design_map:
+        return _cli_design_map(args, design)
+    if args.balance:
+        return _cli_balance(args, sc, design)
+    if args.cycles:
+        _check_cycle_args(args)   # before the envelope is computed
+    if design is not None:
+        tube = design.tube
+        if sc is not None and args.force_max is None:
+            rng = scenario_force_range(sc)
+            if rng is None:
+                raise ParameterError(f"{scenario_path}: the scenario has no [force] or [load]; give --force-max")
+            args.force_max = rng[1] / design.force_scale
+            if args.force_min is None:
+                args.force_min = rng[0] / design.force_scale
+            note += f", forces {rng[0]:.6g} N to {rng[1]:.6g} N from its {'[force]' if sc.force else '[load]'}"
+        elif args.force_max_newton is not None:
+            args.force_max = args.force_max_newton / design.force_scale
+            if args.force_min is None and args.force_min_newton is not None:
+                args.force_min = args.force_min_newton / design.force_scale
+    else:
+        for name in ("aspect", "prestretch", "force_max"):
+            if getattr(args, name) is None:
+                raise ParameterError(f"--{name.replace('_', '-')} is required (or give --scenario)")
+        tube = Tube(args.aspect, args.prestretch, args.jlim)
+    bd = _breakdown_arg(args, design)
+    if args.force_max is None:
+        raise ParameterError("--force-max is required")
+    f_min = args.force_min if args.force_min is not None else 0.05
+    fam = TubeFamily(TubeSolver(tube, nodes=args.nodes), bd, args.gent_margin, args.past_loss_of_tension)
+    env = envelope(fam, f_min, args.force_max, n_curve=args.boundary_points, n_limit=max(4, args.boundary_points // 2),
+                   n_rest=max(4, args.boundary_points // 2))
+    out = {"aspect": tube.aspect, "prestretch": tube.prestretch, "jlim": tube.jlim,
+           "breakdown": None if bd is None else {"reference": bd.reference, "exponent": bd.exponent},
+           "gent_margin": args.gent_margin, "relaxed": bool(args.past_loss_of_tension), **env.summary()}
+    if design is not None:
+        out["si"] = env.si(design, ring_mass=args.ring_mass)
+    cycles = []
+    if args.cycles:
+        cycles = run_cycles(env, tube, bd, design, args)
+        out["cycles"] = [c.as_dict() for c in cycles]
+    if args.plot:
+        plot(env, args.plot, title=f"L/B = {tube.aspect:g}, b/B = {tube.prestretch:g}" + (f" ({note})" if note else ""),
+             cycles=[dict(c.path, label=f"{c.name.replace('_', ' ')}: {c.fraction:.3f}") for c in cycles])
+        out["plot"] = args.plot
+    if args.json:
+        out["boundary"] = [p.as_dict() for p in env.pieces]
+        print(json.dumps(out))
+        return 0
+    print(f"L/B = {tube.aspect:g}, b/B = {tube.prestretch:g}, Jlim = {tube.jlim:g}, forces P/(2 pi mu B H) in "
+          f"[{env.f_min:.6g}, {env.f_max:.6g}]" + (f"; {note}" if note else ""))
+    print(f"breakdown                        {'none' if bd is None else bd.describe('sqrt(mu/eps)')}")
+    print(f"largest energy per cycle / (2 pi mu B^2 H)   {env.area:.10g}   (loop of V dQ)")
+    print(f"                                             {env.area_lf:.10g}   (loop of P dl; gap "
+          f"{env.quadrature_gap:.1e})")
+    print("limit curve: " + "; ".join(f"{LABELS[r]} from f = {a:.6g} to {b:.6g}" for a, b, r in env.limits))
+    for k, lab in (("force_max", "at the largest force"), ("force_min", "at the smallest force")):
+        c = out["corners"][k]
+        print(f"corner {lab:<22} charge {c['charge']:.6g}, voltage {c['voltage']:.6g}, separation "
+              f"{c['separation']:.6g}")
+    if env.quadrature_gap > 1e-6:
+        print(f"warning: the two loop integrals differ by {env.quadrature_gap:.1e} (steep curves near a limit): "
+              "raise --boundary-points")
+    if not env.injective:
+        print("warning: the construction's one-to-one check failed (see the module docstring): the area may "
+              "count part of the region twice")
+    if design is not None:
+        s = out["si"]
+        print(f"in SI: {s['energy_J']:.6g} J per cycle, {s['elastomer_mass_g']:.4g} g of elastomer: "
+              f"{s['energy_J_per_g']:.6g} J/g" + (f"; with {s['ring_mass_g']:.4g} g of rings "
+                                                  f"{s['energy_J_per_g_with_rings']:.6g} J/g"
+                                                  if "ring_mass_g" in s else ""))
+    for c in cycles:
+        print(f"cycle {c.name:<17} {c.energy_vdq:.8g} J (V dQ), {c.energy_pdl:.8g} J (P dl), gap {c.gap:.1e}: "
+              f"{c.fraction:.6f} of the envelope")
+    if args.plot:
+        print(f"figure: {args.plot}")
+    print(f"{env.runtime_s:.2f} s")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------------- cycles (FMU)
+#: the ideal cycles run through the FMU: each is four legs between the two forces, f_max first (Koh et al.'s
+#: cycles; the electrical port is an ideal source of the named kind on the third leg, the one from f_max to f_min)
+CYCLES = ("constant_charge", "constant_voltage", "constant_field", "boundary")
+
+
+@dataclass
+class CycleResult:
+    """One cycle through the FMU: the loop integrals in J (``energy_vdq`` = -loop(V dQ), the electrical energy
+    given out; ``energy_pdl`` = loop(P dl), the mechanical work taken in), their relative disagreement, the
+    fraction of the envelope's area, and the path (normalised, for the figure)."""
+
+    name: str
+    energy_vdq: float
+    energy_pdl: float
+    fraction: float
+    steps: int
+    path: dict
+
+    @property
+    def gap(self):
+        return abs(self.energy_vdq - self.energy_pdl) / abs(self.energy_pdl)
+
+    def as_dict(self):
+        return {"cycle": self.name, "energy_J_from_VdQ": self.energy_vdq, "energy_J_from_Pdl": self.energy_pdl,
+                "relative_gap": self.gap, "fraction_of_envelope": self.fraction, "fmu_steps": self.steps}
+
+
+def _fmu_params(design, control):
+    p = {k: getattr(design, k) for k in ("B", "L", "H", "b", "mu", "eps_r", "Jlim", "breakdown_field",
+                                         "breakdown_exponent", "density")}
+    p["control"] = control
+    return p
+
+
+def fmu_cycle(env, design, fmu_path, kind, n=16, shrink=1e-6):
+    """Run one ideal cycle of ``kind`` (``CYCLES``) through the FMU (``fmu_path``, loaded with FMPy by
+    ``cosim.fmu_driver.FmuTube``) for the design whose normalised envelope is ``env`` (computed with the design's
+    breakdown law and the default Gent margin, as the FMU checks them). Quasi-static, prescribed force, ideal
+    electrical port:
+
+    * ``constant_charge``: charge 0 -> q1 at f_max; open circuit (charge held) from f_max to f_min; charge q1 -> 0
+      at f_min; no charge back to f_max. q1 = the smallest charge on the limit curve (q_lim(f_min) where it
+      rises with the force): the largest charge the open-circuit leg can hold at every force.
+    * ``constant_voltage``: voltage 0 -> V1 at f_max; V1 held from f_max to f_min; V1 -> 0 at f_min; back at V = 0.
+      V1 = the smallest voltage on the limit curve (the leg must stay inside it at every force).
+    * ``constant_field``: as constant_voltage, holding the largest field along the tube at E1 (the voltage set
+      by a fixed-point iteration at every point), E1 = the smallest largest-field on the limit curve.
+    * ``boundary``: the envelope's boundary, charge-controlled: up the f_max curve to the limit, along the limit
+      curve to f_min (its charge from the envelope's interpolants), down the f_min curve, back at q = 0.
+
+    Every limit is shrunk by ``shrink`` so that the FMU stays inside it. Each leg is sampled at n + 1
+    Chebyshev points of its own parameter and integrated with ``line_integral``: the loop integrals of V dQ and
+    P dl converge geometrically and agree to the solver's precision. Raises SolverError with the FMU's message
+    if a step fails."""
+    from .cosim.fmu_driver import FmuTube
+
+    if kind not in CYCLES:
+        raise ParameterError(f"cycle {kind!r} is not one of {CYCLES}")
+    fs, qs, vs = design.force_scale, design.charge_scale, design.voltage_scale
+    fmax, fmin = env.f_max, env.f_min
+    lim = [p for p in env.pieces if p.kind not in ("force_max", "force_min", "rest")]
+    k = 1.0 - shrink
+    control = 1 if kind in ("constant_charge", "boundary") else 0
+    fmu = FmuTube(fmu_path, name=kind, params=dict(_fmu_params(design, control), nodes=0),
+                  start={"force": fmax * fs})
+    if fmu.init_error is not None:
+        raise SolverError(f"the FMU did not initialise: {fmu.last_message()}")
+    steps = [0]
+
+    def run(points, adjust=None):
+        """Step through ``points`` (dicts of SI inputs); return arrays of V, Q, l, P at each."""
+        out = {"V": [], "Q": [], "l": [], "P": []}
+        for inp in points:
+            for key, val in inp.items():
+                fmu.set(key, val)
+            if adjust is not None:
+                adjust(inp)
+            if fmu.step(1e-3) != 0:
+                raise SolverError(f"FMU step {steps[0]} of the {kind} cycle failed: {fmu.get('solver_message')}")
+            steps[0] += 1
+            r = fmu.reals(["terminal_voltage", "charge", "separation"])
+            out["V"].append(r["terminal_voltage"])
+            out["Q"].append(r["charge"])
+            out["l"].append(r["separation"])
+            out["P"].append(inp["force"])
+        return {a: np.array(b) for a, b in out.items()}
+
+    legs = []
+    up_f = cheb_points(fmin, fmax, n)
+    try:
+        if control == 1:
+            q_top = k * (env.piece("force_max").q[-1] if kind == "boundary"
+                         else min(float(np.min(p.q)) for p in lim))
+            legs.append(run([{"force": fmax * fs, "charge_in": q * qs} for q in cheb_points(0.0, q_top, n)]))
+            if kind == "boundary":
+                legs.append(run([{"force": f * fs, "charge_in": env.limit_at(f)[0] * k * qs}
+                                 for p in lim for f in cheb_points(p.f.min(), p.f.max(), n)[::-1]]))
+                q_bot = env.piece("force_min").q[0] * k
+            else:
+                legs.append(run([{"force": f * fs, "charge_in": q_top * qs} for f in up_f[::-1]]))
+                q_bot = q_top
+            legs.append(run([{"force": fmin * fs, "charge_in": q * qs} for q in cheb_points(0.0, q_bot, n)[::-1]]))
+            legs.append(run([{"force": f * fs, "charge_in": 0.0} for f in up_f]))
+        else:
+            if kind == "constant_voltage":
+                v1 = min(float(np.min(p.phi)) for p in lim) * k * vs
+                adjust = None
+            else:
+                # 100 times the shrink: the field rises steeply with the voltage at the limit, and the search for
+                # E1 is bracketed by the limit's voltage shrunk once
+                e1 = min(min(st.max_field for st in p.states) for p in lim) * (1 - 100 * shrink) * design.field_scale
+
+                def adjust(inp):   # hold the largest field at E1: a root between the last voltage and the limit's
+                    f = inp["force"] / fs
+                    hi = env.limit_at(f)[1] * vs * k
+                    fmu.set("voltage", _voltage_for_field(fmu, inp["force"], e1, fmu.get("voltage"), hi))
+
+                v1 = _phi_for_field(design, fmax, e1 / design.field_scale, env.piece("force_max").phi[-1]) * vs
+            legs.append(run([{"force": fmax * fs, "voltage": v} for v in cheb_points(0.0, v1, n)]))
+            v_hold = legs[-1]["V"][-1]
+            legs.append(run([{"force": f * fs, "voltage": v_hold} for f in up_f[::-1]], adjust=adjust))
+            v_end = legs[-1]["V"][-1]
+            legs.append(run([{"force": fmin * fs, "voltage": v} for v in cheb_points(0.0, v_end, n)[::-1]]))
+            legs.append(run([{"force": f * fs, "voltage": 0.0} for f in up_f]))
+    finally:
+        fmu.close()
+    w_vdq = -sum(line_integral(g["Q"], g["V"]) for g in legs)
+    w_pdl = sum(line_integral(g["l"], g["P"]) for g in legs)
+    area_J = env.area * 2.0 * math.pi * design.mu * design.B ** 2 * design.H
+    path = {"q": np.concatenate([g["Q"] for g in legs]) / qs, "phi": np.concatenate([g["V"] for g in legs]) / vs,
+            "l": np.concatenate([g["l"] for g in legs]) / design.B, "f": np.concatenate([g["P"] for g in legs]) / fs}
+    return CycleResult(kind, w_vdq, w_pdl, w_vdq / area_J, steps[0], path)
+
+
+def _voltage_for_field(fmu, force, e1, lo, hi):
+    """The voltage (V) in [lo, hi] at which the FMU's largest field is e1 at this force, by Brent's method on the
+    FMU's outputs (each trial an FMU evaluation, not committed) to a relative 1e-14 in the voltage. The field
+    rises steeply with the voltage near loss of tension, where a fixed point or secant would overshoot it."""
+    fmu.set("force", force)
+
+    def g(v):
+        fmu.set("voltage", v)
+        e = fmu.get("max_field")
+        if fmu.get("solver_status") != 0:
+            raise SolverError(f"the FMU failed at {v:.6g} V, force {force:g} N: {fmu.get('solver_message')}")
+        return e / e1 - 1.0
+
+    if g(lo) >= 0:
+        return lo
+    if g(hi) <= 0:
+        raise SolverError(f"the largest field stays below {e1:.6g} V/m up to {hi:.6g} V at force {force:g} N")
+    return brentq(g, lo, hi, xtol=1e-12, rtol=1e-14)
+
+
+def _phi_for_field(design, f, e1, phi_hi):
+    """Normalised voltage in (0, phi_hi) at which the tube's largest field is e1 at force f (Brent's method on
+    the project's solver, each trial warm-started from the last)."""
+    from .tube import TubeSolver
+
+    solver = TubeSolver(design.tube)
+    last = [None]
+
+    def g(phi):
+        st, _ = solver.solve_resolved(phi, f, guess=last[0])
+        last[0] = st
+        return st.max_field - e1
+
+    return brentq(g, 0.0, phi_hi, xtol=1e-15, rtol=1e-14)
+
+
+def design_envelope(design, f_min, f_max, **kw):
+    """``envelope`` of a ``params.TubeDesign`` with its own breakdown law and the default Gent margin (what the
+    FMU checks), forces normalised."""
+    return tube_envelope(design.tube, f_min, f_max, breakdown=design.breakdown_normalised, **kw)
+
+
+# ----------------------------------------------------------------------------------------------- design map
+#: the design map's default grid: aspect L/B, pre-stretch b/B, and the largest force (the smallest is
+#: MAP_FORCE_RATIO of it: the buoy's waves pull between 11.6 N and 35.6 N)
+MAP_ASPECTS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+MAP_PRESTRETCHES = (1.5, 2.0, 3.0, 4.0, 5.0)
+MAP_FORCES = (1.0, 2.26395, 4.0)
+MAP_FORCE_RATIO = 11.562 / 35.562
+
+
+def specific_energy(area, aspect, mu, density):
+    """J per gram of elastomer for a normalised area: J = area 2 pi mu B^2 H over the mass 2 pi B L H density, so
+    J/kg = area mu / (density L/B), whatever B and H are (the film thickness sets the normalised force)."""
+    return area * mu / (density * aspect) / 1e3
+
+
+def design_map(breakdown, mu, density, jlim=120.0, aspects=MAP_ASPECTS, prestretches=MAP_PRESTRETCHES,
+               forces=MAP_FORCES, ratio=MAP_FORCE_RATIO, n=12, log=None):
+    """The envelope's maximum in J/g over aspect, pre-stretch and force (f_min = ratio f_max), serially. A cell
+    whose force range has no allowable state keeps the reason (``error``) instead of a value. Returns rows."""
+    from .tube import Tube
+
+    rows = []
+    for fmax in forces:
+        for a in aspects:
+            for b in prestretches:
+                row = {"aspect": a, "prestretch": b, "force_min": ratio * fmax, "force_max": fmax}
+                try:
+                    e = tube_envelope(Tube(a, b, jlim), ratio * fmax, fmax, breakdown=breakdown, n_curve=n,
+                                      n_limit=max(4, n // 2), n_rest=max(4, n // 2))
+                    row.update(area=e.area, J_per_g=specific_energy(e.area, a, mu, density),
+                               limits="+".join(dict.fromkeys(r for _, _, r in e.limits)), error=None,
+                               runtime_s=e.runtime_s)
+                except DetubeError as ex:
+                    row.update(area=None, J_per_g=None, limits=None, error=str(ex).split(":")[0][:80],
+                               runtime_s=None)
+                rows.append(row)
+                if log:
+                    log(row)
+    return rows
+
+
+def write_design_map(rows, outdir, title=""):
+    """design-map.csv, design-map.md (a table per force, the best design in bold) and design-map.png."""
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .report import write_csv
+
+    os.makedirs(outdir, exist_ok=True)
+    keys = ["aspect", "prestretch", "force_min", "force_max", "area", "J_per_g", "limits", "error"]
+    write_csv(os.path.join(outdir, "design-map.csv"), {k: [r[k] for r in rows] for k in keys})
+    ok = [r for r in rows if r["J_per_g"] is not None]
+    best = max(ok, key=lambda r: r["J_per_g"]) if ok else None
+    forces = sorted({r["force_max"] for r in rows})
+    aspects = sorted({r["aspect"] for r in rows})
+    pres = sorted({r["prestretch"] for r in rows})
+    lines = [f"# Design map: largest energy per cycle, J per gram of elastomer\n", title, ""]
+    if best:
+        lines.append(f"Best: L/B = {best['aspect']:g}, b/B = {best['prestretch']:g}, P/(2 pi mu B H) from "
+                     f"{best['force_min']:.4g} to {best['force_max']:.4g}: **{best['J_per_g']:.4g} J/g** "
+                     f"(limit: {best['limits']}).\n")
+    for f in forces:
+        lines.append(f"\nP_max/(2 pi mu B H) = {f:g} (P_min = {f * MAP_FORCE_RATIO:.4g}); rows L/B, columns b/B; "
+                     "J/g, and what bounds the envelope (lot: loss of tension, bd: breakdown, gent: Gent limit)\n")
+        lines.append("| L/B | " + " | ".join(f"b/B = {b:g}" for b in pres) + " |")
+        lines.append("|---" * (len(pres) + 1) + "|")
+        for a in aspects:
+            cells = []
+            for b in pres:
+                r = next(x for x in rows if x["aspect"] == a and x["prestretch"] == b and x["force_max"] == f)
+                if r["J_per_g"] is None:
+                    cells.append("-")
+                else:
+                    short = r["limits"].replace("loss_of_tension", "lot").replace("breakdown", "bd") \
+                        .replace("gent_limit", "gent")
+                    txt = f"{r['J_per_g']:.3g} ({short})"
+                    cells.append(f"**{txt}**" if r is best else txt)
+            lines.append(f"| {a:g} | " + " | ".join(cells) + " |")
+    with open(os.path.join(outdir, "design-map.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    fig, axes = plt.subplots(1, len(forces), figsize=(4.4 * len(forces), 4.0), squeeze=False,
+                             constrained_layout=True)
+    vmax = max((r["J_per_g"] for r in ok), default=1.0)
+    for ax, f in zip(axes[0], forces):
+        Z = np.full((len(aspects), len(pres)), np.nan)
+        for r in rows:
+            if r["force_max"] == f and r["J_per_g"] is not None:
+                Z[aspects.index(r["aspect"]), pres.index(r["prestretch"])] = r["J_per_g"]
+        im = ax.imshow(Z, origin="lower", aspect="auto", vmin=0, vmax=vmax, cmap="viridis")
+        ax.set_xticks(range(len(pres)), [f"{b:g}" for b in pres])
+        ax.set_yticks(range(len(aspects)), [f"{a:g}" for a in aspects])
+        ax.set_xlabel("b/B")
+        ax.set_ylabel("L/B")
+        ax.set_title(f"P_max/(2 pi mu B H) = {f:g}", fontsize=9)
+        for i in range(len(aspects)):
+            for j in range(len(pres)):
+                if np.isfinite(Z[i, j]):
+                    ax.text(j, i, f"{Z[i, j]:.2g}", ha="center", va="center", fontsize=7,
+                            color="k" if Z[i, j] > 0.6 * vmax else "w")
+        if best and best["force_max"] == f:
+            ax.plot(pres.index(best["prestretch"]), aspects.index(best["aspect"]), "r*", ms=16, mfc="none")
+    fig.colorbar(im, ax=axes[0].tolist(), label="J/g per cycle")
+    fig.suptitle(title or "design map", fontsize=9)
+    fig.savefig(os.path.join(outdir, "design-map.png"), dpi=100)
+    plt.close(fig)
+    return best
+
+
+# ----------------------------------------------------------------------------------------------- a metered circuit
+#: the energy meters of circuits/harvest-metered.cir: node -> what it integrates
+METERS = {"e_prime": "delivered by the priming source", "e_rs": "lost in the series resistors",
+          "e_d1": "lost in the priming diode D1", "e_d2": "lost in the harvesting diode D2",
+          "e_leak": "lost in the store's leakage", "e_load": "into the load"}
+
+
+def circuit_balance(columns, cstore, period, design):
+    """The energy balance of a run of a metered harvesting circuit (``circuits/harvest-metered.cir``) over its last
+    full cycle, from the results' columns (``report.read_csv`` of ``timeseries.csv``): what the priming source gave,
+    what the tube converted (-int V dQ at its terminals, the master's ``work_el``), each loss, the load, the
+    change of the store's energy (1/2) C v(store)^2, and the relative mismatch of
+
+        E_prime = W_el + losses + E_load + dE_store           (W_el: electrical work into the tube)
+
+    The net harvest is E_load + dE_store - E_prime = -W_el - losses. Also the envelope of the tube at the cycle's
+    own force range (its extremes over the cycle), and the fractions of it. Returns a dict (J, J/g)."""
+    t = np.asarray(columns["time"])
+    n = int(math.floor(t[-1] / period + 1e-9))
+    if n < 1:
+        raise ParameterError(f"the run lasts {t[-1]:g} s, less than one cycle of {period:g} s")
+    a, b = (n - 1) * period, n * period
+
+    def delta(col):
+        return float(np.interp(b, t, columns[col]) - np.interp(a, t, columns[col]))
+
+    missing = [f"v({k})" for k in METERS if f"v({k})" not in columns]
+    if missing:
+        raise ParameterError(f"the results have no energy meters {missing}: run a scenario with "
+                             "circuits/harvest-metered.cir and its meter nodes in capacitor_nodes")
+    E = {k: delta(f"v({k})") for k in METERS}
+    vs = np.asarray(columns["v(store)"])
+    va, vb = np.interp(a, t, vs), np.interp(b, t, vs)
+    dstore = 0.5 * cstore * (vb * vb - va * va)
+    w_el = delta("work_el")
+    losses = E["e_rs"] + E["e_d1"] + E["e_d2"] + E["e_leak"]
+    rhs = w_el + losses + E["e_load"] + dstore
+    scale = max(abs(E["e_prime"]), abs(w_el), abs(E["e_load"]), abs(dstore))
+    cyc = (t >= a - 1e-12) & (t <= b + 1e-12)
+    P = np.asarray(columns["force"])[cyc]
+    grams = design.mass * 1e3
+    out = {"cycle": n, "from_s": a, "to_s": b, "priming_J": E["e_prime"], "converted_by_tube_J": -w_el,
+           "losses_J": {k: E[k] for k in ("e_rs", "e_d1", "e_d2", "e_leak")}, "load_J": E["e_load"],
+           "store_change_J": dstore, "net_harvest_J": E["e_load"] + dstore - E["e_prime"],
+           "balance_error": abs(E["e_prime"] - rhs) / scale,
+           "force_min_N": float(P.min()), "force_max_N": float(P.max())}
+    out["net_harvest_J_per_g"] = out["net_harvest_J"] / grams
+    out["converted_J_per_g"] = -w_el / grams
+    env = design_envelope(design, P.min() / design.force_scale, P.max() / design.force_scale)
+    eJ = env.si(design)["energy_J"]
+    out.update(envelope_J=eJ, envelope_J_per_g=eJ / grams, converted_fraction_of_envelope=-w_el / eJ,
+               net_fraction_of_envelope=out["net_harvest_J"] / eJ,
+               envelope_limits=[r for _, _, r in env.limits])
+    return out
