@@ -345,3 +345,24 @@ def test_on_an_existing_cluster_started_with_dask_scheduler_and_dask_worker(tmp_
     for a, b in zip(remote, local):
         assert (a["hash"], a["max_actuation_strain"], a["end_voltage"]) == (b["hash"], b["max_actuation_strain"],
                                                                           b["end_voltage"])
+
+
+def test_envelope_cases_equal_detube_envelope(tmp_path, client):
+    """The envelope kind (one KINDS entry over detube.envelope): its outputs are those of ``detube envelope
+    --json`` run on its own; force_min/force_max are parameters too, so their output columns are out.*."""
+    p = write(tmp_path, "[sweep]\ncase = 'envelope'\noutputs = ['area', 'area_from_l_f', 'limits', 'force_max']\n"
+                        "[fixed]\nprestretch = 3.0\nforce_min = 0.5\nboundary_points = 8\n"
+                        "[vary]\naspect = [1.0, 2.0]\nforce_max = [1.5, 2.0]\n")
+    s = sw.load_sweep(p)
+    res = sw.run_sweep(s, tmp_path / "out", client=client, progress=False)
+    assert res["ran"] == 4 and res["failed"] == 0
+    for r in sw.read_results(tmp_path / "out"):
+        d = json.loads(detube("envelope", "--aspect", repr(r["aspect"]), "--prestretch", "3", "--force-min", "0.5",
+                              "--force-max", repr(r["force_max"]), "--boundary-points", "8", "--json").stdout)
+        assert (r["area"], r["area_from_l_f"], json.loads(r["limits"])) == (d["area"], d["area_from_l_f"],
+                                                                              d["limits"])
+        assert r["out.force_max"] == d["force_max"] == r["force_max"]
+    p = write(tmp_path, "[sweep]\ncase = 'envelope'\n[fixed]\nprestretch = 3.0\nforce_min = 2.0\n"
+                        "[vary]\naspect = [1.0]\nforce_max = [1.5]\n", "bad.toml")
+    r = detube("sweep", str(p), "--out", str(tmp_path / "bad"))
+    assert r.returncode == 2 and "force_min = 2 must be below force_max = 1.5" in r.stderr

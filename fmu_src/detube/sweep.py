@@ -246,6 +246,54 @@ class CurveCase(FunctionCase):
         from . import continuation  # noqa: F401  (numpy, scipy and the solver imported once per worker)
 
 
+#: the envelope of allowable states (``detube envelope``, ``detube.envelope``) of a normalised tube: its options
+ENVELOPE_UNITS = {"aspect": "1", "prestretch": "1", "force_min": "1", "force_max": "1", "jlim": "1", "breakdown": "1",
+                  "breakdown_exponent": "1", "gent_margin": "1", "past_loss_of_tension": "bool", "nodes": "int",
+                  "boundary_points": "int"}
+ENVELOPE_DEFAULTS = {"force_min": 0.05, "jlim": 120.0, "breakdown": None, "breakdown_exponent": 0.0,
+                     "gent_margin": 0.01, "past_loss_of_tension": False, "nodes": None, "boundary_points": 32}
+#: the keys of ``Envelope.summary()`` (the envelope part of ``detube envelope --json``)
+ENVELOPE_OUTPUTS = {"force_min": "float", "force_max": "float", "area": "float", "area_from_l_f": "float",
+                    "quadrature_gap": "float", "limits": "json", "corners": "json", "injective": "bool",
+                    "max_dphi_df_at_fixed_charge": "float", "runtime_s": "float", "resolution": "json"}
+
+
+def envelope_case(params):
+    """One envelope case: ``detube envelope``'s area and limits for a normalised tube and force range (the
+    boundary resolution as the command's: ``boundary_points`` along the force curves, half along the others)."""
+    from .breakdown import BreakdownStrength
+    from .envelope import tube_envelope
+    from .tube import Tube
+
+    p = params
+    bd = None if p["breakdown"] is None else BreakdownStrength(p["breakdown"], p["breakdown_exponent"])
+    n = p["boundary_points"]
+    env = tube_envelope(Tube(p["aspect"], p["prestretch"], p["jlim"]), p["force_min"], p["force_max"], breakdown=bd,
+                        gent_margin=p["gent_margin"], relaxed=p["past_loss_of_tension"], nodes=p["nodes"],
+                        n_curve=n, n_limit=max(4, n // 2), n_rest=max(4, n // 2))
+    return env.summary()
+
+
+def check_envelope(params):
+    """The tube, both forces (f_min < f_max) and the breakdown law of an envelope case (ParameterError)."""
+    from .errors import ParameterError
+    from .tube import check_force
+
+    check_curve(dict(params, force=params["force_max"]))
+    check_force(params["force_min"])
+    if not params["force_min"] < params["force_max"]:
+        raise ParameterError(f"force_min = {params['force_min']:g} must be below force_max = "
+                             f"{params['force_max']:g}")
+
+
+class EnvelopeCase(FunctionCase):
+    """``detube envelope`` for a normalised tube: parameters ``ENVELOPE_UNITS``, outputs ``ENVELOPE_OUTPUTS``."""
+
+    def __init__(self, sweep_path, table):
+        super().__init__("envelope", envelope_case, ENVELOPE_UNITS, ENVELOPE_OUTPUTS, defaults=ENVELOPE_DEFAULTS,
+                         required=("aspect", "prestretch", "force_max"), check=check_envelope, sweep_path=sweep_path)
+
+
 #: summary.json keys of a scenario run (detube.cosim.runner.summarise), and those of generator and frequency sweeps
 SCENARIO_OUTPUTS = {
     "scenario": "str", "description": "str", "coupling": "str", "step_s": "float", "duration_s": "float",
@@ -386,8 +434,8 @@ class ScenarioCase(CaseKind):
         return "ok", None
 
 
-#: case kinds by name: ``case = NAME`` in a sweep file. An envelope kind is one more class and entry.
-KINDS = {"curve": CurveCase, "scenario": ScenarioCase}
+#: case kinds by name: ``case = NAME`` in a sweep file; a new kind is one more entry (``FunctionCase``)
+KINDS = {"curve": CurveCase, "scenario": ScenarioCase, "envelope": EnvelopeCase}
 
 
 # ---------------------------------------------------------------------------------------------------- sweep file
