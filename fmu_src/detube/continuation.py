@@ -33,9 +33,9 @@ TERMINAL = ("loss_of_tension", "breakdown", "gent_limit")
 def limit_margins(state, breakdown_field=None, gent_margin=GENT_MARGIN):
     """How far a state is from each terminal limit: positive inside, zero at the limit (loss_of_tension,
     gent_limit, and breakdown when a breakdown strength is given: a constant normalised field or a
-    ``BreakdownStrength``, checked against the local field at every node). The one definition the tracer,
-    ``first_limit`` and the FMU use."""
-    out = {"loss_of_tension": state.min_hoop_stress, "gent_limit": (1.0 - gent_margin) - state.gent_fraction}
+    ``BreakdownStrength``, checked against the local field at every node; loss of tension with the round-off
+    floor of ``TubeState.tension_margin``). The one definition the tracer, ``first_limit`` and the FMU use."""
+    out = {"loss_of_tension": state.tension_margin, "gent_limit": (1.0 - gent_margin) - state.gent_fraction}
     bd = as_breakdown(breakdown_field)
     if bd is not None:
         out["breakdown"] = state.breakdown_margin(bd)
@@ -45,11 +45,12 @@ def limit_margins(state, breakdown_field=None, gent_margin=GENT_MARGIN):
 class Arclength(Extra):
     """W-weighted projection of (y - y_pred, phi - phi_pred) on the tangent = 0."""
 
-    def __init__(self, y_pred, phi_pred, ty, tp, wy):
+    def __init__(self, y_pred, phi_pred, ty, tp, wy, row=None):
         self.y_pred, self.phi_pred, self.ty, self.tp, self.wy = y_pred, phi_pred, ty, tp, wy
+        self.row = wy * ty if row is None else row  # d(equation)/dy, the same array at every iteration
 
     def __call__(self, solver, y, phi, lin):
-        return (self.wy * self.ty @ (y - self.y_pred) + self.tp * (phi - self.phi_pred), self.wy * self.ty, self.tp)
+        return (self.row @ (y - self.y_pred) + self.tp * (phi - self.phi_pred), self.row, self.tp)
 
 
 @dataclass
@@ -128,6 +129,7 @@ class _Tracer:
         self.gent_margin = gent_margin
         self.stop_at_snap = stop_at_snap_through
         self.wy = 1.0 / (3 * solver.m)
+        self._last_row = None
 
     def tangent(self, state, prev_t):
         """Unit tangent at a state, oriented like ``prev_t`` (a pair ty, tp)."""
@@ -137,16 +139,31 @@ class _Tracer:
         ty0, tp0 = prev_t
         rhs = np.zeros(n + 1)
         rhs[n] = 1.0
-        d = s.linear_solve(lin, rhs, border=(s.phi_column(lin), self.wy * ty0, tp0))
+        d = s.linear_solve(lin, rhs, border=(s.phi_column(lin), self._row(prev_t), tp0))
         ty, tp = d[:n], d[n]
         norm = np.sqrt(self.wy * ty @ ty + tp * tp)
         return ty / norm, tp / norm
 
-    def correct(self, state, t, ds):
+    def correct(self, state, t, ds, curv=None):
+        """The state at arclength ``ds`` along tangent ``t`` from ``state``: predicted along the tangent (plus
+        ds^2/2 times ``curv``, the change of the tangent per arclength over the last step, when given: the
+        corrector then starts a second order closer, and most steps take one Newton iteration), corrected on the
+        hyperplane through the prediction normal to t."""
         ty, tp = t
         yp, pp = state.y + ds * ty, state.voltage + ds * tp
-        y, phi, it, lin = self.s.newton(yp, pp, self.f, extra=Arclength(yp, pp, ty, tp, self.wy), max_iter=12)
+        if curv is not None:
+            yp = yp + (0.5 * ds * ds) * curv[0]
+            pp = pp + (0.5 * ds * ds) * curv[1]
+        y, phi, it, lin = self.s.newton(yp, pp, self.f, extra=Arclength(yp, pp, ty, tp, self.wy, self._row(t)),
+                                        max_iter=12, check_start=False)
         return self.s._state(y, phi, self.f, it, lin)
+
+    def _row(self, t):
+        """wy * ty for tangent t, made once per tangent (the corrector's equation row and the next tangent's
+        border)."""
+        if self._last_row is None or self._last_row[0] is not t:
+            self._last_row = (t, self.wy * t[0])
+        return self._last_row[1]
 
     def indicators(self, state, t):
         out = limit_margins(state, self.bd, self.gent_margin)
@@ -160,8 +177,14 @@ class _Tracer:
         a, b, ga, gb = 0.0, ds, g0, g1
         side = 0
         best = None
-        for _ in range(60):
+        widths = [abs(ds)]
+        for _ in range(120):
             c = b - gb * (b - a) / (gb - ga)
+            # safeguard: the indicator is a minimum over the tube and can have a kink (a flat minimum elsewhere
+            # while the ring's value crosses zero), where the Illinois step creeps along one side; if the bracket
+            # has not halved in three steps, bisect
+            if len(widths) > 3 and widths[-1] > 0.5 * widths[-4]:
+                c = 0.5 * (a + b)
             st = self.correct(state, t, c)
             tc = self.tangent(st, t)
             gc = self.indicators(st, tc)[kind]
@@ -178,22 +201,36 @@ class _Tracer:
                 if side == 1:
                     gb *= 0.5
                 side = 1
+            widths.append(abs(b - a))
             if abs(gc) < 1e-14:
                 break
         return best
 
-    def run(self, ds0, ds_max, max_steps):
+    def run(self, ds0, ds_max, max_steps, rest=None, estimate=False):
+        """Trace from ``rest`` (solved here if None). With ``estimate``, return only the arclength to the first
+        terminal event, linearly interpolated in the step that crosses it (events are not located, the states
+        not kept): what ``trace_curve`` needs to choose the step for a number of points."""
         s = self.s
         t0 = time.perf_counter()
-        rest = s.solve(0.0, self.f)
+        if rest is None:
+            rest = s.solve(0.0, self.f)
         states = [rest]
+        arc = 0.0
         events = []
         t = (np.zeros(3 * s.m), 1.0)  # at phi = 0 the curve is symmetric in phi: dy/dphi = 0
         g = self.indicators(rest, t)
+        past = [k for k in TERMINAL if g.get(k, 1.0) < 0.0]
+        if past:
+            # the rest state is already past a terminal limit (at 0.99 of the largest pre-stretch the Gent law
+            # admits, the Gent margin): the curve ends where it starts
+            if estimate:
+                return 0.0
+            return Curve(states, past[0], [Event(past[0], 0.0, rest)], time.perf_counter() - t0)
         state, ds = rest, ds0
+        curv = None
         for _ in range(max_steps):
             try:
-                nxt = self.correct(state, t, ds)
+                nxt = self.correct(state, t, ds, curv)
                 ok = nxt.voltage >= 0.0
             except ResolutionError:
                 raise
@@ -208,8 +245,15 @@ class _Tracer:
                 continue
             tn = self.tangent(nxt, t)
             gn = self.indicators(nxt, tn)
-            crossed = [k for k in gn if np.sign(gn[k]) != np.sign(g[k]) and g[k] != 0.0
+            # a sign change from a nonzero value (to or through zero), as np.sign(new) != np.sign(old) reads it
+            crossed = [k for k, v in gn.items() if (not v > 0.0 if g[k] > 0.0 else g[k] != 0.0 and not v < 0.0)
                        and (k != "snap_through" or g[k] > 0)]
+            if crossed and estimate:
+                ends = [k for k in crossed if k in TERMINAL or (k == "snap_through" and self.stop_at_snap)]
+                if ends:
+                    frac = min(g[k] / (g[k] - gn[k]) for k in ends)
+                    return arc + frac * ds
+                crossed = []  # a voltage maximum only: go on (past it tp < 0, so it does not cross again)
             if crossed:
                 # the first event along the step ends or interrupts it
                 found = []
@@ -223,10 +267,15 @@ class _Tracer:
                 if kind in TERMINAL or (kind == "snap_through" and self.stop_at_snap):
                     return Curve(states, kind, events, time.perf_counter() - t0)
                 state, t = st, tk
+                curv = None
                 g = self.indicators(state, t)
                 g["snap_through"] = -1e-300  # past the maximum: the voltage now falls
                 continue
-            states.append(nxt)
+            if estimate:
+                arc += ds
+            else:
+                states.append(nxt)
+            curv = ((tn[0] - t[0]) / ds, (tn[1] - t[1]) / ds)
             state, t, g = nxt, tn, gn
             ds = min(ds * (1.6 if nxt.iterations <= 3 else 1.0 if nxt.iterations <= 5 else 0.5), ds_max)
         raise SolverError(f"the curve reached no end within {max_steps} steps (voltage {state.voltage:.6g})",
@@ -245,9 +294,10 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
     The end is the first terminal event (loss of tension, breakdown at normalised ``breakdown_field``, or the Gent
     margin); with ``stop_at_snap_through`` a voltage maximum ends it too. ``points`` asks for at least that many
     states along the curve (the step is shortened and the curve traced again if needed).
-    If the discretisation error estimate grows past the solver's bound along the way, the curve is traced again
-    on a finer grid (``TubeSolver.refined``). Returns a ``Curve``; raises ``SolverError`` if the continuation
-    stalls. ``ignore`` names events not to watch: ``ignore=("loss_of_tension",)`` follows the equations of the
+    If the discretisation error estimate grows past the solver's bound along the way, or the end state changes
+    by more than that bound on a grid 1.5 times finer (``TubeSolver.refinement_change``), the curve is traced
+    again on a finer grid (``TubeSolver.refined``, which also places points in a layer the state has). Returns a
+    ``Curve``; raises ``SolverError`` if the continuation stalls. ``ignore`` names events not to watch: ``ignore=("loss_of_tension",)`` follows the equations of the
     taut membrane past loss of tension, where they no longer describe the physical membrane (for studies of the
     equations themselves, not for results).
 
@@ -265,15 +315,23 @@ def trace_curve(solver, force, breakdown_field=None, gent_margin=GENT_MARGIN, st
     while True:
         tr = _Tracer(solver, f, breakdown_field, gent_margin, stop_at_snap_through, ignore)
         try:
-            curve = tr.run(ds, 0.05, max_steps)
-            if points and len(curve.states) < points:
-                arc = sum(np.sqrt(tr.wy * (b.y - a.y) @ (b.y - a.y) + (b.voltage - a.voltage) ** 2)
-                          for a, b in zip(curve.states, curve.states[1:]))
-                step = arc / (1.2 * points)
-                curve = tr.run(min(ds, step), step, max_steps)
+            if points:
+                # a first pass measures the arclength (no events located, no states kept), the second takes
+                # steps short enough for the points asked
+                rest = solver.solve(0.0, f)
+                step = min(tr.run(ds, 0.2, max_steps, rest=rest, estimate=True) / (1.2 * points), 0.05)
+                curve = tr.run(min(ds, step), step, max_steps, rest=rest)
+            else:
+                curve = tr.run(ds, 0.05, max_steps)
+            tol = solver.max_resolution_error
+            control = "charge" if curve.end_reason == "snap_through" else "voltage"
+            if tol is not None and solver.refinement_change(curve.end, control=control) > tol:
+                # the end state (the sharpest of the curve) fails the refinement check: trace on a finer grid
+                raise ResolutionError("the end state changes on a finer grid", state=curve.end)
             break
-        except ResolutionError:
-            solver = solver.refined()  # the fields sharpened beyond the grid: trace again on a finer one
+        except ResolutionError as e:
+            # the fields sharpened beyond the grid: trace again on a finer one, with points where the state needs them
+            solver = solver.refined(state=e.state)
     if past_loss_of_tension and curve.end_reason == "loss_of_tension":
         _continue_wrinkled(curve, f, breakdown_field, gent_margin, stop_at_snap_through)
     curve.runtime_s = time.perf_counter() - t0
