@@ -597,6 +597,120 @@ def wrinkling_bench(quick=False, out=print):
     return rows
 
 
+_ONE_PROCESS = """
+import json, sys, time
+from detube import sweep
+sw = sweep.load_sweep(sys.argv[1])
+sweep.execute(sw.kind, sw.cases[0], sw.outputs)
+t0, c0 = time.perf_counter(), time.process_time()
+ok = all(sweep.execute(sw.kind, p, sw.outputs)["status"] == "ok" for p in sw.cases)
+print(json.dumps({"s": time.perf_counter() - t0, "cpu": time.process_time() - c0, "ok": ok}))
+"""
+
+
+def sweep_bench(quick=False, out=print):
+    """``detube sweep`` on Dask against the same cases in one process: 200 cheap curves (L/B 1 to 6, b/B 1.5 to 3,
+    f = 1; 40 with --quick).
+
+    One process: ``sweep.execute`` in a loop (the worker's code without Dask) in a child process with the workers'
+    environment (Dask's nanny gives its workers one BLAS thread). Then the sweep on a LocalCluster of 1 and of 2
+    worker processes, timed from the first case submitted to the last result written (starting the cluster is
+    timed apart). Every process first runs one case (imports, caches). The three are run in turn, three times
+    (once with --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed
+    by other processes. Wall-clock figures depend on that load; CPU times much less: the CPU overhead per case is
+    what the workers spend besides the cases' own threads (``cpu_s``) plus what this process (scheduler, client,
+    table) spends, over the cases; the speed-up 2 workers give on 2 otherwise idle cores is estimated as
+    2 x (the cases' CPU) / (all the sweep's CPU).
+    """
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    import dask
+
+    from . import sweep
+
+    na, nb = (8, 5) if quick else (20, 10)
+    repeat = 1 if quick else 3
+    text = (f"[sweep]\nname = 'bench'\ncase = 'curve'\noutputs = ['max_actuation_strain', 'end_voltage']\n"
+            f"[fixed]\nforce = 1.0\n[vary]\naspect = {{ from = 1, to = 6, n = {na} }}\n"
+            f"prestretch = {{ from = 1.5, to = 3, n = {nb} }}\n")
+    n = na * nb
+    runs = {"one": [], 1: [], 2: []}  # (wall s, cpu s, busiest worker cpu s)
+    split = {1: [], 2: []}  # CPU s: the cases' own threads, the rest of the workers, this process
+    busy = {1: [], 2: []}  # the cases' wall time over the sweep's: how many workers were in a case, on average
+    env = dict(os.environ, **{k: str(v) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()})
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.toml"
+        path.write_text(text)
+        sw = sweep.load_sweep(path)
+        warm = (sweep.execute, sw.kind, sw.cases[0], sw.outputs)
+        clusters, start = {}, {}
+        try:
+            for k in (1, 2):
+                t0 = time.perf_counter()
+                clusters[k] = sweep.connect(workers=k)
+                start[k] = time.perf_counter() - t0
+                clusters[k][0].run(*warm)
+            for r in range(repeat):
+                child = subprocess.run([sys.executable, "-c", _ONE_PROCESS, str(path)], env=env, text=True,
+                                       capture_output=True, timeout=600)
+                d = json.loads(child.stdout.strip().splitlines()[-1])
+                assert d["ok"], child.stderr
+                runs["one"].append((d["s"], d["cpu"], d["cpu"]))
+                for k in (1, 2):
+                    client = clusters[k][0]
+                    w0, c0 = client.run(time.process_time), time.process_time()
+                    s = sweep.run_sweep(sw, Path(tmp) / f"out{k}-{r}", client=client, progress=False, plot=False)
+                    parent, w1 = time.process_time() - c0, client.run(time.process_time)
+                    assert s["ran"] == n and s["failed"] == 0
+                    wcpu = [w1[a] - w0[a] for a in w0]
+                    runs[k].append((s["seconds"], parent + sum(wcpu), max(wcpu)))
+                    rows = sweep.read_results(Path(tmp) / f"out{k}-{r}")
+                    cases = sum(row["cpu_s"] for row in rows)
+                    split[k].append((cases, sum(wcpu) - cases, parent))
+                    busy[k].append(sum(row["run_s"] for row in rows) / s["seconds"])
+        finally:
+            for client, cluster in clusters.values():
+                client.close()
+                cluster.close()
+    one, w1, w2 = (min(x[0] for x in runs[k]) for k in ("one", 1, 2))
+    cpu_one = float(np.median([x[1] for x in runs["one"]]))
+    # per run: (the workers' and this process's CPU besides the cases) per case, and the speed-up that 2 workers
+    # give on 2 otherwise idle cores if the cases cost what they cost in one process: 2 x cases / everything
+    over = {k: float(np.median([(w + p) / n for c, w, p in split[k]])) for k in (1, 2)}
+    idle = float(np.median([2 * c / (c + w + p) for c, w, p in split[2]]))
+    res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "runs": runs, "cpu_split_s": split,
+           "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "speedup": one / w2,
+           "cpu_one_process_s": cpu_one, "cpu_overhead_ms_1": 1e3 * over[1], "cpu_overhead_ms_2": 1e3 * over[2],
+           "speedup_idle_estimate": idle, "busy_workers": busy, "load_average": os.getloadavg()}
+    names = {"one": "one process", 1: "1 worker", 2: "2 workers"}
+    out(f"{n} curves, {repeat} run(s) of each, wall s / CPU s: " + "; ".join(
+        f"{names[k]}: {', '.join(f'{x[0]:.2f}/{x[1]:.2f}' for x in v)}" for k, v in runs.items()))
+    out(f"one process      {one:.2f} s  ({1e3 * one / n:.1f} ms a case; CPU {1e3 * cpu_one / n:.1f} ms a case)")
+    out(f"sweep, 1 worker  {w1:.2f} s  (cluster start {start[1]:.1f} s)")
+    out(f"sweep, 2 workers {w2:.2f} s  (cluster start {start[2]:.1f} s)")
+    out(f"overhead per case, wall (fastest 1-worker sweep against fastest one process): {res['overhead_ms']:.2f} ms")
+    for k in (1, 2):
+        c, w, p = split[k][int(np.argsort([sum(x) for x in split[k]])[len(split[k]) // 2])]
+        out(f"CPU with {k} worker(s), per case: {1e3 * c / n:.1f} ms in the cases, {1e3 * w / n:.2f} ms in the rest of "
+            f"the workers (Dask), {1e3 * p / n:.2f} ms in this process (scheduler, client, table); median run")
+    out("workers in a case at a time, on average (sum of the cases' wall times over the sweep's): " +
+        "; ".join(f"{k} worker(s): {', '.join(f'{b:.2f}' for b in busy[k])}" for k in (1, 2)) +
+        " (near 2 with 2 workers: the sweep keeps both busy, and the wall time is set by the CPU they get)")
+    out(f"overhead per case, CPU (Dask and the table): {1e3 * over[1]:.2f} ms with 1 worker, {1e3 * over[2]:.2f} ms "
+        "with 2")
+    out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} measured (fastest runs); {idle:.2f} "
+        "estimated for 2 idle cores from the CPU times, 2 x cases / (cases + overhead) (target >= 1.8)")
+    la = res["load_average"]
+    out(f"load average at the end: {la[0]:.1f} {la[1]:.1f} {la[2]:.1f} on {os.cpu_count()} cores (above the core "
+        "count, other processes share the cores: wall times are longer than on an idle machine)")
+    out(f"machine: {machine()}")
+    return res
+
+
 def envelope_bench(quick=False, out=print):
     """The envelope's area (``detube.envelope``): relative error against a fine reference (61 tube intervals, 48
     Chebyshev intervals along the force curves, 24 along the limit and rest curves) and run time, first in the
@@ -652,6 +766,9 @@ def run(what, quick=False):
         return 0
     if what == "wrinkling":
         print("\nJSON " + json.dumps(wrinkling_bench(quick=quick)))
+        return 0
+    if what == "sweep":
+        print("\nJSON " + json.dumps(sweep_bench(quick=quick)))
         return 0
     if what == "envelope":
         print("\nJSON " + json.dumps(envelope_bench(quick=quick)))

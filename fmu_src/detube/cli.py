@@ -98,7 +98,9 @@ def curve_summary(curve):
     }
 
 
-def cmd_curve(args):
+def curve_json(args):
+    """What ``detube curve`` computes for its parsed arguments (any object with their attributes): the JSON object
+    of ``--json``. Also the ``curve`` case of ``detube sweep``."""
     from .breakdown import BreakdownStrength
     from .continuation import trace_curve
     from .tube import Tube, TubeSolver
@@ -108,7 +110,11 @@ def cmd_curve(args):
     curve = trace_curve(solver, args.force, breakdown_field=bd, gent_margin=args.gent_margin,
                         stop_at_snap_through=args.stop_at_snap_through, points=args.points,
                         past_loss_of_tension=args.past_loss_of_tension)
-    out = curve_summary(curve)
+    return curve_summary(curve)
+
+
+def cmd_curve(args):
+    out = curve_json(args)
     if args.json:
         print(json.dumps(out))
     else:
@@ -270,6 +276,29 @@ def cmd_check(args):
     return 0 if all(r["passed"] for r in rows) else 1
 
 
+def cmd_sweep(args):
+    from .report import prepare_outdir
+    from .sweep import SweepError, SweepInterrupted, load_sweep, run_sweep, write_reference
+
+    if args.scheduler and args.workers:
+        raise SweepError("--workers sets the size of the LocalCluster; with --scheduler the cluster has its own "
+                         "workers")
+    sw = load_sweep(args.sweep)
+    out = prepare_outdir(args.out or os.path.join("out", f"sweep-{sw.name}"), protect=[sw.path])
+    print(f"{sw.name}: {len(sw.cases)} {sw.kind.name} cases -> {out}", flush=True)
+    try:
+        s = run_sweep(sw, out, scheduler=args.scheduler, workers=args.workers, timeout=args.timeout,
+                      retry_failed=args.retry_failed)
+    except SweepInterrupted as e:
+        print(f"detube: {e}", file=sys.stderr)
+        return 130
+    print(f"{s['ran']} cases run in {s['seconds']:.1f} s ({s['failed']} failed or lost: see the status and error "
+          f"columns), {s['done_before']} done before; results in {out}")
+    if args.reference:
+        print(f"reference table written to {write_reference(sw, out)}")
+    return EXIT_OK
+
+
 def cmd_envelope(args):
     from .envelope import cli_run
 
@@ -333,6 +362,18 @@ def build_parser():
     k.add_argument("--fmu", default=None, help="use this FMU instead of building one")
     k.set_defaults(func=cmd_check)
 
+    w = sub.add_parser("sweep", help="run a sweep file's cases on Dask (a LocalCluster, or --scheduler)")
+    w.add_argument("sweep", help="the sweep file (.toml)")
+    w.add_argument("--out", default=None, help="results folder (default out/sweep-NAME); a rerun skips what is done")
+    w.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (tcp://HOST:8786)")
+    w.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes of the LocalCluster (default: one per core)")
+    w.add_argument("--timeout", type=_finite, default=10.0, help="seconds to wait for --scheduler (default 10)")
+    w.add_argument("--retry-failed", action="store_true", help="run failed and lost cases again")
+    w.add_argument("--reference", action="store_true",
+                   help="also store the table as the sweep's reference (reference.csv beside the sweep file)")
+    w.set_defaults(func=cmd_sweep)
+
     e = sub.add_parser("envelope", help="the tube's envelope of allowable states as a generator: the largest "
                                         "energy per cycle (normalised, and in J and J/g with a design)")
     e.add_argument("--aspect", type=_finite, default=None, help="L/B")
@@ -372,7 +413,7 @@ def build_parser():
     e.set_defaults(func=cmd_envelope)
 
     b = sub.add_parser("bench", help="print benchmark figures")
-    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling", "envelope", "range"])
+    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling", "envelope", "range", "sweep"])
     b.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     b.set_defaults(func=cmd_bench)
     return p

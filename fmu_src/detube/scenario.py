@@ -201,23 +201,28 @@ def sweep_steps(sweep, step):
     return sum(sweep["max_cycles"] * steps_per_cycle(f, step) for f in sweep["frequencies"])
 
 
-def _read(path):
-    text = read_text(path, "scenario file", ScenarioError, MAX_BYTES)
+def read_toml(path, what="scenario", error=ScenarioError):
+    """The parsed TOML of a ``what`` file (a scenario, a sweep), read by ``errors.read_text``; ``error`` names the
+    file if it cannot be read or is not TOML."""
+    text = read_text(path, f"{what} file", error, MAX_BYTES)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+        raise error(f"{path}: not valid TOML: {e}") from None
     except RecursionError:
-        raise ScenarioError(f"{path}: arrays or tables nested too deeply; not a scenario file") from None
+        raise error(f"{path}: arrays or tables nested too deeply; not a {what} file") from None
 
 
-def load_scenario(path):
+def load_scenario(path, edit=None):
     """Read and check a scenario file; return a Scenario. Nothing in the file is run: it is TOML data, each value
     checked against its key (unit, range, type), the tube's parameters by the same checks as the FMU's
     (``params.TubeDesign``), the netlist by ``cosim.netlist`` (only from the scenario's folder or ``circuits/``).
-    Raises ScenarioError naming the file, the key and the value of the first problem."""
+    Raises ScenarioError naming the file, the key and the value of the first problem. ``edit``, if given, maps the
+    file's parsed TOML to the data to check and use instead (``detube sweep`` overrides values this way)."""
     path = Path(path)
-    data = _read(path)
+    data = read_toml(path)
+    if edit is not None:
+        data = edit(data)
     for sec in data:
         if sec not in SECTIONS:
             close = difflib.get_close_matches(sec, list(SECTIONS), n=1)
