@@ -28,7 +28,7 @@ setup() {
   stamp="$VENV/.detube-installed"
   if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' 2>&1 | grep -v "is ignored" || true
-    "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, pythonfmu, fmpy, PySpice" && touch "$stamp"
+    "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, pythonfmu, fmpy, PySpice, libcosimpy, distributed, pyarrow" && touch "$stamp"
   fi
 }
 
