@@ -51,7 +51,8 @@ OK, LIMIT, INVALID, FAILURE = 0, 1, 2, 3
 _FLAG = {"loss_of_tension": "tension_lost", "snap_through": "snap_through", "breakdown": "breakdown"}
 _CACHE = 8  # forces whose curve and wrinkled branch are kept
 _ANCHORS = 5    # forces across the validated range whose curves are traced at initialisation
-_WARM_ITER = 8  # a warm start that needs more Newton iterations is not warm: the step goes by the force's curve
+_WARM_ITER = 8
+_ANCHOR_GRIDS = {}  # design -> {anchor force: grid key}  # a warm start that needs more Newton iterations is not warm: the step goes by the force's curve
 
 
 class InputError(DetubeError):
@@ -377,28 +378,37 @@ class TubeCoSim:
         return self._curves[f]
 
     def _trace(self, f, grid):
-        solver = TubeSolver(self.design.tube, nodes=grid.grid.n, layer=grid.layer)
+        n, layers, share = grid
+        solver = TubeSolver(self.design.tube, nodes=n, layer=None if layers is None else LayerMap(layers, share))
         return ForceCurve(solver, f, self.design.breakdown_normalised)
 
     def _anchor_grid(self, f):
         """The grid to start a new force's curve on: the finest of the anchor curve nearest in log force (a small
         force needs a finer grid, with points in the layer where the meridian turns), else the FMU's."""
         if not self._anchors:
-            return self.solver
+            return _grid_key(self.solver)
         fa = min(self._anchors, key=lambda a: abs(math.log(a / f)))
         return self._anchors[fa]
 
     def _trace_anchors(self):
-        """Curves at forces across the validated range, traced once at initialisation: they set the grid a new
-        force's curve starts on, so that a step to a far force does not refine the grid from scratch."""
-        self._anchors = {}
-        lo, hi = FORCE_RANGE
-        for fa in np.geomspace(lo, hi, _ANCHORS):
-            try:
-                c = self._trace(float(fa), self.solver)
-            except (SolverError, np.linalg.LinAlgError, FloatingPointError):
-                continue   # no taut curve there (the rest state past a limit): no anchor
-            self._anchors[float(fa)] = max((s.solver for s in c.states), key=lambda s: s.grid.n)
+        """Curves at forces across the validated range, traced at initialisation: they set the grid a new force's
+        curve starts on, so that a step to a far force does not refine the grid from scratch. Only the grids are
+        kept, per design in the process (instances of one design share them: a grid choice, not FMU state)."""
+        d = self.design
+        key = (d.tube.aspect, d.tube.prestretch, d.tube.jlim, d.breakdown_field / d.field_scale,
+               d.breakdown_exponent, _grid_key(self.solver))
+        if key not in _ANCHOR_GRIDS:
+            grids = {}
+            for fa in np.geomspace(*FORCE_RANGE, _ANCHORS):
+                try:
+                    c = self._trace(float(fa), _grid_key(self.solver))
+                except (SolverError, np.linalg.LinAlgError, FloatingPointError):
+                    continue   # no taut curve there (the rest state past a limit): no anchor
+                grids[float(fa)] = _grid_key(max((s.solver for s in c.states), key=lambda s: s.grid.n))
+            if len(_ANCHOR_GRIDS) > 64:
+                _ANCHOR_GRIDS.clear()
+            _ANCHOR_GRIDS[key] = grids
+        self._anchors = _ANCHOR_GRIDS[key]
 
     def _branch(self, f):
         if f not in self._branches:
