@@ -2,7 +2,6 @@
 import math
 import os
 
-import numpy as np
 import pytest
 
 from detube.cosim.ngspice import Circuit, CircuitError

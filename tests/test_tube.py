@@ -4,7 +4,7 @@ import pytest
 
 from detube import shooting
 from detube.errors import ParameterError, SolverError
-from detube.tube import ChargeEquation, Tube, TubeSolver
+from detube.tube import Tube, TubeSolver
 
 
 def first_integral(state):

@@ -750,27 +750,15 @@ def envelope_bench(quick=False, out=print):
     return rows
 
 
+BENCHES = {"solver": lambda q: solver_bench(quick=q), "range": lambda q: range_bench(quick=q),
+           "fmu": lambda q: fmu_bench(quick=q), "cosim": lambda q: cosim_bench(quick=q),
+           "wrinkling": lambda q: wrinkling_bench(quick=q), "sweep": lambda q: sweep_bench(quick=q),
+           "envelope": lambda q: envelope_bench(quick=q)}
+
+
 def run(what, quick=False):
-    if what == "solver":
-        rows = solver_bench(quick=quick)
-        print("\nJSON " + json.dumps(rows))
-        return 0
-    if what == "range":
-        print("\nJSON " + json.dumps(range_bench(quick=quick)))
-        return 0
-    if what == "fmu":
-        print("\nJSON " + json.dumps(fmu_bench(quick=quick)))
-        return 0
-    if what == "cosim":
-        print("\nJSON " + json.dumps(cosim_bench(quick=quick)))
-        return 0
-    if what == "wrinkling":
-        print("\nJSON " + json.dumps(wrinkling_bench(quick=quick)))
-        return 0
-    if what == "sweep":
-        print("\nJSON " + json.dumps(sweep_bench(quick=quick)))
-        return 0
-    if what == "envelope":
-        print("\nJSON " + json.dumps(envelope_bench(quick=quick)))
-        return 0
-    raise ValueError(what)
+    """Run the benchmark ``what`` (a key of BENCHES): it prints its tables, then one line ``JSON {...}``."""
+    if what not in BENCHES:
+        raise ValueError(what)
+    print("\nJSON " + json.dumps(BENCHES[what](quick)))
+    return 0

@@ -6,7 +6,6 @@ computation gives); a solver failure, NaN or any other limit fails it. Where a c
 iterated (implicit) one must stay stable and the detail says what the explicit one did.
 """
 import copy
-import math
 import re
 
 import numpy as np

@@ -12,7 +12,7 @@ import os
 import sys
 import time
 
-from .errors import DetubeError, ParameterError, SolverError, is_bad_input
+from .errors import DetubeError, ParameterError, is_bad_input
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_MODEL_LIMIT = 0, 1, 2, 3
 #: --points: at most half the continuation's step budget (trace_curve's max_steps = 20000), so that a request is
@@ -413,7 +413,9 @@ def build_parser():
     e.set_defaults(func=cmd_envelope)
 
     b = sub.add_parser("bench", help="print benchmark figures")
-    b.add_argument("what", choices=["solver", "fmu", "cosim", "wrinkling", "envelope", "range", "sweep"])
+    from .bench import BENCHES
+
+    b.add_argument("what", choices=list(BENCHES))
     b.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     b.set_defaults(func=cmd_bench)
     return p

@@ -26,7 +26,7 @@ import numpy as np
 
 from .breakdown import as_breakdown
 from .errors import SolverError, check_range
-from .tube import GENT_MARGIN, Extra, ResolutionError, TubeSolver, check_force
+from .tube import GENT_MARGIN, Extra, ResolutionError, check_force
 
 TERMINAL = ("loss_of_tension", "breakdown", "gent_limit")
 

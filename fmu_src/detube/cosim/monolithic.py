@@ -10,7 +10,6 @@ through ``Rout + Rel`` to the transducer) and a mass-spring load, the state (q, 
 where the tube (``TubeCoSim``, charge control) gives the voltage V and the force P that make its stroke equal x at
 charge q. Integrated by Radau (implicit, order 5) to a relative tolerance of 1e-10.
 """
-import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..errors import DetubeError

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import DetubeError
 from .loads import Waveform
-from .master import Master, Results
+from .master import Master
 from ..scenario import steps_per_cycle
 
 

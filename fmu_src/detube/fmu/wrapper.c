@@ -419,35 +419,19 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return fmi2Error;
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
-{
-    INSTANCE(c);
-    return p_get_status(x->inner, k, v);
-}
+/* status inquiries: forwarded (pythonfmu answers fmi2LastSuccessfulTime and fmi2Terminated, Error otherwise) */
+#define STATUS(Fn, T, ptr)                                             \
+    fmi2Status Fn(fmi2Component c, const fmi2StatusKind k, T *v)       \
+    {                                                                  \
+        INSTANCE(c);                                                   \
+        return ptr(x->inner, k, v);                                    \
+    }
 
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
-{
-    INSTANCE(c);
-    return p_get_real_status(x->inner, k, v);
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
-{
-    INSTANCE(c);
-    return p_get_integer_status(x->inner, k, v);
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
-{
-    INSTANCE(c);
-    return p_get_boolean_status(x->inner, k, v);
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
-{
-    INSTANCE(c);
-    return p_get_string_status(x->inner, k, v);
-}
+STATUS(fmi2GetStatus, fmi2Status, p_get_status)
+STATUS(fmi2GetRealStatus, fmi2Real, p_get_real_status)
+STATUS(fmi2GetIntegerStatus, fmi2Integer, p_get_integer_status)
+STATUS(fmi2GetBooleanStatus, fmi2Boolean, p_get_boolean_status)
+STATUS(fmi2GetStringStatus, fmi2String, p_get_string_status)
 
 /* ------------------------------------------------------------------------------------------------ FMU state */
 
