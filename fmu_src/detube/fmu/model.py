@@ -108,6 +108,7 @@ class TubeCoSim:
         self._solvers = {}
         self._curves, self._branches = {}, {}   # force -> ForceCurve, CylinderBranch (derived, not FMU state)
         self._cache_key = None
+        self._generation = 0      # counts the committed states (part of the outputs' cache key)
         self._pending = None      # (state, held charge) solved for the present inputs, not yet committed
         self._shown = None        # (state, held charge) that the outputs show (the pending one or the committed)
         self._values = {}         # outputs computed for _shown
@@ -144,12 +145,16 @@ class TubeCoSim:
             # the start force's limits, known before the first step (initialisation is not a step: its time is
             # not bounded by the 50 ms a step may take)
             self._anchors = {}
-            curve = self._curve(f)
-            if curve.voltage_reason == "loss_of_tension" or curve.charge_reason == "loss_of_tension":
-                self._branch(f)
+            try:
+                curve = self._curve(f)
+                if curve.voltage_reason == "loss_of_tension" or curve.charge_reason == "loss_of_tension":
+                    self._branch(f)
+            except (SolverError, np.linalg.LinAlgError, FloatingPointError):
+                pass  # a start force whose curve cannot be traced: the steps find out, and say so, when asked
             self._trace_anchors()
             self._initialised_for = self._snapshot()
         self.committed = self.last_taut = self._rest
+        self._generation += 1
         self.solver = self._rest.solver
         self.solver._kappa = self._rest_kappa  # the same start whether or not a provisional evaluation ran
         self.previous = None
@@ -183,7 +188,7 @@ class TubeCoSim:
     # ------------------------------------------------------------------ solving
     def _key(self):
         return (self.inputs["voltage"], self.inputs["force"], self.inputs["charge_in"], bool(self.inputs["open_circuit"]),
-                id(self.committed))
+                self._generation)
 
     def _charge_mode(self):
         return bool(self.inputs["open_circuit"]) or int(self.params["control"]) == 1
@@ -566,6 +571,7 @@ class TubeCoSim:
         state, held = self._pending
         if state is not self.committed:
             self.previous, self.committed = self.committed, state
+            self._generation += 1
         if not is_wrinkled(state):
             self.last_taut = state
         self.held_charge = held
@@ -594,6 +600,8 @@ class TubeCoSim:
         self.params = dict(s["params"])
         if s["committed"] is None:  # saved before initialisation
             self.design, self._initialised_for, self.committed = None, None, None
+            self._cache_key, self._shown = None, None
+            self._generation += 1
             return
         if self._initialised_for != self._snapshot():
             self.initialize()
@@ -607,6 +615,7 @@ class TubeCoSim:
             return TubeState(solver, np.array(p["y"], dtype=float), p["voltage"], p["force"], 0, None)
 
         self.committed = unpack(s["committed"])
+        self._generation += 1
         self.previous = unpack(s["previous"])
         self.last_taut = unpack(s.get("last_taut")) or self.committed
         self.held_charge = s["held_charge"]
