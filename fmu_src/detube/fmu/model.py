@@ -51,8 +51,10 @@ OK, LIMIT, INVALID, FAILURE = 0, 1, 2, 3
 _FLAG = {"loss_of_tension": "tension_lost", "snap_through": "snap_through", "breakdown": "breakdown"}
 _CACHE = 8  # forces whose curve and wrinkled branch are kept
 _ANCHORS = 5    # forces across the validated range whose curves are traced at initialisation
-_WARM_ITER = 8
-_ANCHOR_GRIDS = {}  # design -> {anchor force: grid key}  # a warm start that needs more Newton iterations is not warm: the step goes by the force's curve
+_WARM_ITER = 8  # a warm start that needs more Newton iterations is not warm: the step goes by the force's curve
+#: per design in the process: what instances of one design share (derived from the parameters alone, read-only
+#: once made, not FMU state): the anchor curves' grids, and the curves and wrinkled branches of the forces seen
+_SHARED = {}
 
 
 class InputError(DetubeError):
@@ -137,7 +139,16 @@ class TubeCoSim:
                 raise ParameterError(f"control = {control} is out of range: it must be 0 (voltage) or 1 (charge)")
             nodes = check_nodes(self.params["nodes"])
             self.solver = TubeSolver(self.design.tube, nodes=nodes or None)
-            self._solvers, self._curves, self._branches = {}, {}, {}
+            self._solvers = {}
+            d = self.design
+            key = (d.tube.aspect, d.tube.prestretch, d.tube.jlim, d.breakdown_field / d.field_scale,
+                   d.breakdown_exponent, _grid_key(self.solver))
+            if key not in _SHARED:
+                if len(_SHARED) > 64:
+                    _SHARED.clear()
+                _SHARED[key] = {"anchors": None, "curves": {}, "branches": {}}
+            self._shared = _SHARED[key]
+            self._curves, self._branches = self._shared["curves"], self._shared["branches"]
             f = self._normal_force(self.inputs["force"])
             rest, self.solver = self.solver.solve_resolved(0.0, f, layers=True)
             self.rest_separation = rest.separation * self.design.B
@@ -399,10 +410,7 @@ class TubeCoSim:
         """Curves at forces across the validated range, traced at initialisation: they set the grid a new force's
         curve starts on, so that a step to a far force does not refine the grid from scratch. Only the grids are
         kept, per design in the process (instances of one design share them: a grid choice, not FMU state)."""
-        d = self.design
-        key = (d.tube.aspect, d.tube.prestretch, d.tube.jlim, d.breakdown_field / d.field_scale,
-               d.breakdown_exponent, _grid_key(self.solver))
-        if key not in _ANCHOR_GRIDS:
+        if self._shared["anchors"] is None:
             grids = {}
             for fa in np.geomspace(*FORCE_RANGE, _ANCHORS):
                 try:
@@ -410,10 +418,8 @@ class TubeCoSim:
                 except (SolverError, np.linalg.LinAlgError, FloatingPointError):
                     continue   # no taut curve there (the rest state past a limit): no anchor
                 grids[float(fa)] = _grid_key(max((s.solver for s in c.states), key=lambda s: s.grid.n))
-            if len(_ANCHOR_GRIDS) > 64:
-                _ANCHOR_GRIDS.clear()
-            _ANCHOR_GRIDS[key] = grids
-        self._anchors = _ANCHOR_GRIDS[key]
+            self._shared["anchors"] = grids
+        self._anchors = self._shared["anchors"]
 
     def _branch(self, f):
         if f not in self._branches:
