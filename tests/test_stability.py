@@ -23,27 +23,17 @@ def test_random_input_sequences_give_results_or_named_limits_never_failures():
     returns (no exception), OK states have finite outputs, and nothing ends as a solver failure (status 3)."""
     import math
 
-    import numpy as np
-
+    from detube.check import random_input_sequences
     from detube.fmu.model import TubeCoSim
     from detube.params import TubeDesign
 
-    rng = np.random.default_rng(7)
-    F0 = TubeDesign().force_scale
     seen = set()
-    for trial, (bd, control) in enumerate([(2e8, 0), (1e10, 0), (1e10, 1)]):
+    for trial, (params, steps) in enumerate(random_input_sequences(TubeDesign().force_scale)):
         m = TubeCoSim()
-        m.params["breakdown_field"], m.params["control"] = bd, control
+        m.params.update(params)
         m.initialize()
-        for k in range(45):
-            if control:
-                m.inputs["charge_in"] = float(rng.choice([rng.uniform(0, 2e-5), rng.uniform(5e-5, 3e-3), math.nan]))
-            else:
-                m.inputs["voltage"] = float(rng.choice([rng.uniform(0, 5000), rng.uniform(5000, 9000),
-                                                        rng.uniform(3000, 6000), math.nan, 3e4]))
-            if rng.random() < 0.3:
-                m.inputs["force"] = float(rng.choice([F0, F0 * rng.uniform(0.5, 2.0), -1.0]))
-            m.inputs["open_circuit"] = bool(rng.random() < 0.15)
+        for k, inp in enumerate(steps):
+            m.inputs.update(inp)
             out = m.evaluate()
             m.commit()
             seen.add(m.status)

@@ -274,8 +274,8 @@ def _speedup(rows, out):
 
 
 def _limit_sequences(F0, lot):
-    """The step sequences of the bounded-step-time target: refusals and jumps at the limits, and seeded random
-    inputs (as in tests/test_stability.py). Each is (name, params, [inputs per step])."""
+    """The step sequences of the bounded-step-time target: refusals and jumps at the limits, and the seeded random
+    inputs of tests/test_stability.py (``check.random_input_sequences``). Each is (name, params, [inputs per step])."""
     seqs = [("ramp to 6 kV through loss of tension", {}, [{"voltage": v} for v in np.linspace(0, 6000, 25)[1:]]),
             ("voltage jump 0 -> 20 kV", {}, [{"voltage": 20000.0}, {"voltage": 1000.0}]),
             ("force jump to 3.04 N next to loss of tension", {},
@@ -284,22 +284,11 @@ def _limit_sequences(F0, lot):
                                                               {"force": F0}]),
             ("wrinkling ramp, 10 GV/m film", {"breakdown_field": 1e10},
              [{"voltage": v} for v in np.linspace(0, 1.4 * lot, 15)[1:]] + [{"voltage": 0.8 * lot}])]
-    rng = np.random.default_rng(7)
-    for bd, control in [(2e8, 0), (1e10, 0), (1e10, 1)]:
-        steps = []
-        for _ in range(45):
-            inp = {}
-            if control:
-                inp["charge_in"] = float(rng.choice([rng.uniform(0, 2e-5), rng.uniform(5e-5, 3e-3), math.nan]))
-            else:
-                inp["voltage"] = float(rng.choice([rng.uniform(0, 5000), rng.uniform(5000, 9000),
-                                                   rng.uniform(3000, 6000), math.nan, 3e4]))
-            if rng.random() < 0.3:
-                inp["force"] = float(rng.choice([F0, F0 * rng.uniform(0.5, 2.0), -1.0]))
-            inp["open_circuit"] = bool(rng.random() < 0.15)
-            steps.append(inp)
-        seqs.append((f"random inputs ({bd:.0e} V/m, control {control})",
-                     {"breakdown_field": bd, "control": control}, steps))
+    from .check import random_input_sequences
+
+    for params, steps in random_input_sequences(F0):
+        seqs.append((f"random inputs ({params['breakdown_field']:.0e} V/m, control {params['control']})",
+                     params, steps))
     return seqs
 
 

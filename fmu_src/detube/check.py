@@ -6,6 +6,7 @@ computation gives); a solver failure, NaN or any other limit fails it. Where a c
 iterated (implicit) one must stay stable and the detail says what the explicit one did.
 """
 import copy
+import math
 import re
 
 import numpy as np
@@ -19,6 +20,32 @@ def _sc(name):
 
     return load_scenario(SCENARIOS / name / "scenario.toml")
 
+
+
+def random_input_sequences(F0, seed=7, steps=45):
+    """Seeded random input sequences for the FMU model, three of ``steps`` each: (params, [inputs per step]) with
+    a 200 MV/m film and with a 10 GV/m one under voltage control, and the strong film under charge control.
+    Voltages through loss of tension, NaN and 30 kV; charges past the gap of a long tube and NaN; force jumps
+    (to 0.5-2 times ``F0``, the default force in N, and to -1 N) on 30% of the steps; open circuit on 15%.
+    Each step's dict holds only what changes (apply it with ``inputs.update``). The random-input test and the
+    step-time benchmark use the same sequences."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for bd, control in [(2e8, 0), (1e10, 0), (1e10, 1)]:
+        seq = []
+        for _ in range(steps):
+            inp = {}
+            if control:
+                inp["charge_in"] = float(rng.choice([rng.uniform(0, 2e-5), rng.uniform(5e-5, 3e-3), math.nan]))
+            else:
+                inp["voltage"] = float(rng.choice([rng.uniform(0, 5000), rng.uniform(5000, 9000),
+                                                   rng.uniform(3000, 6000), math.nan, 3e4]))
+            if rng.random() < 0.3:
+                inp["force"] = float(rng.choice([F0, F0 * rng.uniform(0.5, 2.0), -1.0]))
+            inp["open_circuit"] = bool(rng.random() < 0.15)
+            seq.append(inp)
+        out.append(({"breakdown_field": bd, "control": control}, seq))
+    return out
 
 def loss_of_tension_voltage(tube, force, step=0.01):
     """Normalised voltage at which the smallest hoop stress of the taut tube reaches zero, located without the
