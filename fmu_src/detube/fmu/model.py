@@ -45,15 +45,15 @@ from ..errors import DetubeError, LimitExceeded, ParameterError, SolverError
 from ..params import TubeDesign, check_nodes
 from ..tube import FORCE_RANGE, GENT_MARGIN, KAPPA0, ChargeEquation, ResolutionError, TubeSolver, TubeState
 from ..wrinkling import CylinderBranch, WrinkledCylinder, solve_cylinder
-from .interface import DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, INPUTS, PARAMETERS
+from .interface import DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, INPUTS, OUTPUTS, PARAMETERS
 
 OK, LIMIT, INVALID, FAILURE = 0, 1, 2, 3
 _FLAG = {"loss_of_tension": "tension_lost", "snap_through": "snap_through", "breakdown": "breakdown"}
-_CACHE = 8  # forces whose curve and wrinkled branch are kept
+_CACHE = 8  # forces whose curve and wrinkled branch an instance keeps (the oldest goes first)
 _ANCHORS = 5    # forces across the validated range whose curves are traced at initialisation
 _WARM_ITER = 8  # a warm start that needs more Newton iterations is not warm: the step goes by the force's curve
 #: per design in the process: what instances of one design share (derived from the parameters alone, read-only
-#: once made, not FMU state): the anchor curves' grids, and the curves and wrinkled branches of the forces seen
+#: once made, not FMU state): the anchor curves' grids
 _SHARED = {}
 
 
@@ -146,9 +146,12 @@ class TubeCoSim:
             if key not in _SHARED:
                 if len(_SHARED) > 64:
                     _SHARED.clear()
-                _SHARED[key] = {"anchors": None, "curves": {}, "branches": {}}
+                _SHARED[key] = {"anchors": None}
             self._shared = _SHARED[key]
-            self._curves, self._branches = self._shared["curves"], self._shared["branches"]
+            # the curves and branches stay the instance's: shared per design in the process, the longest step of
+            # `detube bench fmu` measured 40-55 ms instead of 17-32 (probably the garbage collector's full passes
+            # over the states they kept alive for the life of the process)
+            self._curves, self._branches = {}, {}
             f = self._normal_force(self.inputs["force"])
             rest, self.solver = self.solver.solve_resolved(0.0, f, layers=True)
             self.rest_separation = rest.separation * self.design.B
@@ -211,7 +214,6 @@ class TubeCoSim:
         return {name: self._value(name) for name in self._output_names()}
 
     def _output_names(self):
-        from .interface import OUTPUTS
         return [v.name for v in OUTPUTS if v.type != "String"]
 
     def _update(self):
@@ -388,8 +390,7 @@ class TubeCoSim:
 
     def _curve(self, f):
         if f not in self._curves:
-            if len(self._curves) >= _CACHE:
-                self._curves.clear()
+            _make_room(self._curves)
             self._curves[f] = self._trace(f, self._anchor_grid(f))
         return self._curves[f]
 
@@ -423,8 +424,7 @@ class TubeCoSim:
 
     def _branch(self, f):
         if f not in self._branches:
-            if len(self._branches) >= _CACHE:
-                self._branches.clear()
+            _make_room(self._branches)
             self._branches[f] = CylinderBranch(self.design.tube, f)
         return self._branches[f]
 
@@ -473,13 +473,7 @@ class TubeCoSim:
         """One output for the present inputs (solved if they changed). Only what is asked for is computed:
         the sensitivities behind ``compliance`` and ``incremental_capacitance`` cost a linear solve."""
         self._update()
-        if name == "solver_status":
-            return self.status
-        if name == "solver_message":
-            return self.message
-        if name in self.flags:
-            return self.flags[name]
-        return self._value(name)
+        return self.message if name == "solver_message" else self._value(name)
 
     def _value(self, name):
         v = self._values.get(name)
@@ -647,6 +641,12 @@ class TubeCoSim:
         # solved before: what a step gives depends on the FMU state alone (its grid and estimate are saved)
         solver._kappa = KAPPA0
         return solver
+
+
+def _make_room(cache):
+    """Drop the oldest entries of a per-force cache (dicts keep their insertion order) so that one more fits."""
+    while len(cache) >= _CACHE:
+        del cache[next(iter(cache))]
 
 
 def _grid_key(solver):
