@@ -49,6 +49,7 @@ from .interface import DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, INPUTS, OUTPUTS, P
 
 OK, LIMIT, INVALID, FAILURE = 0, 1, 2, 3
 _FLAG = {"loss_of_tension": "tension_lost", "snap_through": "snap_through", "breakdown": "breakdown"}
+_STROKE, _FORCE = DERIVATIVE_OUTPUTS.index("stroke"), DERIVATIVE_INPUTS.index("force")
 _CACHE = 8  # forces whose curve and wrinkled branch an instance keeps (the oldest goes first)
 _ANCHORS = 5    # forces across the validated range whose curves are traced at initialisation
 _WARM_ITER = 8  # a warm start that needs more Newton iterations is not warm: the step goes by the force's curve
@@ -502,14 +503,10 @@ class TubeCoSim:
             return st.max_field * d.field_scale
         if name == "ring_hoop_stress":
             return st.ring_hoop_stress * d.mu
-        if name in ("compliance", "incremental_capacitance"):
-            s = st.sensitivities()
-            if name == "incremental_capacitance":
-                return s["dq_dphi"] * d.charge_scale / d.voltage_scale
-            dsep_df = s["dsep_df"]
-            if self._charge_mode() and s["dq_dphi"] != 0.0:
-                dsep_df -= s["dsep_dphi"] * s["dq_df"] / s["dq_dphi"]
-            return dsep_df * d.B / d.force_scale
+        if name == "incremental_capacitance":
+            return st.sensitivities()["dq_dphi"] * d.charge_scale / d.voltage_scale
+        if name == "compliance":  # d separation / d force at the present electrical condition: the Jacobian's
+            return self.jacobian()[_STROKE][_FORCE]
         if name == "free_energy":
             return (st.elastic_energy * 2.0 * math.pi * d.mu * d.B ** 2 * d.H
                     + 0.5 * held * sign * st.voltage * d.voltage_scale)
