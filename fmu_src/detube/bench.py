@@ -586,15 +586,41 @@ def wrinkling_bench(quick=False, out=print):
     return rows
 
 
+# argv: the sweep file, then (for the plain parallel run) this process's share "k/m" and a folder where the m
+# processes meet after their warm-up case, so that they start together; times are wall-clock epochs
 _ONE_PROCESS = """
-import json, sys, time
+import json, os, sys, time
 from detube import sweep
 sw = sweep.load_sweep(sys.argv[1])
+k, m = map(int, (sys.argv[2] if len(sys.argv) > 2 else "0/1").split("/"))
 sweep.execute(sw.kind, sw.cases[0], sw.outputs)
-t0, c0 = time.perf_counter(), time.process_time()
-ok = all(sweep.execute(sw.kind, p, sw.outputs)["status"] == "ok" for p in sw.cases)
-print(json.dumps({"s": time.perf_counter() - t0, "cpu": time.process_time() - c0, "ok": ok}))
+if m > 1:
+    open(os.path.join(sys.argv[3], str(k)), "w").close()
+    while len(os.listdir(sys.argv[3])) < m:
+        time.sleep(0.001)
+t0, c0 = time.time(), time.process_time()
+ok = all(sweep.execute(sw.kind, p, sw.outputs)["status"] == "ok" for p in sw.cases[k::m])
+t1 = time.time()
+print(json.dumps({"s": t1 - t0, "t0": t0, "t1": t1, "cpu": time.process_time() - c0, "ok": ok}))
 """
+
+
+def _plain_processes(path, env, m):
+    """The cases of the sweep at ``path`` split between ``m`` plain processes (no Dask) started together: the wall
+    time from the first one's start to the last one's end, and their CPU time."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as meet:
+        procs = [subprocess.Popen([sys.executable, "-c", _ONE_PROCESS, str(path), f"{k}/{m}", meet], env=env,
+                                  text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for k in range(m)]
+        ds = []
+        for p in procs:
+            o, e = p.communicate(timeout=600)
+            ds.append(json.loads(o.strip().splitlines()[-1]))
+            assert ds[-1]["ok"], e
+    return max(d["t1"] for d in ds) - min(d["t0"] for d in ds), sum(d["cpu"] for d in ds)
 
 
 def sweep_bench(quick=False, out=print):
@@ -602,7 +628,9 @@ def sweep_bench(quick=False, out=print):
     f = 1; 40 with --quick).
 
     One process: ``sweep.execute`` in a loop (the worker's code without Dask) in a child process with the workers'
-    environment (Dask's nanny gives its workers one BLAS thread). Then the sweep on a LocalCluster of 1 and of 2
+    environment (Dask's nanny gives its workers one BLAS thread). Two plain processes: the same, each with every
+    other case, started together: what two busy cores of this machine give without any engine (on a virtual
+    machine two busy cores are often slower each than one alone). Then the sweep on a LocalCluster of 1 and of 2
     worker processes, timed from the first case submitted to the last result written (starting the cluster is
     timed apart). Every process first runs one case (imports, caches). The three are run in turn, three times
     (once with --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed
@@ -612,8 +640,6 @@ def sweep_bench(quick=False, out=print):
     2 x (the cases' CPU) / (all the sweep's CPU).
     """
     import os
-    import subprocess
-    import sys
     import tempfile
     from pathlib import Path
 
@@ -627,7 +653,7 @@ def sweep_bench(quick=False, out=print):
             f"[fixed]\nforce = 1.0\n[vary]\naspect = {{ from = 1, to = 6, n = {na} }}\n"
             f"prestretch = {{ from = 1.5, to = 3, n = {nb} }}\n")
     n = na * nb
-    runs = {"one": [], 1: [], 2: []}  # (wall s, cpu s, busiest worker cpu s)
+    runs = {"one": [], "two": [], 1: [], 2: []}  # (wall s, cpu s, busiest worker cpu s)
     split = {1: [], 2: []}  # CPU s: the cases' own threads, the rest of the workers, this process
     busy = {1: [], 2: []}  # the cases' wall time over the sweep's: how many workers were in a case, on average
     env = dict(os.environ, **{k: str(v) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()})
@@ -644,11 +670,10 @@ def sweep_bench(quick=False, out=print):
                 start[k] = time.perf_counter() - t0
                 clusters[k][0].run(*warm)
             for r in range(repeat):
-                child = subprocess.run([sys.executable, "-c", _ONE_PROCESS, str(path)], env=env, text=True,
-                                       capture_output=True, timeout=600)
-                d = json.loads(child.stdout.strip().splitlines()[-1])
-                assert d["ok"], child.stderr
-                runs["one"].append((d["s"], d["cpu"], d["cpu"]))
+                one_s, one_cpu = _plain_processes(path, env, 1)
+                runs["one"].append((one_s, one_cpu, one_cpu))
+                two_s, two_cpu = _plain_processes(path, env, 2)
+                runs["two"].append((two_s, two_cpu, two_cpu))
                 for k in (1, 2):
                     client = clusters[k][0]
                     w0, c0 = client.run(time.process_time), time.process_time()
@@ -665,7 +690,7 @@ def sweep_bench(quick=False, out=print):
             for client, cluster in clusters.values():
                 client.close()
                 cluster.close()
-    one, w1, w2 = (min(x[0] for x in runs[k]) for k in ("one", 1, 2))
+    one, two, w1, w2 = (min(x[0] for x in runs[k]) for k in ("one", "two", 1, 2))
     cpu_one = float(np.median([x[1] for x in runs["one"]]))
     # per run: (the workers' and this process's CPU besides the cases) per case, and the speed-up that 2 workers
     # give on 2 otherwise idle cores if the cases cost what they cost in one process: 2 x cases / everything
@@ -674,11 +699,14 @@ def sweep_bench(quick=False, out=print):
     res = {"cases": n, "one_process_s": one, "workers1_s": w1, "workers2_s": w2, "runs": runs, "cpu_split_s": split,
            "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "speedup": one / w2,
            "cpu_one_process_s": cpu_one, "cpu_overhead_ms_1": 1e3 * over[1], "cpu_overhead_ms_2": 1e3 * over[2],
-           "speedup_idle_estimate": idle, "busy_workers": busy, "load_average": os.getloadavg()}
-    names = {"one": "one process", 1: "1 worker", 2: "2 workers"}
+           "speedup_idle_estimate": idle, "busy_workers": busy, "load_average": os.getloadavg(),
+           "two_processes_s": two, "speedup_two_processes": one / two, "dask_over_two_processes": w2 / two}
+    names = {"one": "one process", "two": "two plain processes", 1: "1 worker", 2: "2 workers"}
     out(f"{n} curves, {repeat} run(s) of each, wall s / CPU s: " + "; ".join(
         f"{names[k]}: {', '.join(f'{x[0]:.2f}/{x[1]:.2f}' for x in v)}" for k, v in runs.items()))
     out(f"one process      {one:.2f} s  ({1e3 * one / n:.1f} ms a case; CPU {1e3 * cpu_one / n:.1f} ms a case)")
+    out(f"two plain processes, half the cases each, started together (no Dask): {two:.2f} s, speed-up "
+        f"{one / two:.2f}: what this machine gives two processes at once, the ceiling of any engine")
     out(f"sweep, 1 worker  {w1:.2f} s  (cluster start {start[1]:.1f} s)")
     out(f"sweep, 2 workers {w2:.2f} s  (cluster start {start[2]:.1f} s)")
     out(f"overhead per case, wall (fastest 1-worker sweep against fastest one process): {res['overhead_ms']:.2f} ms")
@@ -692,7 +720,8 @@ def sweep_bench(quick=False, out=print):
     out(f"overhead per case, CPU (Dask and the table): {1e3 * over[1]:.2f} ms with 1 worker, {1e3 * over[2]:.2f} ms "
         "with 2")
     out(f"speed-up, 2 workers against one process: {res['speedup']:.2f} measured (fastest runs); {idle:.2f} "
-        "estimated for 2 idle cores from the CPU times, 2 x cases / (cases + overhead) (target >= 1.8)")
+        "estimated for 2 idle cores from the CPU times, 2 x cases / (cases + overhead) (target >= 1.8); "
+        f"2 workers take {w2 / two:.2f} times the two plain processes' time")
     la = res["load_average"]
     out(f"load average at the end: {la[0]:.1f} {la[1]:.1f} {la[2]:.1f} on {os.cpu_count()} cores (above the core "
         "count, other processes share the cores: wall times are longer than on an idle machine)")

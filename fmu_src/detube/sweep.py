@@ -51,6 +51,10 @@ SWEEP_KEYS = ("name", "description", "case", "scenario", "outputs")
 TAIL = {"status": "str", "error": "str", "run_s": "float", "cpu_s": "float", "worker": "str"}
 PARQUET_EVERY_S = 5.0
 TASK_S = 1.0  # aim for the CPU time of one Dask task (a batch of cheap cases)
+#: the least CPU time of a task towards the end of a sweep: Dask costs about 5 ms of CPU a task (scheduler, client
+#: and worker together, measured here with tasks that do nothing), so a task of 50 ms keeps that under a tenth,
+#: while the last task, the one the other workers may wait for, stays short
+MIN_TASK_S = 0.05
 MAX_BATCH = 100
 
 
@@ -743,12 +747,18 @@ class ResultTable:
         self.writer = csv.writer(self.fh)
         self._last_parquet, self._parquet_s = time.monotonic(), 0.0  # the first snapshot after PARQUET_EVERY_S
 
-    def add(self, row):
+    def add(self, row, flush=True):
+        """Append ``row``; ``flush=False`` leaves it in the file's buffer until the next ``flush()`` (the rows of
+        one task are written with one system call)."""
         self.writer.writerow([_cell(row.get(k), t) for k, t in self.types.items()])
-        self.fh.flush()
+        if flush:
+            self.fh.flush()
         self.rows[row["hash"]] = row
         if time.monotonic() - self._last_parquet > max(PARQUET_EVERY_S, 20 * self._parquet_s):
             self.write_parquet()  # at most 5% of the time goes to snapshots, however long the table
+
+    def flush(self):
+        self.fh.flush()
 
     def sorted_rows(self):
         return sorted(self.rows.values(), key=lambda r: (r["case"] is None, r["case"]))
@@ -974,7 +984,8 @@ def execute_batch(kind, cases, outputs):
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     """Keep ``2 x threads`` tasks in flight. A task is a batch of cases sized from the mean CPU time of a case so
     far to take about TASK_S (one case per task until the first results; at most MAX_BATCH; at most half of what
-    is left per thread, so that the batches shrink towards the end and every worker stays busy): Dask's cost per
+    is left per thread, so that the batches shrink towards the end and every worker stays busy, but not below
+    MIN_TASK_S, where Dask's own cost a task would begin to count): Dask's cost per
     task (milliseconds of CPU in the scheduler's process and the worker; a scheduler handles some thousands of
     tasks a second) is then small against the work even for 20-ms curves. CPU time rather than wall time, because
     other processes on the machine stretch the wall time. The cases of a batch whose worker died three times are
@@ -995,8 +1006,9 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     def batch_size():
         if not stats["n"]:
             return 1
-        b = int(TASK_S / max(stats["s"] / stats["n"], 1e-6))
-        return max(1, min(b, MAX_BATCH, len(queue) // (2 * nthreads)))
+        mean = max(stats["s"] / stats["n"], 1e-6)
+        b = min(int(TASK_S / mean), MAX_BATCH, len(queue) // (2 * nthreads))
+        return max(1, b, min(int(MIN_TASK_S / mean), MAX_BATCH))
 
     def submit():
         if singles:
@@ -1034,7 +1046,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
             for (i, h, p), r in zip(batch, results):
                 row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
                        **{k: r.get(k) for k in TAIL}}
-                table.add(row)
+                table.add(row, flush=on_result is not None)
                 stats["ran"] += 1
                 stats["failed"] += r["status"] != "ok"
                 if r.get("cpu_s") is not None:
@@ -1044,6 +1056,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
                     bar.update(r["status"])
                 if on_result:
                     on_result(row, client, cases_of)
+            table.flush()
             del meta[f.key]
             submit()
     except KeyboardInterrupt:
