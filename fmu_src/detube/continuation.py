@@ -19,6 +19,7 @@ last grid point.
 * ``gent_limit``: (I - 3)/Jlim reaches 1 - ``gent_margin`` anywhere (terminal): the chains are near full extension,
   where the stiffening is so steep that a physical membrane ruptures.
 """
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -137,12 +138,9 @@ class _Tracer:
         s = self.s
         lin = state.lin if state.lin is not None else s.residual(state.y, state.voltage, self.f)[1]
         n = 3 * s.m
-        ty0, tp0 = prev_t
-        rhs = np.zeros(n + 1)
-        rhs[n] = 1.0
-        d = s.linear_solve(lin, rhs, border=(s.phi_column(lin), self._row(prev_t), tp0))
-        ty, tp = d[:n], d[n]
-        norm = np.sqrt(self.wy * ty @ ty + tp * tp)
+        d = s.bordered_unit_solve(lin, (s.phi_column(lin), self._row(prev_t), prev_t[1]))
+        ty, tp = d[:n], float(d[n])
+        norm = math.sqrt(self.wy * float(ty @ ty) + tp * tp)
         return ty / norm, tp / norm
 
     def correct(self, state, t, ds, curv=None):

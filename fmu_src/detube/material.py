@@ -32,8 +32,10 @@ class GentDielectric:
         check_range("Jlim", self.jlim, lo=0.0, lo_open=True)
 
     def invariant(self, l1, l2):
-        """First invariant I = l1^2 + l2^2 + (l1 l2)^-2 of the incompressible membrane."""
-        return l1 * l1 + l2 * l2 + 1.0 / (l1 * l1 * l2 * l2)
+        """First invariant I = l1^2 + l2^2 + (l1 l2)^-2 of the incompressible membrane (rounded as in
+        ``stresses_and_invariant`` and ``stress_jacobian``, so that all three give the same I to the bit)."""
+        q1, q2 = l1 * l1, l2 * l2
+        return q1 + q2 + 1.0 / (q1 * q2)
 
     def gent_fraction(self, l1, l2):
         """(I - 3) / Jlim: 0 in the reference state, 1 at the Gent limit (chains fully extended)."""
@@ -51,12 +53,18 @@ class GentDielectric:
 
     def stresses(self, l1, l2, phi):
         """Nominal stresses (s1, s2) / mu."""
-        inv12 = 1.0 / (l1 * l1 * l2 * l2)
-        a1 = l1 - inv12 / l1
-        a2 = l2 - inv12 / l2
-        G = 1.0 / (1.0 - (l1 * l1 + l2 * l2 + inv12 - 3.0) / self.jlim)
+        s1, s2, _ = self.stresses_and_invariant(l1, l2, phi)
+        return s1, s2
+
+    def stresses_and_invariant(self, l1, l2, phi):
+        """Nominal stresses s1/mu, s2/mu and the invariant I in one pass (the tube's states need both: the hoop
+        stress for loss of tension, I for the Gent margin)."""
+        q1, q2 = l1 * l1, l2 * l2
+        inv12 = 1.0 / (q1 * q2)
+        inv = q1 + q2 + inv12
+        G = 1.0 / (1.0 - (inv - 3.0) / self.jlim)
         p2 = phi * phi
-        return G * a1 - p2 * l1 * l2 * l2, G * a2 - p2 * l1 * l1 * l2
+        return G * (l1 - inv12 / l1) - p2 * (l1 * q2), G * (l2 - inv12 / l2) - p2 * (q1 * l2), inv
 
     def stress_jacobian(self, l1, l2, phi):
         """Stresses and their derivatives.
@@ -66,7 +74,7 @@ class GentDielectric:
         """
         # common factors once (this runs at every Newton iteration of the tube solver)
         q1, q2, p = l1 * l1, l2 * l2, l1 * l2
-        inv12 = 1.0 / (p * p)
+        inv12 = 1.0 / (q1 * q2)
         i1, i2 = inv12 / q1, inv12 / q2
         a1 = l1 - inv12 / l1
         a2 = l2 - inv12 / l2

@@ -187,36 +187,60 @@ class Linearisation:
         d R3/d r = a20 = d12 sn/f,   d R3/d t = a21 = s1 cs/f,   d R3/d l1 = a22 = d11 sn/f,   d R1/d t = l1 sn;
 
     eliminating l1 = (b3 - a20 dr - a21 dt)/a22 leaves the 2M system whose diagonals are kept here in closed form
-    (``k00`` added to the r-r block except at the ring row, ``k01`` the r-t block, ``k10`` the t-r block, ``k11``
-    added to the t-t block), with ``c0``/``c1`` the multipliers of b3 in the reduced right-hand side. ``p`` is the
-    derivative of R by phi, ``q`` by the force.
+    (k00 added to the r-r block except at the ring row, k01 the r-t block, k10 the t-r block, k11 added to the
+    t-t block), with c0/c1 the multipliers of b3 in the reduced right-hand side. ``q`` is the derivative of R by
+    the force, ``TubeSolver.phi_column`` by phi.
+
+    Stored as the solver's hot loop uses it (each numpy call on arrays of M ~ 22 values costs about as much as its
+    arithmetic, so the fewer the better): ``a22``; ``ac`` the rows (a20, a21) and ``cc`` the rows (c0, c1), each
+    applied to both halves of a 2M-vector in one operation; ``kd`` the 4M values of the four reduced diagonals
+    with the differentiation matrices' own diagonals already added (the ring row's entries are the boundary
+    condition's 1 and 0), written into the matrix in one indexed assignment (``TubeSolver._kidx``).
     """
 
-    __slots__ = ("a20", "a21", "a22", "c0", "c1", "k00", "k01", "k10", "k11", "p2", "p3", "parts", "phi_col",
-                 "_snf", "_sn2f", "_f")
+    __slots__ = ("a22", "ac", "cc", "kd", "parts", "phi_col", "_snf", "_sn2f", "_f")
 
-    def __init__(self, solver, y, phi, f, parts, sn, cs):
-        s1, s2, d11, d12, d22, s1p, s2p = parts
-        inv_f = 1.0 / f
-        snf = sn * inv_f
-        sn2f = sn * snf
+    def __init__(self, solver, l1, f, parts, sn, cs, snf, sn2f):
+        s1, s2, d11, d12, d22, _, _ = parts
+        m = solver.m
         e = d12 / d11
         self.parts = parts
-        self.a20 = d12 * snf
-        self.a21 = s1 * (cs * inv_f)
-        self.a22 = d11 * snf
-        c0 = -cs / self.a22
-        c0[0] = 0.0  # the ring row of R1 is the boundary condition r = b, which has no l1
-        self.c0 = c0
-        self.c1 = e * sn
-        self.k00 = cs * e
-        self.k01 = y[2 * solver.m:] * sn + (s1 / d11) * (cs * cs / sn)
-        self.k10 = sn2f * (d22 - e * d12)
-        self.k11 = (snf * cs) * (2.0 * s2 - e * s1)
-        self.p2 = s2p * sn2f
-        self.p3 = s1p * snf
+        a22 = self.a22 = d11 * snf
+        ac = self.ac = np.empty((2, m))
+        np.multiply(d12, snf, out=ac[0])
+        np.multiply(s1, cs * (1.0 / f), out=ac[1])
+        cc = self.cc = np.empty((2, m))
+        np.divide(cs, a22, out=cc[0])
+        np.negative(cc[0], out=cc[0])
+        cc[0, 0] = 0.0  # the ring row of R1 is the boundary condition r = b, which has no l1
+        np.multiply(e, sn, out=cc[1])
+        kd = self.kd = np.empty(4 * m)
+        k = kd[:m]
+        np.multiply(cs, e, out=k)
+        k += solver._dE
+        kd[0] = 1.0
+        np.add(l1 * sn, (s1 / d11) * (cs * cs / sn), out=kd[m:2 * m])
+        kd[m] = 0.0
+        np.multiply(sn2f, d22 - e * d12, out=kd[2 * m:3 * m])
+        np.add((snf * cs) * (2.0 * s2 - e * s1), solver._dO, out=kd[3 * m:])
         self._snf, self._sn2f, self._f = snf, sn2f, f
         self.phi_col = None  # TubeSolver.phi_column, made once
+
+    @property
+    def a20(self):
+        return self.ac[0]
+
+    @property
+    def a21(self):
+        return self.ac[1]
+
+    @property
+    def c0(self):
+        return self.cc[0]
+
+    @property
+    def c1(self):
+        return self.cc[1]
 
     @property
     def q2(self):
@@ -254,14 +278,17 @@ class TubeSolver:
         K[0, :] = 0.0
         K[0, 0] = 1.0  # r(ring) = b replaces the kinematic equation at the ring point
         K[m:, m:] = self._kD_odd
-        self._K0 = K
         A = np.zeros((2 * m + 1, 2 * m + 1))
         A[:2 * m, :2 * m] = K
-        self._A0 = A  # the bordered matrix's template (the border is filled per solve)
+        # the templates of the reduced matrix and of the bordered one (the border is filled per solve), stored
+        # transposed: a C-ordered copy of K^T is K in the Fortran order LAPACK works in (no copy in getrf/gesv)
+        self._K0, self._A0 = K.T.copy(), A.T.copy()
         self._lu = None  # the last bordered factorisation (see linear_solve)
+        self._dE, self._dO = np.diag(self._kD_even).copy(), np.diag(self._kD_odd).copy()
         i = np.arange(m)
-        # flat indices of the diagonals of the four blocks, in the 2M x 2M matrix and in the bordered one
-        self._diag = {w: (i[1:] * w + i[1:], i[1:] * w + m + i[1:], (m + i) * w + i, (m + i) * w + m + i)
+        # flat indices, in the transposed templates, of the diagonals of the four blocks (r-r, r-t, t-r, t-t:
+        # the order of Linearisation.kd); K[i, j] sits at j * w + i
+        self._kidx = {w: np.concatenate((i * w + i, (m + i) * w + i, i * w + m + i, (m + i) * w + m + i))
                       for w in (2 * m, 2 * m + 1)}
         self._wL = self.grid.w * tube.aspect  # sum(wL * u) = int_{-L/2}^{L/2} u dZ for even u
         x = self.grid.x
@@ -281,15 +308,29 @@ class TubeSolver:
         m = self.m
         r, t, l1 = y[:m], y[m:2 * m], y[2 * m:]
         parts = self.mat.stress_jacobian(l1, r, phi)
-        s1, s2 = parts[0], parts[1]
-        sn, cs = np.cos(t), -np.sin(t)  # sin(theta), cos(theta) with theta = pi/2 + t
-        R = np.empty(3 * m)
-        R[:m] = self._kD_even @ r - l1 * cs
-        R[0] = r[0] - self.tube.prestretch
+        sn, st = np.cos(t), np.sin(t)  # sin(theta), -cos(theta) with theta = pi/2 + t
+        cs = -st
         snf = sn * (1.0 / f)
-        R[m:2 * m] = self._kD_odd @ t + s2 * (sn * snf)
-        R[2 * m:] = s1 * snf - 1.0
-        return R, Linearisation(self, y, phi, f, parts, sn, cs)
+        sn2f = sn * snf
+        R = np.empty(3 * m)
+        np.add(self._kD_even @ r, l1 * st, out=R[:m])
+        R[0] = r[0] - self.tube.prestretch
+        np.add(self._kD_odd @ t, parts[1] * sn2f, out=R[m:2 * m])
+        np.subtract(parts[0] * snf, 1.0, out=R[2 * m:])
+        return R, Linearisation(self, l1, f, parts, sn, cs, snf, sn2f)
+
+    def _check_axial(self, lin):
+        """SolverError if d s1 / d lambda1 vanishes at a node (|a22| below 1e-12 of its largest, or NaN)."""
+        a22 = lin.a22
+        lo, hi = a22.min(), a22.max()
+        if lo > 0.0:  # the common case: min |a22| and max |a22| without abs
+            ok = lo >= 1e-12 * max(1.0, hi)
+        else:
+            aa = abs(a22)
+            ok = aa.min() >= 1e-12 * max(1.0, aa.max())
+        if not ok:
+            raise SolverError("the axial balance is singular at a node (d s1 / d lambda1 = 0): a local "
+                              "electromechanical instability of the membrane")
 
     def linear_solve(self, lin, b, border=None):
         """Solve J d = b for the full Jacobian J (3M unknowns), or the bordered system with ``border`` =
@@ -300,74 +341,112 @@ class TubeSolver:
         called directly: at these sizes numpy's wrapper costs as much as the factorisation). The last bordered
         factorisation is kept: a second solve with the same Linearisation and border (the tangent of pseudo-
         arclength continuation, whose matrix is the last corrector step's) costs one back-substitution.
+        Raises SolverError if the matrix is singular (or the axial balance is, at a node).
         """
         m = self.m
-        a22 = lin.a22
         b = np.asarray(b, dtype=float)
-        b3 = b[2 * m:3 * m]
         if border is not None:
-            cached = self._lu
-            if (cached is not None and cached[0] is lin and cached[2] == border[2]
-                    and (cached[9] is border[0] or np.array_equal(cached[9], border[0]))
-                    and np.array_equal(cached[1], border[1])):
-                return self._bordered_back(lin, b, cached[3:9])
-        aa = abs(a22)
-        if not aa.min() >= 1e-12 * max(1.0, aa.max()):
-            raise SolverError("the axial balance is singular at a node (d s1 / d lambda1 = 0): a local "
-                              "electromechanical instability of the membrane")
-        c0, c1 = lin.c0, lin.c1
-        K = (self._K0 if border is None else self._A0).copy()
-        d00, d01, d10, d11 = self._diag[K.shape[0]]
-        K.flat[d00] += lin.k00[1:]
-        K.flat[d01] = lin.k01[1:]
-        K.flat[d10] = lin.k10
-        K.flat[d11] += lin.k11
+            factors = self._kept_factors(lin, border)
+            if factors is not None:
+                return self._bordered_back(lin, b, factors)
+        self._check_axial(lin)
+        m2 = 2 * m
+        b3 = b[m2:3 * m]
         if border is None:
-            rhs = np.empty((2 * m,) + b.shape[1:])
-            rhs[:m] = b[:m] - (c0 * b3.T).T
-            rhs[m:2 * m] = b[m:2 * m] - (c1 * b3.T).T
-            _, _, dd, info = _gesv(K, rhs, overwrite_a=1)
+            Kt = self._K0.copy()
+            Kt.flat[self._kidx[m2]] = lin.kd
+            if b.ndim == 1:
+                rhs = b[:m2] - (lin.cc * b3).ravel()
+            else:
+                rhs = np.empty((m2,) + b.shape[1:])
+                rhs[:m] = b[:m] - (lin.c0 * b3.T).T
+                rhs[m:] = b[m:m2] - (lin.c1 * b3.T).T
+            _, _, dd, info = _gesv(Kt.T, rhs, overwrite_a=1, overwrite_b=1)
             if info != 0:
                 raise SolverError("singular Newton matrix (the collocation equations have no unique solution here)")
-            d3 = ((b3.T - lin.a20 * dd[:m].T - lin.a21 * dd[m:].T) / a22).T
+            if b.ndim == 1:
+                d3 = (b3 - lin.ac[0] * dd[:m] - lin.ac[1] * dd[m:]) / lin.a22
+            else:
+                d3 = ((b3.T - lin.a20 * dd[:m].T - lin.a21 * dd[m:].T) / lin.a22).T
             return np.concatenate((dd, d3))
         col, row, corner = border
-        col3 = col[2 * m:]
-        gl = row[2 * m:] / a22
-        K[:m, 2 * m] = col[:m] - c0 * col3
-        K[m:2 * m, 2 * m] = col[m:2 * m] - c1 * col3
-        K[2 * m, :m] = row[:m] - gl * lin.a20
-        K[2 * m, m:2 * m] = row[m:2 * m] - gl * lin.a21
-        K[2 * m, 2 * m] = corner - gl @ col3
-        lu, piv, info = _getrf(K, overwrite_a=1)
+        col3 = col[m2:]
+        gl = row[m2:] / lin.a22
+        Kt = self._A0.copy()
+        Kt.flat[self._kidx[m2 + 1]] = lin.kd
+        np.subtract(col[:m2], (lin.cc * col3).ravel(), out=Kt[m2, :m2])    # K[:2M, 2M]
+        Kt[:m2, m2] = row[:m2] - (gl * lin.ac).ravel()                      # K[2M, :2M]
+        Kt[m2, m2] = corner - gl @ col3
+        lu, piv, info = _getrf(Kt.T, overwrite_a=1)
         if info != 0:
             raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
-        self._lu = (lin, np.array(row, dtype=float), corner, lu, piv, c0, c1, gl, col3,
-                    col if col is lin.phi_col else np.array(col, dtype=float))
-        return self._bordered_back(lin, b, self._lu[3:9])
+        factors = (lu, piv, gl, col3)
+        self._lu = (lin, row, np.array(row, dtype=float), corner,
+                    col if col is lin.phi_col else np.array(col, dtype=float), factors)
+        return self._bordered_back(lin, b, factors)
+
+    def _kept_factors(self, lin, border):
+        """The kept bordered factorisation if it is the one of (lin, border), else None. The row is compared by
+        value (a caller may have changed it in place), the column by identity (``phi_column``'s)."""
+        kept = self._lu
+        if kept is None or kept[0] is not lin or kept[3] != border[2]:
+            return None
+        col, row = border[0], np.asarray(border[1])
+        if not (kept[4] is col or np.array_equal(kept[4], col)):
+            return None
+        k = kept[2]
+        if not (row.shape == k.shape and (row == k).all()):
+            return None
+        return kept[5]
+
+    def bordered_unit_solve(self, lin, border):
+        """The bordered system's solution for the right-hand side (0, ..., 0, 1) (the tangent of pseudo-arclength
+        continuation), from the kept factorisation when it is (lin, border)'s: the same as
+        ``linear_solve(lin, e, border)``, with the zeros of e not carried through."""
+        factors = self._kept_factors(lin, border)
+        if factors is None:
+            b = np.zeros(3 * self.m + 1)
+            b[-1] = 1.0
+            return self.linear_solve(lin, b, border)
+        lu, piv, _, col3 = factors
+        m = self.m
+        rhs = np.zeros(2 * m + 1)
+        rhs[2 * m] = 1.0
+        dd, info = _getrs(lu, piv, rhs, overwrite_b=1)
+        dp = dd[2 * m]
+        out = np.empty(3 * m + 1)
+        out[:2 * m] = dd[:2 * m]
+        out[3 * m] = dp
+        np.divide(-(lin.ac[0] * dd[:m] + lin.ac[1] * dd[m:2 * m] + dp * col3), lin.a22, out=out[2 * m:3 * m])
+        return out
 
     def _bordered_back(self, lin, b, factors):
-        """The bordered solve from its factorisation (lu, piv, c0, c1, gl, col3): reduce the right-hand side,
+        """The bordered solve from its factorisation (lu, piv, gl, col3): reduce the right-hand side,
         back-substitute, recover lambda1."""
-        lu, piv, c0, c1, gl, col3 = factors
+        lu, piv, gl, col3 = factors
         m = self.m
         b3 = b[2 * m:3 * m]
         rhs = np.empty(2 * m + 1)
-        rhs[:m] = b[:m] - c0 * b3
-        rhs[m:2 * m] = b[m:2 * m] - c1 * b3
+        np.subtract(b[:2 * m], (lin.cc * b3).ravel(), out=rhs[:2 * m])
         rhs[2 * m] = b[3 * m] - gl @ b3
-        dd, info = _getrs(lu, piv, rhs)
-        d3 = (b3 - lin.a20 * dd[:m] - lin.a21 * dd[m:2 * m] - dd[2 * m] * col3) / lin.a22
-        return np.concatenate((dd[:2 * m], d3, dd[2 * m:]))
+        dd, info = _getrs(lu, piv, rhs, overwrite_b=1)
+        dp = dd[2 * m]
+        out = np.empty(3 * m + 1)
+        out[:2 * m] = dd[:2 * m]
+        out[3 * m] = dp
+        np.divide(b3 - lin.ac[0] * dd[:m] - lin.ac[1] * dd[m:2 * m] - dp * col3, lin.a22, out=out[2 * m:3 * m])
+        return out
 
     def phi_column(self, lin):
         """d R / d phi (a 3M-vector; the same array for the same Linearisation: do not modify it)."""
         col = lin.phi_col
         if col is None:
             m = self.m
-            col = lin.phi_col = np.zeros(3 * m)
-            col[m:2 * m] = lin.p2
-            col[2 * m:] = lin.p3
+            parts = lin.parts
+            col = lin.phi_col = np.empty(3 * m)
+            col[:m] = 0.0
+            np.multiply(parts[6], lin._sn2f, out=col[m:2 * m])
+            np.multiply(parts[5], lin._snf, out=col[2 * m:])
         return col
 
     def force_column(self, lin):
@@ -396,14 +475,14 @@ class TubeSolver:
     # ------------------------------------------------------------------ Newton
     def _admissible(self, y):
         """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test):
-        I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim (``GentDielectric.gent_fraction`` < 1, written out: this runs at
-        every Newton trial)."""
-        m = self.m
-        r, t, l1 = y[:m], y[m:2 * m], y[2 * m:]
-        if not (r.min() > 0.0 and l1.min() > 0.0 and abs(t).max() < 0.5 * np.pi):
+        I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim (``GentDielectric.gent_fraction`` < 1, written out with the same
+        rounding as ``GentDielectric.invariant``: this runs at every Newton trial)."""
+        Y = y.reshape(3, self.m)
+        U = Y[::2]  # r and lambda1
+        if not (U.min() > 0.0 and abs(Y[1]).max() < 0.5 * np.pi):
             return False
-        a = l1 * r
-        return bool((l1 * l1 + r * r + 1.0 / (a * a)).max() < 3.0 + self.mat.jlim)
+        Q = U * U
+        return bool((Q[0] + Q[1] + 1.0 / (Q[0] * Q[1])).max() < 3.0 + self.mat.jlim)
 
     def newton(self, y, phi, f, extra=None, max_iter=None, check_start=True):
         """Newton's method from ``y`` (and ``phi``); with ``extra``, phi is an unknown too.
@@ -427,17 +506,17 @@ class TubeSolver:
             if extra is None:
                 d = self.linear_solve(lin, -R)
                 dp = 0.0
-                norm0 = abs(R).max()
+                step = abs(d).max()  # NaN if any component is
+                g = 0.0
             else:
                 g, gy, gp = extra(self, y, phi, lin)
                 rhs = np.empty(n + 1)
-                rhs[:n] = -R
+                np.negative(R, out=rhs[:n])
                 rhs[n] = -g
                 d = self.linear_solve(lin, rhs, border=(self.phi_column(lin), gy, gp))
+                step = abs(d).max()
                 dp = d[n]
                 d = d[:n]
-                norm0 = max(abs(R).max(), abs(g))
-            step = max(abs(d).max(), abs(dp))  # NaN if any component is
             if not math.isfinite(step):
                 raise SolverError(f"non-finite Newton step at phi = {phi:.6g}, f = {f:.6g}", value=phi)
             # error left after this step: |d| theta/(1 - theta) with the contraction theta of the last two steps,
@@ -457,6 +536,7 @@ class TubeSolver:
                 yn = y + d
                 if self._admissible(yn):
                     return yn, phi + dp, it, lin
+            norm0 = abs(R).max() if extra is None else max(abs(R).max(), abs(g))
             lam = 1.0
             while True:
                 yn, pn = y + lam * d, phi + lam * dp
@@ -789,7 +869,10 @@ class TubeState:
 
     @cached_property
     def _stresses(self):
-        return self.solver.mat.true_stresses(self.lambda1, self.lambda2, self.voltage)
+        """(sigma1, sigma2, I) at the points, in one pass (``GentDielectric.stresses_and_invariant``)."""
+        l1, r = self.lambda1, self.r
+        s1, s2, inv = self.solver.mat.stresses_and_invariant(l1, r, self.voltage)
+        return s1 * l1, s2 * r, inv
 
     @property
     def sigma1(self):
@@ -853,19 +936,22 @@ class TubeState:
         case at the cost of one slope per local minimum. Where sigma2 is flat zero (the uniaxial middle of a long
         tube, below a noise level set by the resolution error; see the code) it counts as up to that level
         above its value, so that round-off there does not decide loss of tension.""" 
-        from scipy.optimize import minimize_scalar
-
-        g, mat, phi = self.solver.grid, self.solver.mat, self.voltage
+        solver = self.solver
+        g, mat, phi = solver.grid, solver.mat, self.voltage
         sig = self.sigma2
         x, m = g.x, g.m
-        inward, outward = self.solver._gaps
-        # the common case at once: if sigma2 cannot reach zero between points even falling at the steepest nodal
-        # slope across the widest interval, the smallest nodal value stands (every test below would say so)
+        inward, outward = solver._gaps
         lo_sig = float(sig.min())
-        # (1e-4 of the largest hoop stress bounds the noise level below, 10 resolution errors <= 1e-5 times the
-        # stiffness: far from zero no point is flat zero)
-        if (lo_sig >= 1e-4 * max(1.0, float(abs(sig).max()))
-                and lo_sig > float(abs(g.D_even @ sig).max()) * self.solver._gap_max):
+        big = max(1.0, float(sig.max()), -lo_sig)  # max(1, |sigma2| max)
+        # d sigma2/dx at the points: the derivative of the interpolant of the nodal values (to the discretisation
+        # error the slope of sigma2(l1(x), r(x))), and how far it could fall across the interval on its lower side
+        slope = g.D_even @ sig
+        fall = abs(slope) * np.where(slope > 0, inward, outward)
+        # the common case at once: no point is flat zero (1e-4 of the largest hoop stress bounds the noise level
+        # below, 10 resolution errors <= 1e-5 times the stiffness), and falling at its own slope across that
+        # interval no point reaches zero (the test below for the local minima, at every point): the smallest nodal
+        # value stands
+        if lo_sig >= 1e-4 * big and float((sig - fall).min()) >= 0.0:
             k = int(sig.argmin())
             return 0.5 * self.tube.aspect * float(x[k]), lo_sig
 
@@ -884,43 +970,52 @@ class TubeState:
         # and how small they are (so that the margin has no jump for the event location to find). A real loss of
         # tension is steep (at the ring, or a dip inside: b/B = 6) and gets no weight.
         w = None
-        noise = np.zeros(m)
-        if abs(sig).min() < 1e-4 * max(1.0, float(abs(sig).max())):  # the bound of the noise level (above)
+        noise = 0.0
+        asig = abs(sig)
+        if asig.min() < 1e-4 * big:  # the bound of the noise level (above)
             r, l1 = self.r, self.lambda1
             _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(l1, r, phi)
             rmax, lmax = float(r.max()), float(l1.max())
             noise = max(1e-9, 10.0 * self.resolution_error) * (r * (abs(d22) * rmax + abs(d12) * lmax)
                                                                + abs(s2n) * rmax)
-        if (abs(sig) < noise).any():
-            step = abs(np.diff(sig))  # change to the next point (differences: no derivative amplifies the noise)
-            fall = np.maximum(np.append(step, 0.0), np.append(0.0, step))
-            w = np.clip(1.0 - fall / noise, 0.0, 1.0) * np.clip(1.0 - abs(sig) / noise, 0.0, 1.0)
-            sig = sig + noise * w
+            if (asig < noise).any():
+                # change to the next point (differences: no derivative amplifies the noise), the larger of the
+                # two sides; the weights: clip(1 - fall/noise, 0, 1) clip(1 - |sigma2|/noise, 0, 1), whose upper
+                # clips never act (both ratios are >= 0)
+                step = abs(sig[1:] - sig[:-1])
+                flat = np.empty(m)
+                flat[0], flat[-1] = step[0], step[-1]
+                np.maximum(step[1:], step[:-1], out=flat[1:-1])
+                w = np.maximum(1.0 - flat / noise, 0.0) * np.maximum(1.0 - asig / noise, 0.0)
+                sig = sig + noise * w
+                slope = g.D_even @ sig
+                fall = abs(slope) * np.where(slope > 0, inward, outward)
         k = int(sig.argmin())
         best = (float(x[k]), float(sig[k]))
-        low = np.empty(m, dtype=bool)  # local minima of the nodal values (the last point's right is itself)
+        # the points where the interpolant could fall below the best value (or zero) within the interval on their
+        # lower side (best only falls, so those this rules out stay ruled out), and none where that fall is below
+        # the noise (the interpolant wiggles by the resolution error where sigma2 is flat zero; a real dip
+        # between points falls steeply: b/B = 6, 1e-3 and more); of those, the local minima of the nodal values
+        # (the last point's right is itself) are searched
+        cand = (sig - fall < min(best[1], 0.0)) & (fall > noise)
+        if not cand.any():
+            return 0.5 * self.tube.aspect * best[0], best[1]
+        low = np.empty(m, dtype=bool)
         low[0] = sig[0] <= sig[1]
         low[1:-1] = (sig[1:-1] <= sig[:-2]) & (sig[1:-1] <= sig[2:])
         low[-1] = sig[-1] <= sig[-2]
-        mins = np.flatnonzero(low)
-        # d sigma2/dx at the local minima: the derivative of the interpolant of the nodal values (one row of the
-        # differentiation matrix each; to the discretisation error the slope of sigma2(l1(x), r(x)))
-        slopes = g.D_even[mins] @ sig
-        # the interval towards lower values, and the first test below for all minima at once (best only falls,
-        # so those it rules out stay ruled out); and none where the fall across the interval is below the noise
-        # (the interpolant wiggles by the resolution error where sigma2 is flat zero; a real dip between points
-        # falls steeply: b/B = 6, 1e-3 and more)
-        width = np.where(slopes > 0, inward[mins], outward[mins])
-        fall = abs(slopes) * width
-        keep = (sig[mins] - fall < min(best[1], 0.0)) & (fall > noise[mins])
-        for i, slope in zip(mins[keep], slopes[keep]):
-            if slope > 0:      # lower towards the middle (smaller x)
+        from scipy.optimize import minimize_scalar
+
+        noise = np.broadcast_to(noise, (m,))
+        for i in np.flatnonzero(cand & low):
+            slope_i = slope[i]
+            if slope_i > 0:      # lower towards the middle (smaller x)
                 lo, hi, j = (x[i + 1] if i + 1 < m else 0.0), x[i], min(i + 1, m - 1)
-            elif slope < 0 and i > 0:
+            elif slope_i < 0 and i > 0:
                 lo, hi, j = x[i], x[i - 1], i - 1
             else:
                 continue
-            if sig[i] - abs(slope) * (hi - lo) >= min(best[1], 0.0):
+            if sig[i] - abs(slope_i) * (hi - lo) >= min(best[1], 0.0):
                 continue  # even falling at this slope across the interval it stays positive (or above the best)
             res = minimize_scalar(lambda t: float(at(t)[0]), bounds=(lo, hi), method="bounded",
                                   options={"xatol": 1e-12})
@@ -969,8 +1064,9 @@ class TubeState:
 
     @property
     def gent_fraction(self):
-        """Largest (I - 3)/Jlim along the tube (1 is the Gent limit)."""
-        return float(np.max(self.solver.mat.gent_fraction(self.lambda1, self.lambda2)))
+        """Largest (I - 3)/Jlim along the tube (1 is the Gent limit): (max I - 3)/Jlim, the same number (the
+        map is monotone, also in rounding)."""
+        return (float(self._stresses[2].max()) - 3.0) / self.solver.mat.jlim
 
     @cached_property
     def resolution_error(self):
