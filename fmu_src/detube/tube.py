@@ -295,7 +295,7 @@ class TubeSolver:
         # the interval from each point towards the middle (the last one's reaches x = 0) and towards the ring
         # (none for the ring point): where hoop_stress_minimum looks for a dip
         self._gaps = (x - np.append(x[1:], 0.0), np.append(0.0, x[:-1] - x[1:]))
-        self._gap_max = float(max(self._gaps[0].max(), self._gaps[1].max()))
+        self._minus_outward = -self._gaps[1]
         self._kappa = KAPPA0  # estimate of the quadratic-convergence constant (updated by newton)
 
     # ------------------------------------------------------------------ equations
@@ -322,7 +322,7 @@ class TubeSolver:
     def _check_axial(self, lin):
         """SolverError if d s1 / d lambda1 vanishes at a node (|a22| below 1e-12 of its largest, or NaN)."""
         a22 = lin.a22
-        lo, hi = a22.min(), a22.max()
+        lo, hi = a22[a22.argmin()], a22[a22.argmax()]
         if lo > 0.0:  # the common case: min |a22| and max |a22| without abs
             ok = lo >= 1e-12 * max(1.0, hi)
         else:
@@ -478,11 +478,14 @@ class TubeSolver:
         I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim (``GentDielectric.gent_fraction`` < 1, written out with the same
         rounding as ``GentDielectric.invariant``: this runs at every Newton trial)."""
         Y = y.reshape(3, self.m)
-        U = Y[::2]  # r and lambda1
-        if not (U.min() > 0.0 and abs(Y[1]).max() < 0.5 * np.pi):
+        r, l1 = Y[0], Y[2]
+        at = abs(Y[1])
+        # (min and max by their index: an argmax costs a quarter of a max at these sizes, and finds NaN too)
+        if not (r[r.argmin()] > 0.0 and l1[l1.argmin()] > 0.0 and at[at.argmax()] < 0.5 * np.pi):
             return False
-        Q = U * U
-        return bool((Q[0] + Q[1] + 1.0 / (Q[0] * Q[1])).max() < 3.0 + self.mat.jlim)
+        Q = Y[::2] * Y[::2]
+        inv = Q[0] + Q[1] + 1.0 / (Q[0] * Q[1])
+        return bool(inv[inv.argmax()] < 3.0 + self.mat.jlim)
 
     def newton(self, y, phi, f, extra=None, max_iter=None, check_start=True):
         """Newton's method from ``y`` (and ``phi``); with ``extra``, phi is an unknown too.
@@ -506,17 +509,18 @@ class TubeSolver:
             if extra is None:
                 d = self.linear_solve(lin, -R)
                 dp = 0.0
-                step = abs(d).max()  # NaN if any component is
                 g = 0.0
+                ad = abs(d)
             else:
                 g, gy, gp = extra(self, y, phi, lin)
                 rhs = np.empty(n + 1)
                 np.negative(R, out=rhs[:n])
                 rhs[n] = -g
                 d = self.linear_solve(lin, rhs, border=(self.phi_column(lin), gy, gp))
-                step = abs(d).max()
-                dp = d[n]
+                ad = abs(d)
+                dp = float(d[n])
                 d = d[:n]
+            step = float(ad[ad.argmax()])  # NaN if any component is
             if not math.isfinite(step):
                 raise SolverError(f"non-finite Newton step at phi = {phi:.6g}, f = {f:.6g}", value=phi)
             # error left after this step: |d| theta/(1 - theta) with the contraction theta of the last two steps,
@@ -822,6 +826,21 @@ class TubeSolver:
                 solver = solver.refined(state=e.state if layers else None)
 
 
+class _cached:
+    """``functools.cached_property`` without its lock (Python 3.11's takes one at every first access, a few
+    microseconds for a state made at every curve point): the value is computed once and stored in the instance's
+    ``__dict__``, which shadows this non-data descriptor from then on."""
+
+    def __init__(self, fn):
+        self.fn, self.name, self.__doc__ = fn, fn.__name__, fn.__doc__
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.fn(obj)
+        return value
+
+
 @dataclass
 class TubeState:
     """One equilibrium. Fields are normalised (docs/MODEL.md): lengths by B, stresses by mu, field by sqrt(mu/eps).
@@ -867,7 +886,7 @@ class TubeState:
     def lambda2(self):
         return self.r
 
-    @cached_property
+    @_cached
     def _stresses(self):
         """(sigma1, sigma2, I) at the points, in one pass (``GentDielectric.stresses_and_invariant``)."""
         l1, r = self.lambda1, self.r
@@ -886,17 +905,17 @@ class TubeState:
     def field(self):
         return self.solver.mat.field(self.lambda1, self.lambda2, self.voltage)
 
-    @cached_property
+    @_cached
     def z(self):
         """Axial position of each node, z(0) = 0."""
         g = self.solver.grid
         return 0.5 * self.tube.aspect * (g.D_odd_inv @ (self.lambda1 * np.sin(self.theta)))
 
-    @cached_property
+    @_cached
     def separation(self):
         return self.solver.separation_and_gradient(self.y)[0]
 
-    @cached_property
+    @_cached
     def capacitance(self):
         return self.solver.capacitance_and_gradient(self.y)[0]
 
@@ -924,7 +943,7 @@ class TubeState:
         sees the ring lose tension. The located loss of tension moves by the floor, 5e-11 mu."""
         return self.min_hoop_stress + HOOP_ROUNDOFF * self.solver.xtol
 
-    @cached_property
+    @_cached
     def hoop_stress_minimum(self):
         """(Z, sigma2) of the smallest true hoop stress along the tube, from the interpolating polynomials of r and
         lambda1, not only at the points: an interior minimum can be a narrow dip between two points (b/B = 6: a dip
@@ -941,19 +960,22 @@ class TubeState:
         sig = self.sigma2
         x, m = g.x, g.m
         inward, outward = solver._gaps
-        lo_sig = float(sig.min())
-        big = max(1.0, float(sig.max()), -lo_sig)  # max(1, |sigma2| max)
+        k = int(sig.argmin())
+        lo_sig = float(sig[k])
+        big = max(1.0, float(sig[sig.argmax()]), -lo_sig)  # max(1, |sigma2| max)
         # d sigma2/dx at the points: the derivative of the interpolant of the nodal values (to the discretisation
-        # error the slope of sigma2(l1(x), r(x))), and how far it could fall across the interval on its lower side
+        # error the slope of sigma2(l1(x), r(x))), and how far it could fall across the interval on its lower side:
+        # |slope| times the interval inward where the slope is positive, outward where negative
         slope = g.D_even @ sig
-        fall = abs(slope) * np.where(slope > 0, inward, outward)
+        fall = np.maximum(slope * inward, slope * solver._minus_outward)
         # the common case at once: no point is flat zero (1e-4 of the largest hoop stress bounds the noise level
         # below, 10 resolution errors <= 1e-5 times the stiffness), and falling at its own slope across that
         # interval no point reaches zero (the test below for the local minima, at every point): the smallest nodal
         # value stands
-        if lo_sig >= 1e-4 * big and float((sig - fall).min()) >= 0.0:
-            k = int(sig.argmin())
-            return 0.5 * self.tube.aspect * float(x[k]), lo_sig
+        if lo_sig >= 1e-4 * big:
+            gap = sig - fall
+            if gap[gap.argmin()] >= 0.0:
+                return 0.5 * self.tube.aspect * float(x[k]), lo_sig
 
         def at(xs):
             xs = np.atleast_1d(xs)
@@ -972,13 +994,14 @@ class TubeState:
         w = None
         noise = 0.0
         asig = abs(sig)
-        if asig.min() < 1e-4 * big:  # the bound of the noise level (above)
+        if asig[asig.argmin()] < 1e-4 * big:  # the bound of the noise level (above)
             r, l1 = self.r, self.lambda1
             _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(l1, r, phi)
-            rmax, lmax = float(r.max()), float(l1.max())
+            rmax, lmax = float(r[r.argmax()]), float(l1[l1.argmax()])
             noise = max(1e-9, 10.0 * self.resolution_error) * (r * (abs(d22) * rmax + abs(d12) * lmax)
                                                                + abs(s2n) * rmax)
-            if (asig < noise).any():
+            flat = asig < noise
+            if flat[flat.argmax()]:  # any
                 # change to the next point (differences: no derivative amplifies the noise), the larger of the
                 # two sides; the weights: clip(1 - fall/noise, 0, 1) clip(1 - |sigma2|/noise, 0, 1), whose upper
                 # clips never act (both ratios are >= 0)
@@ -989,8 +1012,8 @@ class TubeState:
                 w = np.maximum(1.0 - flat / noise, 0.0) * np.maximum(1.0 - asig / noise, 0.0)
                 sig = sig + noise * w
                 slope = g.D_even @ sig
-                fall = abs(slope) * np.where(slope > 0, inward, outward)
-        k = int(sig.argmin())
+                fall = np.maximum(slope * inward, slope * solver._minus_outward)
+                k = int(sig.argmin())
         best = (float(x[k]), float(sig[k]))
         # the points where the interpolant could fall below the best value (or zero) within the interval on their
         # lower side (best only falls, so those this rules out stay ruled out), and none where that fall is below
@@ -998,7 +1021,7 @@ class TubeState:
         # between points falls steeply: b/B = 6, 1e-3 and more); of those, the local minima of the nodal values
         # (the last point's right is itself) are searched
         cand = (sig - fall < min(best[1], 0.0)) & (fall > noise)
-        if not cand.any():
+        if not cand[cand.argmax()]:
             return 0.5 * self.tube.aspect * best[0], best[1]
         low = np.empty(m, dtype=bool)
         low[0] = sig[0] <= sig[1]
@@ -1066,14 +1089,18 @@ class TubeState:
     def gent_fraction(self):
         """Largest (I - 3)/Jlim along the tube (1 is the Gent limit): (max I - 3)/Jlim, the same number (the
         map is monotone, also in rounding)."""
-        return (float(self._stresses[2].max()) - 3.0) / self.solver.mat.jlim
+        inv = self._stresses[2]
+        return (float(inv[inv.argmax()]) - 3.0) / self.solver.mat.jlim
 
-    @cached_property
+    @_cached
     def resolution_error(self):
         """Estimate of the discretisation error: the size of the highest Chebyshev coefficients of r and lambda1
         relative to their largest, from the values at the points."""
         u = self.y.reshape(3, -1)[::2]  # r and lambda1
-        return float((abs(self.solver.grid.tail @ u.T).max(axis=0) / abs(u).max(axis=1)).max())
+        c = abs(self.solver.grid.tail @ u.T).T  # rows r, lambda1
+        au = abs(u)
+        return max(float(c[0, c[0].argmax()] / au[0, au[0].argmax()]),
+                   float(c[1, c[1].argmax()] / au[1, au[1].argmax()]))
 
     def sensitivities(self):
         """Derivatives of separation and charge with respect to voltage and force at fixed other load.
