@@ -273,6 +273,8 @@ class TubeSolver:
         k = 2.0 / tube.aspect  # d/dZ = (2/L) d/dx
         self._kD_even = k * self.grid.D_even
         self._kD_odd = k * self.grid.D_odd
+        self._kD = np.zeros((2 * m, 2 * m))
+        self._kD[:m, :m], self._kD[m:, m:] = self._kD_even, self._kD_odd
         K = np.zeros((2 * m, 2 * m))
         K[:m, :m] = self._kD_even
         K[0, :] = 0.0
@@ -313,9 +315,10 @@ class TubeSolver:
         snf = sn * (1.0 / f)
         sn2f = sn * snf
         R = np.empty(3 * m)
-        np.add(self._kD_even @ r, l1 * st, out=R[:m])
+        np.multiply(l1, st, out=R[:m])
+        np.multiply(parts[1], sn2f, out=R[m:2 * m])
+        R[:2 * m] += self._kD @ y[:2 * m]  # d/dZ of r (even) and of theta (odd): one block-diagonal product
         R[0] = r[0] - self.tube.prestretch
-        np.add(self._kD_odd @ t, parts[1] * sn2f, out=R[m:2 * m])
         np.subtract(parts[0] * snf, 1.0, out=R[2 * m:])
         return R, Linearisation(self, l1, f, parts, sn, cs, snf, sn2f)
 
@@ -354,7 +357,7 @@ class TubeSolver:
         b3 = b[m2:3 * m]
         if border is None:
             Kt = self._K0.copy()
-            Kt.flat[self._kidx[m2]] = lin.kd
+            Kt.ravel()[self._kidx[m2]] = lin.kd  # (a view: Kt is a fresh C-ordered copy)
             if b.ndim == 1:
                 rhs = b[:m2] - (lin.cc * b3).ravel()
             else:
@@ -373,7 +376,7 @@ class TubeSolver:
         col3 = col[m2:]
         gl = row[m2:] / lin.a22
         Kt = self._A0.copy()
-        Kt.flat[self._kidx[m2 + 1]] = lin.kd
+        Kt.ravel()[self._kidx[m2 + 1]] = lin.kd
         np.subtract(col[:m2], (lin.cc * col3).ravel(), out=Kt[m2, :m2])    # K[:2M, 2M]
         Kt[:m2, m2] = row[:m2] - (gl * lin.ac).ravel()                      # K[2M, :2M]
         Kt[m2, m2] = corner - gl @ col3
