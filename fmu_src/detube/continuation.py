@@ -6,7 +6,7 @@ must stop. Each step predicts along the tangent and corrects with the bordered N
 (the arclength equation is the extra equation); the step length adapts to the number of Newton iterations.
 
 Events are the zeros of scalar functions of the state, watched at every accepted point. When one changes sign
-between two points, its zero is found by the Illinois method on the arclength of the step, each trial being a
+between two points, its zero is found by Brent's method on the arclength of the step, each trial being a
 fully converged corrector, to a relative 1e-12 in arclength: the event is located to solver precision, not at the
 last grid point.
 
@@ -172,38 +172,34 @@ class _Tracer:
         return out
 
     def locate(self, state, t, ds, kind, g0, g1):
-        """Zero of indicator ``kind`` on the step from ``state`` along ``t`` (Illinois), as (state, tangent)."""
-        a, b, ga, gb = 0.0, ds, g0, g1
-        side = 0
-        best = None
-        widths = [abs(ds)]
-        for _ in range(120):
-            c = b - gb * (b - a) / (gb - ga)
-            # safeguard: the indicator is a minimum over the tube and can have a kink (a flat minimum elsewhere
-            # while the ring's value crosses zero), where the Illinois step creeps along one side; if the bracket
-            # has not halved in three steps, bisect
-            if len(widths) > 3 and widths[-1] > 0.5 * widths[-4]:
-                c = 0.5 * (a + b)
+        """Zero of indicator ``kind`` on the step from ``state`` along ``t``, as (state, tangent): Brent's method
+        (``scipy.optimize.brentq``) on the arclength of the step, bracketed by the values g0 at the start and g1
+        at the end (of opposite signs, or g1 zero), each trial a fully converged corrector, to 1e-12 of the step.
+
+        Why Brent: an indicator is a minimum over the tube and can have a kink - a flat minimum elsewhere while
+        the ring's value crosses zero (L/B = 20: a plateau at +1.2e-7 in the uniaxial middle) - where a regula
+        falsi keeps landing on the flat side, and Brent's inverse interpolation and bisection close in faster (at
+        the loss of tension of b/B = 3, f = 1: 26 trials at L/B = 20 and 12 at L/B = 0.5 instead of 58 and 22 with
+        the Illinois method this replaced, 4 instead of 5 at L/B = 6)."""
+        from scipy.optimize import brentq
+
+        seen = {}
+
+        def g(c):
+            if c == 0.0:
+                return g0
+            if c == ds:
+                return g1
             st = self.correct(state, t, c)
             tc = self.tangent(st, t)
-            gc = self.indicators(st, tc)[kind]
-            best = (st, tc)
-            if gc == 0.0 or abs(b - a) < 1e-12 * abs(ds):
-                break
-            if np.sign(gc) == np.sign(gb):
-                b, gb = c, gc
-                if side == -1:
-                    ga *= 0.5
-                side = -1
-            else:
-                a, ga = c, gc
-                if side == 1:
-                    gb *= 0.5
-                side = 1
-            widths.append(abs(b - a))
-            if abs(gc) < 1e-14:
-                break
-        return best
+            seen[c] = (st, tc)
+            return self.indicators(st, tc)[kind]
+
+        c = brentq(g, 0.0, ds, xtol=1e-12 * abs(ds), maxiter=120, full_output=True, disp=False)[0]
+        if c not in seen:  # the zero at an end of the step (g1 = 0), or a root brentq did not evaluate
+            st = self.correct(state, t, c)
+            seen[c] = (st, self.tangent(st, t))
+        return seen[c]
 
     def run(self, ds0, ds_max, max_steps, rest=None, estimate=False):
         """Trace from ``rest`` (solved here if None). With ``estimate``, return only the arclength to the first
