@@ -227,22 +227,6 @@ class Linearisation:
         self.phi_col = None  # TubeSolver.phi_column, made once
 
     @property
-    def a20(self):
-        return self.ac[0]
-
-    @property
-    def a21(self):
-        return self.ac[1]
-
-    @property
-    def c0(self):
-        return self.cc[0]
-
-    @property
-    def c1(self):
-        return self.cc[1]
-
-    @property
     def q2(self):
         """d R2 / d f (for sensitivities only: made when asked)."""
         return self.parts[1] * (self._sn2f * (-1.0 / self._f))
@@ -362,15 +346,15 @@ class TubeSolver:
                 rhs = b[:m2] - (lin.cc * b3).ravel()
             else:
                 rhs = np.empty((m2,) + b.shape[1:])
-                rhs[:m] = b[:m] - (lin.c0 * b3.T).T
-                rhs[m:] = b[m:m2] - (lin.c1 * b3.T).T
+                rhs[:m] = b[:m] - (lin.cc[0] * b3.T).T
+                rhs[m:] = b[m:m2] - (lin.cc[1] * b3.T).T
             _, _, dd, info = _gesv(Kt.T, rhs, overwrite_a=1, overwrite_b=1)
             if info != 0:
                 raise SolverError("singular Newton matrix (the collocation equations have no unique solution here)")
             if b.ndim == 1:
                 d3 = (b3 - lin.ac[0] * dd[:m] - lin.ac[1] * dd[m:]) / lin.a22
             else:
-                d3 = ((b3.T - lin.a20 * dd[:m].T - lin.a21 * dd[m:].T) / lin.a22).T
+                d3 = ((b3.T - lin.ac[0] * dd[:m].T - lin.ac[1] * dd[m:].T) / lin.a22).T
             return np.concatenate((dd, d3))
         col, row, corner = border
         col3 = col[m2:]
