@@ -30,6 +30,18 @@ def test_loss_of_tension_is_located_to_solver_precision():
     assert all(np.min(st.sigma2) > 0 for st in c.states[:-1])
 
 
+def test_loss_of_tension_behind_a_flat_middle_is_located_to_solver_precision():
+    # L/B = 20: the uniaxial middle holds the smallest hoop stress at a flat +1e-7 until the ring's falls through
+    # zero, a kinked minimum (a plateau on one side of the zero) where a regula falsi creeps along the plateau
+    s = TubeSolver(Tube(20.0, 3.0))
+    c = trace_curve(s, 1.0)
+    before = c.states[-2].hoop_stress_minimum
+    assert 0.0 < before[1] < 1e-6 and before[0] < 0.5 * 10.0        # the plateau, inside the tube
+    assert c.end_reason == "loss_of_tension" and abs(c.end.ring_hoop_stress) < 1e-10
+    y, phi, _, _ = c.end.solver.newton(c.states[-2].y, c.states[-2].voltage, 1.0, extra=ring_hoop_stress)
+    assert c.end.voltage == pytest.approx(phi, rel=1e-10)
+
+
 def test_short_tube_loses_tension_where_the_clamped_membrane_does():
     # For a short tube the whole membrane loses hoop tension at once: the state at loss of tension is the uniform
     # cylinder with s2 = 0, an exact solution for any L/B, whose voltage is the clamped membrane's.
