@@ -7,6 +7,7 @@ of the message. Never a traceback, never the catch-all "internal error".
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -137,6 +138,9 @@ CASES = [
      "would overwrite an input of the run"),
     ("default-out-is-scenario-folder", ("run", "out/actuator-step/scenario.toml", "--fmu", "FMU"), "SCENARIO-IN-OUT",
      2, "is the scenario's own folder"),
+    # --reference over a folder whose saved result is another command's (the envelope study's JSON)
+    ("reference-over-envelope-study", ("run", "SCEN", "--reference", "--fmu", "FMU"), "ENVELOPE-STUDY", 2,
+     "is not a saved run"),
     # the FMU's own words when it refuses the start, and a run that stops at a model limit: exit 3
     ("drive-1-GV", ("run", "SCEN", "--out", "OUT", "--fmu", "FMU"), edit(NOCIRCUIT, 'value = "3 kV"', 'value = "1 GV"'),
      2, "the FMU did not initialise: voltage = 1e+09 V is past loss of tension"),
@@ -164,6 +168,9 @@ def _materialise(tmp_path, fmu, args, text):
     elif text == "SCENARIO-IN-OUT":
         (d / "out" / "actuator-step").mkdir(parents=True)
         (d / "out" / "actuator-step" / "scenario.toml").write_text(ACT)
+    elif text == "ENVELOPE-STUDY":
+        for f in ("scenario.toml", "reference-summary.json"):
+            shutil.copy(os.path.join(ROOT, "scenarios", "harvest-envelope", f), d / f)
     elif isinstance(text, bytes):
         scen.write_bytes(text)
     elif text is not None:

@@ -192,6 +192,24 @@ def _run_outdir(args, sc):
     return prepare_outdir(out, protect=inputs)
 
 
+def _check_reference_target(sc):
+    """``--reference`` writes over the scenario folder's saved result: refused where that folder's
+    ``reference-summary.json`` is not a run's (an envelope study's, as in ``harvest-envelope``), before the run."""
+    import json
+
+    from .scenario import ScenarioError
+
+    ref = sc.folder / "reference-summary.json"
+    if ref.exists():
+        try:
+            held = json.loads(ref.read_text())
+        except ValueError:
+            held = {}
+        if not isinstance(held, dict) or "steps" not in held:
+            raise ScenarioError(f"{ref} is not a saved run (it holds another command's output, e.g. `detube "
+                                f"envelope --json`); --reference would overwrite it: write the run with --out")
+
+
 def cmd_run(args):
     from .cosim.fmu_driver import check_fmu
     from .cosim.runner import run_scenario
@@ -200,6 +218,8 @@ def cmd_run(args):
     from .scenario import check_step, load_scenario
 
     sc = load_scenario(_scenario_path(args.scenario))
+    if args.reference:
+        _check_reference_target(sc)
     if args.step is not None:
         check_step(sc, args.step, where="--step")
     if args.fmu is not None:
