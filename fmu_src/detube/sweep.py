@@ -15,9 +15,9 @@ A value may carry its unit ("10 mm"); it must fit the parameter (normalised curv
 scenario keys have the units of the scenario file). A case kind (``KINDS``) says what its parameters and outputs are
 called and runs one case; adding a kind is one class and one entry.
 
-Results go to ``results.csv`` (one line appended and flushed per case as it arrives) and ``results.parquet``
-(rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs, ``status`` (ok,
-failed, lost: its worker died three times running it), ``error``, ``run_s`` and ``cpu_s`` (wall and CPU time of
+Results go to ``results.csv`` (the rows of each Dask task appended and flushed when its results arrive) and
+``results.parquet`` (rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs, ``status`` (ok,
+failed, lost: its worker died a fourth time running it), ``error``, ``run_s`` and ``cpu_s`` (wall and CPU time of
 the case on its worker: their ratio shows how much other processes slowed it) and ``worker``. Each case is
 identified by a content hash of its kind, inputs (and scenario and netlist text) and of the detube version and
 sources, so a second run into the same folder skips what is done.
@@ -714,7 +714,7 @@ def _uncell(s, t):
 
 
 class ResultTable:
-    """``results.csv`` (appended, one flushed line per case: the journal a rerun reads) and ``results.parquet``
+    """``results.csv`` (appended, a line a case, flushed a task at a time: the journal a rerun reads) and ``results.parquet``
     (rewritten from all rows, through a temporary file and a rename, so a reader never sees half a file)."""
 
     def __init__(self, folder, types):
@@ -988,7 +988,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     MIN_TASK_S, where Dask's own cost a task would begin to count): Dask's cost per
     task (milliseconds of CPU in the scheduler's process and the worker; a scheduler handles some thousands of
     tasks a second) is then small against the work even for 20-ms curves. CPU time rather than wall time, because
-    other processes on the machine stretch the wall time. The cases of a batch whose worker died three times are
+    other processes on the machine stretch the wall time. The cases of a batch whose worker died a fourth time are
     sent again one per task, so that only the one that kills its worker is lost."""
     from collections import deque
 
