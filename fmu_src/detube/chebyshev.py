@@ -94,13 +94,34 @@ class LayerMap:
                                                  + 1.0 / np.sqrt((x + x0) ** 2 + e * e)), axis=0))
 
     def x(self, s):
+        """The map itself, x(s): Newton's method safeguarded by bisection (s(x) is increasing), each point started
+        from a bracket read off a table of s(x) at points that resolve every layer, so that a handful of steps
+        reach round-off. (Plain Newton from x = s overshoots across a layer narrower than about 0.02 and cycles;
+        the points it returned were then not the map's images of the Chebyshev points, and the operators built on
+        them were wrong.) Raises ValueError if it does not converge."""
         s = np.asarray(s, dtype=float)
-        x = s.copy()
-        for _ in range(200):
-            dx = (self.s(x) - s) / self.ds(x)
-            x = np.clip(x - dx, -1.0, 1.0)
-            if np.max(np.abs(dx)) < 1e-15:
-                break
+        t = [np.linspace(-1.0, 1.0, 513)]
+        for c, e in self.layers:
+            u = e * np.sinh(np.linspace(-1.0, 1.0, 257) * np.arcsinh(2.0 / e))
+            t += [c + u, -c + u]
+        xt = np.unique(np.clip(np.concatenate(t), -1.0, 1.0))
+        st = self.s(xt)
+        i = np.clip(np.searchsorted(st, s), 1, xt.size - 1)
+        lo, hi = xt[i - 1], xt[i]
+        x = lo + (hi - lo) * (s - st[i - 1]) / (st[i] - st[i - 1])
+        for _ in range(60):
+            g = self.s(x) - s
+            below = g < 0.0
+            lo = np.where(below, x, lo)
+            hi = np.where(below, hi, x)
+            xn = x - g / self.ds(x)
+            xn = np.where((xn >= lo) & (xn <= hi), xn, 0.5 * (lo + hi))
+            step = np.abs(xn - x).max()
+            x = xn
+            if step <= 1e-15:
+                return x
+        if np.abs(self.s(x) - s).max() > 1e-13:
+            raise ValueError(f"{self!r}: the inverse map did not converge")
         return x
 
     def __repr__(self):

@@ -136,25 +136,54 @@ HOOP_ROUNDOFF = 5.0
 
 #: a layer narrower than this (half width at half maximum of |dtheta/dx|, x = 2Z/L) gets a LayerMap on refinement
 LAYER_MAX_WIDTH = 0.1
+#: the narrowest layer map placed (a width near round-off would map all points into the layer)
+LAYER_MIN_WIDTH = 1e-6
+#: the most layers a map is given (each takes an equal part of the points in layers)
+MAX_LAYERS = 4
+
+
+def find_layers(state, samples=4001, floor=0.25):
+    """Where the meridian of ``state`` turns in thin layers, as a list of (x0, w) in the tube's coordinate
+    x = 2Z/L in [0, 1], steepest first: x0 a local maximum of |dtheta/dx| of the interpolating polynomial (sampled
+    at ``samples`` points uniform in x and as many uniform in the grid's Chebyshev variable) at least ``floor``
+    times the largest, w the larger distance from x0 to where |dtheta/dx| falls to half of that peak's value,
+    on either side within the peak itself (a second peak nearby is a layer of its own, not part of the width).
+    A weak force against a large hoop tension makes the film at the rings nearly radial, and the meridian folds
+    to axial over a length ~ f/s2 there: at the middle of a short tube, at a knee some radii from the ring of a
+    long one; under voltage the knee of a long tube near the Gent limit splits in two. Only layers narrower than
+    ``LAYER_MAX_WIDTH`` are listed (none for a smooth state)."""
+    g = state.solver.grid
+    x = np.linspace(0.0, 1.0, samples)
+    if g.map is not None:
+        x = np.unique(np.concatenate((x, g.map.x(np.linspace(0.0, 1.0, samples)))))
+    t = g.interpolate(state.y[g.m:2 * g.m], x, -1)
+    slope = np.abs(np.gradient(t, x))
+    top = slope.max()
+    inner = (slope[1:-1] >= slope[:-2]) & (slope[1:-1] > slope[2:])
+    peaks = list(np.nonzero(inner)[0] + 1)
+    peaks += [k for k in (0, x.size - 1) if slope[k] == top]
+    out = []
+    for i in sorted(set(peaks), key=lambda k: -slope[k]):
+        if slope[i] < floor * top:
+            break
+        half = slope < 0.5 * slope[i]
+        left = np.nonzero(half[:i])[0]
+        right = np.nonzero(half[i + 1:])[0]
+        lo = x[left[-1]] if left.size else 0.0
+        hi = x[i + 1 + right[0]] if right.size else 1.0
+        w = max(x[i] - lo if (left.size or i > 0) else 0.0, hi - x[i] if (right.size or i < x.size - 1) else 0.0,
+                x[min(i + 1, x.size - 1)] - x[max(i - 1, 0)])
+        if w >= LAYER_MAX_WIDTH or any(abs(x[i] - c) <= max(w, e) for c, e in out):
+            continue
+        out.append((float(x[i]), float(w)))
+    return out
 
 
 def find_layer(state, samples=4001):
-    """Where the meridian of ``state`` turns fastest, as (x0, w) in the tube's coordinate x = 2Z/L in [0, 1]: x0 the
-    largest |dtheta/dx| of the interpolating polynomial (sampled at ``samples`` points), w the larger distance
-    from x0 to where |dtheta/dx| falls to half of it. A weak force against a large hoop tension makes the film at
-    the rings nearly radial, and the meridian folds to axial over a length ~ f/s2 there: at the middle of a short
-    tube, at a knee some radii from the ring of a long one. Returns None if there is no layer narrower than
-    ``LAYER_MAX_WIDTH`` (for a smooth state)."""
-    g = state.solver.grid
-    x = np.linspace(0.0, 1.0, samples)
-    t = g.interpolate(state.y[g.m:2 * g.m], x, -1)
-    slope = np.abs(np.gradient(t, x))
-    i = int(np.argmax(slope))
-    above = x[slope >= 0.5 * slope[i]]
-    w = max(x[i] - above.min(), above.max() - x[i], x[1])
-    if w >= LAYER_MAX_WIDTH:
-        return None
-    return float(x[i]), float(w)
+    """The steepest layer of ``find_layers``, (x0, w), or None if there is none narrower than
+    ``LAYER_MAX_WIDTH``."""
+    found = find_layers(state, samples)
+    return found[0] if found else None
 
 
 class Extra(Protocol):
@@ -665,19 +694,18 @@ class TubeSolver:
                               limit=MAX_NODES)
         layer = self.layer
         if state is not None:
-            found = find_layer(state)
-            if found is not None:
-                # an unresolved state can look sharper than it is: an interior layer's width is kept above 0.02
-                # (narrower maps, 0.01 and below, converged to spurious states in the cases measured; at the ring,
-                # where the points cluster anyway, above 0.002), and shrinks by at most 0.7 from the width of the
-                # earlier layer it replaces. A layer that moved along the curve keeps its earlier place too (the
-                # curve starts at zero voltage again on the new grid); one near an earlier layer replaces it.
-                x0 = found[0]
+            found = find_layers(state)
+            if found:
+                # every thin layer of the state gets a share of the points, at 1.5 times its measured width (the
+                # width that converged fastest on the layers measured). An earlier layer that none of them
+                # overlaps keeps its place (the curve starts at zero voltage again on the new grid, and a layer
+                # moves along it), the most recent first, up to four layers in all. (A floor of 0.02 on the
+                # width, needed while LayerMap.x mis-inverted narrower maps, is gone: the fold at the middle of a
+                # short tube near the Gent limit is 1e-3 wide and narrower.)
+                new = [(x0, max(1.5 * w, LAYER_MIN_WIDTH)) for x0, w in found[:MAX_LAYERS]]
                 prev = layer.layers if layer is not None else ()
-                near = [e for c, e in prev if abs(c - x0) <= 2.0 * e + 3.0 * found[1]]
-                width = max(1.5 * found[1], 0.002 if x0 == 1.0 else 0.02, 0.7 * max(near, default=0.0))
-                old = [(c, e) for c, e in prev if abs(c - x0) > 2.0 * e + 3.0 * found[1]]
-                mapped = LayerMap(old[-2:] + [(x0, width)], 0.5)
+                old = [(c, e) for c, e in prev if all(abs(c - x0) > max(e, w) for x0, w in new)]
+                mapped = LayerMap(new + old[::-1][:MAX_LAYERS - len(new)], 0.5)
                 # the map helps where the layer is what the grid lacks, and can hurt where it is not (near the
                 # Gent limit the stiffening needs points everywhere): the state itself is solved on both finer
                 # grids, and the one with the smaller resolution error estimate is taken
