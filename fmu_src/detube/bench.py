@@ -195,25 +195,36 @@ def solver_bench(quick=False, out=print):
 
 
 def range_bench(quick=False, out=print):
-    """Curves across the validated range (L/B 0.05 to 20, f 0.05 to 5, b/B 1 to 0.99 of the Gent limit of the
-    pre-stretch, Jlim 10 and 120), each traced from zero voltage to its end by ``trace_curve`` with the default
-    grid and its refinements. Per curve: how it ended (or the error it raised), the grid it ended on (intervals,
-    layer map), the largest resolution error estimate along it, a refinement check (the end state solved again
-    on 1.5 times as many intervals with the same map: largest relative change of separation and charge) and the
-    CPU time. ``quick``: the 16 corners only."""
-    from .material import GentDielectric
+    """Curves across the validated range (L/B 0.05 to 20, f 0.05 to 5, b/B 1 to 0.99 of the tube's Gent limit at
+    that force, Jlim 10 and 120), each traced from zero voltage to its end by ``trace_curve`` with the default
+    grid and its refinements. The Gent limit of the pre-stretch is the tube's own (``gentbound.gent_prestretch``:
+    the largest b/B at which the rest state under that force stays inside the Gent margin), found first, with
+    its CPU time. Per curve: how it ended (or the error it raised), the grid it ended on (intervals, layer map),
+    the largest resolution error estimate along it, a refinement check (the end state solved again on 1.5 times
+    as many intervals with the same map: largest relative change of separation and charge) and the CPU time.
+    ``quick``: the 16 corners only."""
+    from .gentbound import gent_prestretch
 
     Ls = (0.05, 20.0) if quick else (0.05, 0.5, 2.0, 6.0, 20.0)
     fs = (0.05, 5.0) if quick else (0.05, 0.2, 1.0, 5.0)
     rows = []
     out(f"{'Jlim':>5}{'L/B':>6}{'f':>6}{'b/B':>8}  {'end':<16}{'N':>5}{'map':>24}{'states':>7}{'max res':>9}"
         f"{'refine':>9}{'CPU s':>7}")
+    bound_cpu = []
     for jlim in (10.0, 120.0):
-        top = 0.99 * GentDielectric(jlim).max_prestretch()
-        bs = (1.0, top) if quick else (1.0, 3.0, top)
         for a in Ls:
             for f in fs:
-                for b in bs:
+                t0 = time.process_time()
+                try:
+                    top = 0.99 * gent_prestretch(a, f, jlim)
+                except Exception as e:  # a failure is a result to print
+                    top = None
+                    rows.append(dict(jlim=jlim, aspect=a, force=f, prestretch=None, end=type(e).__name__,
+                                     error=f"Gent limit of the pre-stretch: {e}", cpu_s=time.process_time() - t0))
+                    out(f"{jlim:>5g}{a:>6g}{f:>6g}{'bound':>8}  {rows[-1]['end']:<16}{str(e)[:90]}")
+                bound_cpu.append(time.process_time() - t0)
+                bs = (1.0,) if quick else (1.0, 3.0)
+                for b in bs + ((top,) if top is not None else ()):
                     t0 = time.process_time()
                     row = dict(jlim=jlim, aspect=a, force=f, prestretch=b)
                     try:
@@ -236,7 +247,8 @@ def range_bench(quick=False, out=print):
     ok = [r for r in rows if "error" not in r]
     out(f"\n{len(ok)} of {len(rows)} curves traced to their end; largest resolution error {max(r['max_res'] for r in ok):.1e},"
         f" largest refinement change {max(r['refine'] for r in ok):.1e}; CPU: median "
-        f"{np.median([r['cpu_s'] for r in ok]):.2f} s, largest {max(r['cpu_s'] for r in ok):.2f} s")
+        f"{np.median([r['cpu_s'] for r in ok]):.2f} s, largest {max(r['cpu_s'] for r in ok):.2f} s; the Gent limit "
+        f"of the pre-stretch per (Jlim, L/B, f): median {np.median(bound_cpu):.2f} s, largest {max(bound_cpu):.2f} s")
     out(f"machine: {machine()}")
     return rows
 

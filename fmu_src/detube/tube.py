@@ -674,53 +674,65 @@ class TubeSolver:
         return st
 
     def refined(self, factor=1.5, state=None):
-        """A solver for the same tube with about ``factor`` times as many points (same tolerances).
+        """A solver for the same tube with about ``factor`` times as many points (same tolerances), or with a
+        better-placed map on as many.
 
-        With ``state`` (an unresolved state, ``ResolutionError.state``) whose meridian turns in a layer narrower
-        than ``LAYER_MAX_WIDTH`` (``find_layer``), the new grid can also put half of its points in that layer
-        (``chebyshev.LayerMap`` centred there, of width 1.5 times the layer's half width at half maximum: the
-        width that converged fastest on the layers measured, at the middle of L/B = 0.5, b/B = 6 and at the knee
-        of L/B = 20, b/B = 3, both at f = 0.05); 81 to 151 intervals then resolve what 401 Chebyshev intervals
-        without the map did not. Whether it does is decided on the state itself: solved again on the finer grid
-        with and without the new map, the smaller resolution error estimate wins. Without ``state`` the grid
-        keeps this solver's map (unmapped for ``TubeSolver(tube, nodes=n)``, all that the FMU rebuilds). Raises
-        SolverError past MAX_NODES intervals."""
+        With ``state`` (an unresolved state, ``ResolutionError.state``) whose meridian turns in layers narrower
+        than ``LAYER_MAX_WIDTH`` (``find_layers``), the new grid can also put half of its points in those layers
+        (``chebyshev.LayerMap`` centred at each, of width 1.5 times its half width at half maximum: the width
+        that converged fastest on the layers measured, at the middle of L/B = 0.5, b/B = 6 and at the knee of
+        L/B = 20, b/B = 3, both at f = 0.05). Whether it does is decided on the state itself, solved again on the
+        candidate grids: if the new map resolves it (estimate <= ``max_resolution_error``) on this solver's own
+        number of intervals and narrows or adds a layer (so that a sequence of such steps cannot cycle), that
+        grid is taken (a layer that sharpens along a path, at the Gent limit end of short tubes, is followed
+        without more points); otherwise the finer grid with the new map or with the old one, whichever gives the
+        smaller estimate. Without ``state`` the grid keeps this solver's map (unmapped for
+        ``TubeSolver(tube, nodes=n)``, all that the FMU rebuilds). Raises SolverError past MAX_NODES
+        intervals."""
         n = int(self.grid.n * factor) | 1
-        if n > MAX_NODES:
-            raise SolverError(f"the layer where the meridian turns is too thin to resolve with {MAX_NODES} Chebyshev "
-                              f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}"
-                              f"{', with a layer map' if self.layer is not None else ''}): the "
-                              "hoop tension far exceeds the axial force; raise the force or shorten the tube",
-                              limit=MAX_NODES)
+        fail = SolverError(f"the layer where the meridian turns is too thin to resolve with {MAX_NODES} Chebyshev "
+                           f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}"
+                           f"{', with a layer map' if self.layer is not None else ''}): the "
+                           "hoop tension far exceeds the axial force; raise the force or shorten the tube",
+                           limit=MAX_NODES)
         layer = self.layer
-        if state is not None:
-            found = find_layers(state)
-            if found:
-                # every thin layer of the state gets a share of the points, at 1.5 times its measured width (the
-                # width that converged fastest on the layers measured). An earlier layer that none of them
-                # overlaps keeps its place (the curve starts at zero voltage again on the new grid, and a layer
-                # moves along it), the most recent first, up to four layers in all. (A floor of 0.02 on the
-                # width, needed while LayerMap.x mis-inverted narrower maps, is gone: the fold at the middle of a
-                # short tube near the Gent limit is 1e-3 wide and narrower.)
-                new = [(x0, max(1.5 * w, LAYER_MIN_WIDTH)) for x0, w in found[:MAX_LAYERS]]
-                prev = layer.layers if layer is not None else ()
-                old = [(c, e) for c, e in prev if all(abs(c - x0) > max(e, w) for x0, w in new)]
-                mapped = LayerMap(new + old[::-1][:MAX_LAYERS - len(new)], 0.5)
-                # the map helps where the layer is what the grid lacks, and can hurt where it is not (near the
-                # Gent limit the stiffening needs points everywhere): the state itself is solved on both finer
-                # grids, and the one with the smaller resolution error estimate is taken
-                best = None
-                for cand in (mapped, layer):
-                    trial = TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
-                                       max_resolution_error=None, layer=cand)
-                    try:
-                        err = trial.solve(state.voltage, state.force, guess=trial.transfer(state)).resolution_error
-                    except SolverError:
-                        continue
-                    if best is None or err < best[0]:
-                        best = (err, cand)
-                if best is not None:
-                    layer = best[1]
+        found = find_layers(state) if state is not None else []
+        if found:
+            # every thin layer of the state gets a share of the points, at 1.5 times its measured width. An
+            # earlier layer that none of them overlaps keeps its place (the curve starts at zero voltage again on
+            # the new grid, and a layer moves along it), the most recent first, up to four layers in all. (A floor
+            # of 0.02 on the width, needed while LayerMap.x mis-inverted narrower maps, is gone: the fold at the
+            # middle of a short tube near the Gent limit is 1e-3 wide and narrower.)
+            new = [(x0, max(1.5 * w, LAYER_MIN_WIDTH)) for x0, w in found[:MAX_LAYERS]]
+            prev = layer.layers if layer is not None else ()
+            old = [(c, e) for c, e in prev if all(abs(c - x0) > max(e, w) for x0, w in new)]
+            mapped = LayerMap(new + old[::-1][:MAX_LAYERS - len(new)], 0.5)
+            # progress on the same number of intervals: a new layer, or one at most 0.8 times as wide as the
+            # earlier layer it replaces
+            narrower = any(all(abs(c - x0) > max(e, w) or w <= 0.8 * e for c, e in prev) for x0, w in new)
+            tol = self.max_resolution_error if self.max_resolution_error is not None else 1e-6
+
+            def trial(nodes, cand):
+                t = TubeSolver(self.tube, nodes=nodes, xtol=self.xtol, max_iter=self.max_iter,
+                               max_resolution_error=None, layer=cand)
+                try:
+                    return t.solve(state.voltage, state.force, guess=t.transfer(state)).resolution_error
+                except SolverError:
+                    return math.inf
+
+            if narrower and trial(self.grid.n, mapped) <= tol:
+                return TubeSolver(self.tube, nodes=self.grid.n, xtol=self.xtol, max_iter=self.max_iter,
+                                  max_resolution_error=self.max_resolution_error, layer=mapped)
+            if n > MAX_NODES:
+                raise fail
+            # the map helps where the layer is what the grid lacks, and can hurt where it is not (near the Gent
+            # limit the stiffening needs points everywhere): the smaller estimate of the two finer grids wins
+            errs = [(trial(n, cand), i, cand) for i, cand in enumerate((mapped, layer))]
+            best = min(errs, key=lambda e: (e[0], e[1]))
+            if math.isfinite(best[0]):
+                layer = best[2]
+        elif n > MAX_NODES:
+            raise fail
         return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
                           max_resolution_error=self.max_resolution_error, layer=layer)
 
