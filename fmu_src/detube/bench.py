@@ -241,7 +241,7 @@ def range_bench(quick=False, out=print):
                     if "error" in row:
                         out(f"{jlim:>5g}{a:>6g}{f:>6g}{b:>8.4g}  {row['end']:<16}{row['error'][:90]}")
                     else:
-                        lay = row["layer"].replace("LayerMap(", "").replace("; share 0.5)", "")
+                        lay = row["layer"].replace("LayerMap(", "").split("; share")[0]
                         out(f"{jlim:>5g}{a:>6g}{f:>6g}{b:>8.4g}  {row['end']:<16}{row['nodes']:>5d}{lay[:23]:>24}"
                             f"{row['states']:>7d}{row['max_res']:>9.1e}{row['refine']:>9.1e}{row['cpu_s']:>7.2f}")
     ok = [r for r in rows if "error" not in r]

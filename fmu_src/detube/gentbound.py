@@ -62,7 +62,7 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
     rest state there is not found directly), each step started from the last two by linear extrapolation, and
     the crossing located by the Illinois method to ``tol`` relative in b. Returns that b (at most
     ``GentDielectric.max_prestretch``). Raises ``SolverError`` if the rest state cannot be followed."""
-    from .tube import FORCE_RANGE, Tube, TubeSolver, TubeState, ResolutionError
+    from .tube import FORCE_RANGE, ResolutionError, Tube, TubeSolver
 
     check_range("force P/(2 pi mu B H)", force, *FORCE_RANGE)
     mat = GentDielectric(jlim)
@@ -108,7 +108,9 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
             else:
                 y = s.transfer(last).y
             try:
-                st = s.solve(0.0, force, guess=TubeState(s, y, 0.0, force, 0, None))
+                # Newton alone (``solve`` would fall back to a voltage ramp, of no use for a step in b)
+                yv, _, it, lin = s.newton(y, 0.0, force)
+                st = s._state(yv, 0.0, force, it, lin)
                 solver = s
                 return st
             except ResolutionError as e:

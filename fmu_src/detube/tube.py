@@ -186,6 +186,24 @@ def find_layer(state, samples=4001):
     return found[0] if found else None
 
 
+def _layer_map(found, prev):
+    """The LayerMap for the layers ``found`` (``find_layers``) on a grid whose map had the layers ``prev``: each at
+    1.5 times its measured width (the width that converged fastest on the layers measured), one within its width
+    of the middle or the ring put there; an earlier layer that none of them overlaps keeps its place (a curve starts
+    at zero voltage again on the new grid, and a layer moves along it), the most recent first, up to MAX_LAYERS
+    in all. The layers take K/(K + 1) of the Chebyshev variable's range (half for one), so that each keeps as
+    many points as the rest of the tube. (A floor of 0.02 on the width, needed while LayerMap.x mis-inverted
+    narrower maps, is gone: the fold at the middle of a short tube near the Gent limit is 1e-3 wide and
+    narrower.)"""
+    new = []
+    for x0, w in found[:MAX_LAYERS]:
+        e = max(1.5 * w, LAYER_MIN_WIDTH)
+        new.append((0.0 if x0 <= e else 1.0 if 1.0 - x0 <= 0.1 * e else x0, e))
+    old = [(c, e) for c, e in prev if all(abs(c - x0) > max(e, w) for x0, w in new)]
+    layers = new + old[::-1][:MAX_LAYERS - len(new)]
+    return LayerMap(layers, len(layers) / (len(layers) + 1.0))
+
+
 class Extra(Protocol):
     """One extra scalar equation g(y, phi) = 0 with phi as an extra unknown (a bordered Newton system)."""
 
@@ -546,23 +564,39 @@ class TubeSolver:
                         f"{fk:.6g} (largest (I-3)/Jlim there {gent(y):.3f})", value=f, limit=fk) from None
                 continue
             if gent(yn) >= gent_max:
-                # the rest state reaches the Gent margin between fn and fk: locate the force by bisection
-                lo, hi, ylo = fn, fk, y
-                while hi - lo > 1e-10 * hi:
-                    mid = 0.5 * (lo + hi)
-                    ym = self.newton(ylo, 0.0, mid)[0]
-                    if gent(ym) >= gent_max:
-                        lo = mid
-                    else:
-                        hi, ylo = mid, ym
-                raise LimitExceeded(
-                    f"no taut rest state for L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g} under "
-                    f"force {f:g}: below force {hi:.8g} the rest state passes the Gent limit margin "
-                    f"((I-3)/Jlim > {gent_max:g}): the force is too small to hold the pre-stretched tube open "
-                    "against its hoop tension", "gent_limit", value=f, limit=hi)
+                hi = None
+                if gent(y) < gent_max:
+                    # the rest state reaches the Gent margin between fn and fk: locate the force by bisection
+                    lo, hi, ylo = fn, fk, y
+                    while hi - lo > 1e-10 * hi:
+                        mid = 0.5 * (lo + hi)
+                        ym = self.newton(ylo, 0.0, mid)[0]
+                        if gent(ym) >= gent_max:
+                            lo = mid
+                        else:
+                            hi, ylo = mid, ym
+                raise self._gent_refusal(f, gent_max, hi)
             y, fk = yn, fn
             step = min(0.5, step * 1.5)
         return y
+
+    def _gent_refusal(self, f, gent_max, force_above=None):
+        """The LimitExceeded for a rest state past the Gent margin under force f: it names the tube's Gent limit of
+        the pre-stretch at that force (``gentbound.gent_prestretch``, the largest b/B whose rest state stays
+        inside the margin), and the force above which this pre-stretch's rest state is inside, if one was found."""
+        from .gentbound import gent_prestretch
+
+        t = self.tube
+        try:
+            bound = (f"; at this force the largest pre-stretch whose rest state stays inside it is "
+                     f"b/B = {gent_prestretch(t.aspect, f, t.jlim, 1.0 - gent_max):.8g} (the tube's Gent limit)")
+        except SolverError:
+            bound = ""
+        above = f"; at b/B = {t.prestretch:g} it stays inside for forces above {force_above:.8g}" if force_above else ""
+        return LimitExceeded(
+            f"no rest state inside the Gent margin for L/B = {t.aspect:g}, b/B = {t.prestretch:g} under force {f:g}: "
+            f"(I-3)/Jlim exceeds {gent_max:g}{bound}{above}", "gent_limit", value=t.prestretch,
+            limit=force_above)
 
     def _aspect_homotopy(self, f):
         y = None
@@ -698,36 +732,48 @@ class TubeSolver:
         layer = self.layer
         found = find_layers(state) if state is not None else []
         if found:
-            # every thin layer of the state gets a share of the points, at 1.5 times its measured width. An
-            # earlier layer that none of them overlaps keeps its place (the curve starts at zero voltage again on
-            # the new grid, and a layer moves along it), the most recent first, up to four layers in all. (A floor
-            # of 0.02 on the width, needed while LayerMap.x mis-inverted narrower maps, is gone: the fold at the
-            # middle of a short tube near the Gent limit is 1e-3 wide and narrower.)
-            new = [(x0, max(1.5 * w, LAYER_MIN_WIDTH)) for x0, w in found[:MAX_LAYERS]]
             prev = layer.layers if layer is not None else ()
-            old = [(c, e) for c, e in prev if all(abs(c - x0) > max(e, w) for x0, w in new)]
-            mapped = LayerMap(new + old[::-1][:MAX_LAYERS - len(new)], 0.5)
-            # progress on the same number of intervals: a new layer, or one at most 0.8 times as wide as the
-            # earlier layer it replaces
-            narrower = any(all(abs(c - x0) > max(e, w) or w <= 0.8 * e for c, e in prev) for x0, w in new)
             tol = self.max_resolution_error if self.max_resolution_error is not None else 1e-6
 
             def trial(nodes, cand):
                 t = TubeSolver(self.tube, nodes=nodes, xtol=self.xtol, max_iter=self.max_iter,
                                max_resolution_error=None, layer=cand)
                 try:
-                    return t.solve(state.voltage, state.force, guess=t.transfer(state)).resolution_error
+                    return t.solve(state.voltage, state.force, guess=t.transfer(state))
                 except SolverError:
-                    return math.inf
+                    return None
 
-            if narrower and trial(self.grid.n, mapped) <= tol:
-                return TubeSolver(self.tube, nodes=self.grid.n, xtol=self.xtol, max_iter=self.max_iter,
-                                  max_resolution_error=self.max_resolution_error, layer=mapped)
+            def err(st):
+                return st.resolution_error if st is not None else math.inf
+
+            # the width measured on an unresolved state is too wide (about twice, in the cases measured): the
+            # state is solved again on the new map and the layers measured there, up to three times, on this
+            # solver's number of intervals
+            mapped = _layer_map(found, prev)
+            for _ in range(3):
+                st = trial(self.grid.n, mapped)
+                if st is None:
+                    break
+                # progress on the same number of intervals: a new layer, or one at most 0.8 times as wide as the
+                # earlier layer it replaces (so that a sequence of such steps cannot cycle)
+                narrower = any(all(abs(c - x0) > max(e, w) or w <= 0.8 * e for c, e in prev)
+                               for x0, w in mapped.layers)
+                if narrower and err(st) <= tol:
+                    return TubeSolver(self.tube, nodes=self.grid.n, xtol=self.xtol, max_iter=self.max_iter,
+                                      max_resolution_error=self.max_resolution_error, layer=mapped)
+                again = find_layers(st)
+                if not again:
+                    break
+                remapped = _layer_map(again, prev)
+                if all(abs(w1 / w0 - 1.0) < 0.2 for (_, w0), (_, w1) in zip(mapped.layers, remapped.layers)) \
+                        and len(remapped.layers) == len(mapped.layers):
+                    break
+                mapped = remapped
             if n > MAX_NODES:
                 raise fail
             # the map helps where the layer is what the grid lacks, and can hurt where it is not (near the Gent
             # limit the stiffening needs points everywhere): the smaller estimate of the two finer grids wins
-            errs = [(trial(n, cand), i, cand) for i, cand in enumerate((mapped, layer))]
+            errs = [(err(trial(n, cand)), i, cand) for i, cand in enumerate((mapped, layer))]
             best = min(errs, key=lambda e: (e[0], e[1]))
             if math.isfinite(best[0]):
                 layer = best[2]
