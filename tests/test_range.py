@@ -138,3 +138,112 @@ def test_a_nearly_uniaxial_middle_does_not_end_the_curve_by_an_interpolation_wig
     for st in (c.states[len(c.states) // 2], c.end):
         x = fine.solve(st.voltage, 1.0, guess=fine.transfer(st))
         assert x.resolution_error < 1e-12 and x.sigma2.min() > 0.0
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The whole range at the tube's own Gent limit of the pre-stretch (issue 12 item 3)
+
+@pytest.mark.parametrize("centres", [[(0.0, 1e-2)], [(0.0, 1e-4)], [(0.0, 1e-6)], [(0.8, 5e-3), (1.0, 1e-3)],
+                                     [(0.3, 2e-4), (0.0, 3e-3), (0.6, 1e-2)]])
+@pytest.mark.parametrize("share", [0.5, 0.75])
+def test_a_narrow_layer_map_puts_the_points_at_the_maps_images(centres, share):
+    # x(s) must invert s(x) (given in closed form) at every Chebyshev point: plain Newton from x = s cycled across
+    # layers narrower than about 0.02 and returned points off the map (by up to 0.99 in s)
+    from detube.chebyshev import _full
+
+    m = LayerMap(centres, share)
+    s = _full(201)[0]
+    x = m.x(s)
+    assert np.all(np.diff(x) < 0) and x[0] == pytest.approx(1.0, abs=1e-15)
+    assert m.s(x) == pytest.approx(s, abs=1e-14)
+
+
+def test_a_narrow_map_resolves_an_arctangent_fold():
+    # the fold at the middle of a short tube is theta ~ atan(Z/w) (dtheta/dZ = -(s2/f) cos^2 near the middle):
+    # on a map of width 1.5 w its derivative converges geometrically (plain 201 intervals: error of order 1)
+    w = 1e-3
+    errs = []
+    for n in (101, 151, 201, 301):
+        g = HalfGrid(n, map=LayerMap([(0.0, 1.5 * w)]))
+        exact = 1.0 / (w * (1.0 + (g.x / w) ** 2))
+        errs.append(np.abs(g.D_odd @ np.arctan(g.x / w) - exact).max() / exact.max())
+    assert errs[-1] < 1e-6 and all(b < 0.2 * a for a, b in zip(errs, errs[1:]))
+    plain = HalfGrid(201)
+    exact = 1.0 / (w * (1.0 + (plain.x / w) ** 2))
+    assert np.abs(plain.D_odd @ np.arctan(plain.x / w) - exact).max() / exact.max() > 0.1
+
+
+def test_find_layers_sees_two_knees_apart():
+    # Jlim 10, L/B 20, b/B 3.4699 (0.99 of its Gent limit), f 0.05 under voltage: the knee splits in two; each is
+    # a layer of its own (one half-maximum width spanning both made a map too wide for either)
+    from detube.tube import find_layers
+
+    tube = Tube(20.0, 3.4699, 10.0)
+    s = TubeSolver(tube, nodes=401, layer=LayerMap([(0.7835, 0.0292)]), max_resolution_error=None)
+    st = s.solve(0.0, 0.05)
+    for phi in (0.3, 0.5, 0.68):
+        st = s.solve(phi, 0.05, guess=st)
+    found = find_layers(st)
+    assert len(found) >= 2
+    (x1, w1), (x2, w2) = sorted(found[:2])
+    assert x2 - x1 > max(w1, w2) and max(w1, w2) < 0.05
+
+
+def _resolved_end(tube, f):
+    """The curve at force f traced to its end; asserts the two resolution checks at 1e-6 and returns the curve."""
+    c = trace_curve(TubeSolver(tube), f)
+    assert max(s.resolution_error for s in c.states) <= 1e-6
+    end = c.end
+    assert end.solver.refinement_change(end) <= 1e-6
+    fs = finer(end.solver)
+    fine = fs.solve(end.voltage, f, guess=fs.transfer(end))
+    assert end.separation == pytest.approx(fine.separation, rel=1e-6)
+    assert end.charge == pytest.approx(fine.charge, rel=1e-6)
+    return c
+
+
+def test_the_middle_fold_of_a_short_tube_at_its_gent_limit_is_resolved():
+    # Jlim 120, L/B 0.5, f 0.05 at 0.99 of the tube's Gent limit: refused before ("too thin ... 401 intervals"),
+    # the fold at the middle is 1e-3 of the half length wide. Independent: solve_bvp from the state's profile,
+    # and a map of another width and share on 2.6 times the intervals. (The paper's shooting from the middle
+    # lands on another equilibrium here, with the middle radius 10.66 instead of 10.16: the problem is not
+    # unique this close to the Gent limit, and the curve is the one connected to the rest state.)
+    from detube.check import confirm_by_solve_bvp
+
+    tube = Tube(0.5, 0.99 * 10.98836574, 120.0)
+    c = _resolved_end(tube, 0.05)
+    end = c.end
+    assert c.end_reason == "gent_limit" and end.solver.layer is not None
+    dsep, _ = confirm_by_solve_bvp(end)
+    assert abs(dsep) < 1e-8
+    other = TubeSolver(tube, nodes=801, layer=LayerMap([(0.0, 6e-4)], 0.4), max_resolution_error=None)
+    ref = other.solve(end.voltage, 0.05, guess=other.transfer(end))
+    assert ref.resolution_error < 1e-10
+    assert end.separation == pytest.approx(ref.separation, rel=1e-8)
+    assert end.charge == pytest.approx(ref.charge, rel=1e-8)
+
+
+def test_the_shortest_tube_at_its_gent_limit_is_resolved_and_agrees_with_shooting():
+    tube = Tube(0.05, 0.99 * 11.02695439, 120.0)
+    c = _resolved_end(tube, 0.05)
+    end = c.end
+    assert c.end_reason == "gent_limit"
+    sh = shooting.shoot(tube, end.voltage, 0.05)
+    assert end.separation == pytest.approx(sh.separation, rel=1e-8)
+    assert end.charge == pytest.approx(sh.charge, rel=1e-8)
+
+
+@pytest.mark.parametrize("jlim", [10.0, 120.0])
+def test_a_long_tube_at_its_gent_limit_is_resolved(jlim):
+    # L/B 20, f 0.05 at 0.99 of the long tube's Gent limit (closed form): at Jlim 120 the bench's old b/B 10.97
+    # (0.99 of the Gent law's bound) has no rest state inside the margin; at Jlim 10 the knee splits under voltage
+    # and was refused at 401 intervals. Independent: solve_bvp from the state's profile
+    from detube.check import confirm_by_solve_bvp
+    from detube.gentbound import long_tube_gent_prestretch
+    from detube.material import GentDielectric
+
+    tube = Tube(20.0, 0.99 * long_tube_gent_prestretch(GentDielectric(jlim), 0.05), jlim)
+    c = _resolved_end(tube, 0.05)
+    assert c.end_reason == "loss_of_tension"
+    dsep, smin = confirm_by_solve_bvp(c.end)
+    assert abs(dsep) < 1e-8 and abs(smin) < 1e-8
