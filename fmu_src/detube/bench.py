@@ -245,8 +245,8 @@ def range_bench(quick=False, out=print):
                         out(f"{jlim:>5g}{a:>6g}{f:>6g}{b:>8.4g}  {row['end']:<16}{row['nodes']:>5d}{lay[:23]:>24}"
                             f"{row['states']:>7d}{row['max_res']:>9.1e}{row['refine']:>9.1e}{row['cpu_s']:>7.2f}")
     ok = [r for r in rows if "error" not in r]
-    out(f"\n{len(ok)} of {len(rows)} curves traced to their end; largest resolution error {max(r['max_res'] for r in ok):.1e},"
-        f" largest refinement change {max(r['refine'] for r in ok):.1e}; CPU: median "
+    out(f"\n{len(ok)} of {len(rows)} curves traced to their end; largest resolution error {max(r['max_res'] for r in ok):.2e},"
+        f" largest refinement change {max(r['refine'] for r in ok):.2e}; CPU: median "
         f"{np.median([r['cpu_s'] for r in ok]):.2f} s, largest {max(r['cpu_s'] for r in ok):.2f} s; the Gent limit "
         f"of the pre-stretch per (Jlim, L/B, f): median {np.median(bound_cpu):.2f} s, largest {max(bound_cpu):.2f} s")
     out(f"machine: {machine()}")

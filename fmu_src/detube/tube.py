@@ -140,6 +140,9 @@ LAYER_MAX_WIDTH = 0.1
 LAYER_MIN_WIDTH = 1e-6
 #: the most layers a map is given (each takes an equal part of the points in layers)
 MAX_LAYERS = 4
+#: the most re-maps on one number of intervals in a row (a new layer counts as progress; with more layers seen than
+#: a map holds, this bounds the sequence)
+MAX_REMAPS = 6
 
 
 def find_layers(state, samples=4001, floor=0.25):
@@ -758,9 +761,13 @@ class TubeSolver:
                 # earlier layer it replaces (so that a sequence of such steps cannot cycle)
                 narrower = any(all(abs(c - x0) > max(e, w) or w <= 0.8 * e for c, e in prev)
                                for x0, w in mapped.layers)
-                if narrower and err(st) <= tol:
-                    return TubeSolver(self.tube, nodes=self.grid.n, xtol=self.xtol, max_iter=self.max_iter,
-                                      max_resolution_error=self.max_resolution_error, layer=mapped)
+                # (_remaps: how many re-maps on this number of intervals led to this solver)
+                remaps = getattr(self, "_remaps", 0)
+                if narrower and err(st) <= tol and remaps < MAX_REMAPS:
+                    out = TubeSolver(self.tube, nodes=self.grid.n, xtol=self.xtol, max_iter=self.max_iter,
+                                     max_resolution_error=self.max_resolution_error, layer=mapped)
+                    out._remaps = remaps + 1
+                    return out
                 again = find_layers(st)
                 if not again:
                     break
