@@ -17,8 +17,6 @@ limit before any voltage is applied. For a long tube it is ``long_tube_gent_pres
 (10.91 at Jlim = 120 and f = 0.05 to 1, against max_prestretch 11.08); for any tube ``gent_prestretch`` finds it
 with the collocation solver (continuation of the rest state in b, then the Illinois method on the Gent fraction).
 """
-import math
-
 import numpy as np
 from scipy.optimize import brentq
 
@@ -58,10 +56,12 @@ def long_tube_gent_prestretch(mat, force, margin=GENT_MARGIN):
 def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
     """The largest pre-stretch b/B at which the rest state of the tube (``aspect`` L/B, ``jlim``) under normalised
     ``force`` stays inside the Gent margin: (I - 3)/Jlim <= 1 - ``margin`` everywhere, the state resolved to the
-    solver's 1e-6. Found by following the rest state in b from 0.9 times the long tube's bound (or lower, if the
-    rest state there is not found directly), each step started from the last two by linear extrapolation, and
-    the crossing located by the Illinois method to ``tol`` relative in b. Returns that b (at most
-    ``GentDielectric.max_prestretch``). Raises ``SolverError`` if the rest state cannot be followed."""
+    solver's 1e-6 (so b is accurate to about 1e-7 relative; the long tube's agrees with the closed form to that).
+    Found by following the rest state in b from 0.9 times the long tube's bound (or lower, if the rest state there
+    is not found directly or is past the margin already), each step started on the tangent (Newton alone, the grid
+    refined with layer maps where the state needs it), and the crossing located by the Illinois method to ``tol``
+    relative in b. Returns that b (at most ``GentDielectric.max_prestretch``; CPU 0.01 to 3 s on the range bench's
+    tubes, up to 9 s elsewhere in the range). Raises ``SolverError`` if the rest state cannot be followed."""
     from .tube import FORCE_RANGE, ResolutionError, Tube, TubeSolver
 
     check_range("force P/(2 pi mu B H)", force, *FORCE_RANGE)
@@ -73,9 +73,12 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
     for _ in range(8):
         try:
             start, solver = TubeSolver(Tube(aspect, b0, jlim)).solve_resolved(0.0, force, layers=True)
-            break
+            if start.gent_fraction <= goal:
+                break
+            start = None
         except SolverError:
-            b0 = 1.0 + 0.5 * (b0 - 1.0)
+            pass
+        b0 = 1.0 + 0.5 * (b0 - 1.0)
     if start is None:
         raise SolverError(f"no rest state found for L/B = {aspect:g} under force {force:g} to start from",
                           value=force)
@@ -85,8 +88,6 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
         Newton fails from there, by way of the midpoint."""
         try:
             return at1(b, near)
-        except ResolutionError:
-            raise
         except SolverError:
             if depth >= 6:
                 raise
@@ -118,9 +119,6 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
                 solver = s.refined(state=e.state)
                 near = [e.state]
 
-    if start.gent_fraction > goal:
-        raise SolverError(f"the rest state of L/B = {aspect:g} under force {force:g} is past the Gent margin at "
-                          f"b/B = {b0:g} already", value=force)
     path = [start]
     db = 0.05 * (top - b0)
     lo = hi = None
@@ -160,5 +158,5 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
                 gb *= 0.5
             side = 1
         if abs(gm) < 1e-14:
-            return m if math.isfinite(m) else a
+            return m
     return a

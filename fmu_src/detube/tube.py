@@ -598,7 +598,7 @@ class TubeSolver:
         above = f"; at b/B = {t.prestretch:g} it stays inside for forces above {force_above:.8g}" if force_above else ""
         return LimitExceeded(
             f"no rest state inside the Gent margin for L/B = {t.aspect:g}, b/B = {t.prestretch:g} under force {f:g}: "
-            f"(I-3)/Jlim exceeds {gent_max:g}{bound}{above}", "gent_limit", value=t.prestretch,
+            f"(I-3)/Jlim exceeds {gent_max:g}{bound}{above}", "gent_limit", value=f,
             limit=force_above)
 
     def _aspect_homotopy(self, f):
