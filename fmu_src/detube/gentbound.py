@@ -110,7 +110,7 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
                 y = s.transfer(last).y
             try:
                 # Newton alone (``solve`` would fall back to a voltage ramp, of no use for a step in b)
-                yv, _, it, lin = s.newton(y, 0.0, force)
+                yv, _, it, lin = s.newton(y, 0.0, force, max_iter=12)  # fail fast: a shorter step follows
                 st = s._state(yv, 0.0, force, it, lin)
                 solver = s
                 return st
