@@ -60,8 +60,8 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
     Found by following the rest state in b from 0.9 times the long tube's bound (or lower, if the rest state there
     is not found directly or is past the margin already), each step started on the tangent (Newton alone, the grid
     refined with layer maps where the state needs it), and the crossing located by the Illinois method to ``tol``
-    relative in b. Returns that b (at most ``GentDielectric.max_prestretch``; CPU 0.01 to 3 s on the range bench's
-    tubes, up to 9 s elsewhere in the range). Raises ``SolverError`` if the rest state cannot be followed."""
+    relative in b. Returns that b (at most ``GentDielectric.max_prestretch``; CPU 0.01 to 1.4 s on the range bench's
+    tubes, at most 1.5 s on the random tubes tried). Raises ``SolverError`` if the rest state cannot be followed."""
     from .tube import FORCE_RANGE, ResolutionError, Tube, TubeSolver
 
     check_range("force P/(2 pi mu B H)", force, *FORCE_RANGE)
