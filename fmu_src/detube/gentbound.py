@@ -59,9 +59,10 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
     solver's 1e-6 (so b is accurate to about 1e-7 relative; the long tube's agrees with the closed form to that).
     Found by following the rest state in b from 0.9 times the long tube's bound (or lower, if the rest state there
     is not found directly or is past the margin already), each step started on the tangent (Newton alone, the grid
-    refined with layer maps where the state needs it), and the crossing located by the Illinois method to ``tol``
-    relative in b. Returns that b (at most ``GentDielectric.max_prestretch``; CPU 0.01 to 1.4 s on the range bench's
-    tubes, at most 1.5 s on the random tubes tried). Raises ``SolverError`` if the rest state cannot be followed."""
+    refined with layer maps where the state needs it) and aimed a little past the crossing that the last two
+    states extrapolate to, and the crossing located by the Illinois method to ``tol``
+    relative in b. Returns that b (at most ``GentDielectric.max_prestretch``; CPU median 0.08 s, at most 3.9 s, on 85
+    tubes drawn at random in the range). Raises ``SolverError`` if the rest state cannot be followed."""
     from .tube import FORCE_RANGE, ResolutionError, Tube, TubeSolver
 
     check_range("force P/(2 pi mu B H)", force, *FORCE_RANGE)
@@ -123,7 +124,15 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
     db = 0.05 * (top - b0)
     lo = hi = None
     while hi is None:
-        b = min(path[-1].tube.prestretch + db, top)
+        b1 = path[-1].tube.prestretch
+        step = min(db, 0.5 * (top - b1))  # the law's own bound, where no state is, is approached, not stepped on
+        if len(path) >= 2:
+            # aim a little past where the Gent fraction, extrapolated linearly from the last two states, crosses
+            g0, g1 = path[-2].gent_fraction - goal, path[-1].gent_fraction - goal
+            slope = (g1 - g0) / (b1 - path[-2].tube.prestretch)
+            if slope > 0:
+                step = min(step, 1.2 * (-g1 / slope) + 1e-6 * b1)
+        b = b1 + step
         try:
             st = at(b, path[-2:])
         except SolverError:
@@ -134,7 +143,7 @@ def gent_prestretch(aspect, force, jlim=120.0, margin=GENT_MARGIN, tol=1e-9):
             continue
         if st.gent_fraction > goal:
             lo, hi = path[-1], st
-        elif b >= top:
+        elif top - b <= 1e-9 * top:
             return mat.max_prestretch()
         else:
             path.append(st)
