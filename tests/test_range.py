@@ -247,3 +247,26 @@ def test_a_long_tube_at_its_gent_limit_is_resolved(jlim):
     assert c.end_reason == "loss_of_tension"
     dsep, smin = confirm_by_solve_bvp(c.end)
     assert abs(dsep) < 1e-8 and abs(smin) < 1e-8
+
+
+@pytest.mark.parametrize("aspect, force", [(0.05, 0.2), (0.5, 0.2), (2.0, 0.05), (2.0, 0.2), (6.0, 0.05), (6.0, 0.2),
+                                           (20.0, 0.2)])
+def test_the_other_former_holes_at_the_tubes_gent_limit_are_resolved(aspect, force):
+    # the rest of the range bench's former holes (Jlim 120, f <= 0.2), at 0.99 of the tube's Gent limit: each
+    # resolved to 1e-6 (estimate and refinement) and within 1e-6 of an independent solution, the paper's shooting
+    # for the short tubes, solve_bvp from the traced state for the long ones (shooting is ill-conditioned there)
+    from detube.check import confirm_by_solve_bvp
+    from detube.gentbound import gent_prestretch
+
+    tube = Tube(aspect, 0.99 * gent_prestretch(aspect, force, 120.0), 120.0)
+    c = _resolved_end(tube, force)
+    end = c.end
+    if aspect <= 0.5:
+        sh = shooting.shoot(tube, end.voltage, force)
+        assert end.separation == pytest.approx(sh.separation, rel=1e-6)
+        assert end.charge == pytest.approx(sh.charge, rel=1e-6)
+    else:
+        dsep, smin = confirm_by_solve_bvp(end)
+        assert abs(dsep) < 1e-6
+        if c.end_reason == "loss_of_tension":     # solve_bvp's smallest hoop stress is zero there too
+            assert abs(smin) < 1e-6
