@@ -60,8 +60,7 @@ class LayerMap:
     intervals) and stays Chebyshev-like elsewhere; the map is
     analytic off x = +-x_k +- i e_k, so a solution with a layer of width ~ e_k converges geometrically in s.
     A centre 0 is a layer at the middle of the tube (its two terms coincide), 1 one at the ring. ``layers`` is a
-    sequence of (centre, width). x(s) is found by Newton's method (s is increasing, so it converges from x = s),
-    to round-off.
+    sequence of (centre, width). x(s) is found to round-off by Newton's method safeguarded by bisection (``x``).
     """
 
     def __init__(self, layers, share=0.5):
