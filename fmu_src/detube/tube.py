@@ -136,25 +136,75 @@ HOOP_ROUNDOFF = 5.0
 
 #: a layer narrower than this (half width at half maximum of |dtheta/dx|, x = 2Z/L) gets a LayerMap on refinement
 LAYER_MAX_WIDTH = 0.1
+#: the narrowest layer map placed (a width near round-off would map all points into the layer)
+LAYER_MIN_WIDTH = 1e-6
+#: the most layers a map is given (each takes an equal part of the points in layers)
+MAX_LAYERS = 4
+#: the most re-maps on one number of intervals in a row (a new layer counts as progress; with more layers seen than
+#: a map holds, this bounds the sequence)
+MAX_REMAPS = 6
+
+
+def find_layers(state, samples=4001, floor=0.25):
+    """Where the meridian of ``state`` turns in thin layers, as a list of (x0, w) in the tube's coordinate
+    x = 2Z/L in [0, 1], steepest first: x0 a local maximum of |dtheta/dx| of the interpolating polynomial (sampled
+    at ``samples`` points uniform in x and as many uniform in the grid's Chebyshev variable) at least ``floor``
+    times the largest, w the larger distance from x0 to where |dtheta/dx| falls to half of that peak's value,
+    on either side within the peak itself (a second peak nearby is a layer of its own, not part of the width).
+    A weak force against a large hoop tension makes the film at the rings nearly radial, and the meridian folds
+    to axial over a length ~ f/s2 there: at the middle of a short tube, at a knee some radii from the ring of a
+    long one; under voltage the knee of a long tube near the Gent limit splits in two. Only layers narrower than
+    ``LAYER_MAX_WIDTH`` are listed (none for a smooth state)."""
+    g = state.solver.grid
+    x = np.linspace(0.0, 1.0, samples)
+    if g.map is not None:
+        x = np.unique(np.concatenate((x, g.map.x(np.linspace(0.0, 1.0, samples)))))
+    t = g.interpolate(state.y[g.m:2 * g.m], x, -1)
+    slope = np.abs(np.gradient(t, x))
+    top = slope.max()
+    inner = (slope[1:-1] >= slope[:-2]) & (slope[1:-1] > slope[2:])
+    peaks = list(np.nonzero(inner)[0] + 1)
+    peaks += [k for k in (0, x.size - 1) if slope[k] == top]
+    out = []
+    for i in sorted(set(peaks), key=lambda k: -slope[k]):
+        if slope[i] < floor * top:
+            break
+        half = slope < 0.5 * slope[i]
+        left = np.nonzero(half[:i])[0]
+        right = np.nonzero(half[i + 1:])[0]
+        lo = x[left[-1]] if left.size else 0.0
+        hi = x[i + 1 + right[0]] if right.size else 1.0
+        w = max(x[i] - lo if (left.size or i > 0) else 0.0, hi - x[i] if (right.size or i < x.size - 1) else 0.0,
+                x[min(i + 1, x.size - 1)] - x[max(i - 1, 0)])
+        if w >= LAYER_MAX_WIDTH or any(abs(x[i] - c) <= max(w, e) for c, e in out):
+            continue
+        out.append((float(x[i]), float(w)))
+    return out
 
 
 def find_layer(state, samples=4001):
-    """Where the meridian of ``state`` turns fastest, as (x0, w) in the tube's coordinate x = 2Z/L in [0, 1]: x0 the
-    largest |dtheta/dx| of the interpolating polynomial (sampled at ``samples`` points), w the larger distance
-    from x0 to where |dtheta/dx| falls to half of it. A weak force against a large hoop tension makes the film at
-    the rings nearly radial, and the meridian folds to axial over a length ~ f/s2 there: at the middle of a short
-    tube, at a knee some radii from the ring of a long one. Returns None if there is no layer narrower than
-    ``LAYER_MAX_WIDTH`` (for a smooth state)."""
-    g = state.solver.grid
-    x = np.linspace(0.0, 1.0, samples)
-    t = g.interpolate(state.y[g.m:2 * g.m], x, -1)
-    slope = np.abs(np.gradient(t, x))
-    i = int(np.argmax(slope))
-    above = x[slope >= 0.5 * slope[i]]
-    w = max(x[i] - above.min(), above.max() - x[i], x[1])
-    if w >= LAYER_MAX_WIDTH:
-        return None
-    return float(x[i]), float(w)
+    """The steepest layer of ``find_layers``, (x0, w), or None if there is none narrower than
+    ``LAYER_MAX_WIDTH``."""
+    found = find_layers(state, samples)
+    return found[0] if found else None
+
+
+def _layer_map(found, prev):
+    """The LayerMap for the layers ``found`` (``find_layers``) on a grid whose map had the layers ``prev``: each at
+    1.5 times its measured width (the width that converged fastest on the layers measured), one within its width
+    of the middle or the ring put there; an earlier layer that none of them overlaps keeps its place (a curve starts
+    at zero voltage again on the new grid, and a layer moves along it), the most recent first, up to MAX_LAYERS
+    in all. The layers take K/(K + 1) of the Chebyshev variable's range (half for one), so that each keeps as
+    many points as the rest of the tube. (A floor of 0.02 on the width, needed while LayerMap.x mis-inverted
+    narrower maps, is gone: the fold at the middle of a short tube near the Gent limit is 1e-3 wide and
+    narrower.)"""
+    new = []
+    for x0, w in found[:MAX_LAYERS]:
+        e = max(1.5 * w, LAYER_MIN_WIDTH)
+        new.append((0.0 if x0 <= e else 1.0 if 1.0 - x0 <= 0.1 * e else x0, e))
+    old = [(c, e) for c, e in prev if all(abs(c - x0) > max(e, w) for x0, w in new)]
+    layers = new + old[::-1][:MAX_LAYERS - len(new)]
+    return LayerMap(layers, len(layers) / (len(layers) + 1.0))
 
 
 class Extra(Protocol):
@@ -588,23 +638,39 @@ class TubeSolver:
                         f"{fk:.6g} (largest (I-3)/Jlim there {gent(y):.3f})", value=f, limit=fk) from None
                 continue
             if gent(yn) >= gent_max:
-                # the rest state reaches the Gent margin between fn and fk: locate the force by bisection
-                lo, hi, ylo = fn, fk, y
-                while hi - lo > 1e-10 * hi:
-                    mid = 0.5 * (lo + hi)
-                    ym = self.newton(ylo, 0.0, mid)[0]
-                    if gent(ym) >= gent_max:
-                        lo = mid
-                    else:
-                        hi, ylo = mid, ym
-                raise LimitExceeded(
-                    f"no taut rest state for L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g} under "
-                    f"force {f:g}: below force {hi:.8g} the rest state passes the Gent limit margin "
-                    f"((I-3)/Jlim > {gent_max:g}): the force is too small to hold the pre-stretched tube open "
-                    "against its hoop tension", "gent_limit", value=f, limit=hi)
+                hi = None
+                if gent(y) < gent_max:
+                    # the rest state reaches the Gent margin between fn and fk: locate the force by bisection
+                    lo, hi, ylo = fn, fk, y
+                    while hi - lo > 1e-10 * hi:
+                        mid = 0.5 * (lo + hi)
+                        ym = self.newton(ylo, 0.0, mid)[0]
+                        if gent(ym) >= gent_max:
+                            lo = mid
+                        else:
+                            hi, ylo = mid, ym
+                raise self._gent_refusal(f, gent_max, hi)
             y, fk = yn, fn
             step = min(0.5, step * 1.5)
         return y
+
+    def _gent_refusal(self, f, gent_max, force_above=None):
+        """The LimitExceeded for a rest state past the Gent margin under force f: it names the tube's Gent limit of
+        the pre-stretch at that force (``gentbound.gent_prestretch``, the largest b/B whose rest state stays
+        inside the margin), and the force above which this pre-stretch's rest state is inside, if one was found."""
+        from .gentbound import gent_prestretch
+
+        t = self.tube
+        try:
+            bound = (f"; at this force the largest pre-stretch whose rest state stays inside it is "
+                     f"b/B = {gent_prestretch(t.aspect, f, t.jlim, 1.0 - gent_max):.8g} (the tube's Gent limit)")
+        except SolverError:
+            bound = ""
+        above = f"; at b/B = {t.prestretch:g} it stays inside for forces above {force_above:.8g}" if force_above else ""
+        return LimitExceeded(
+            f"no rest state inside the Gent margin for L/B = {t.aspect:g}, b/B = {t.prestretch:g} under force {f:g}: "
+            f"(I-3)/Jlim exceeds {gent_max:g}{bound}{above}", "gent_limit", value=f,
+            limit=force_above)
 
     def _aspect_homotopy(self, f):
         y = None
@@ -716,54 +782,81 @@ class TubeSolver:
         return st
 
     def refined(self, factor=1.5, state=None):
-        """A solver for the same tube with about ``factor`` times as many points (same tolerances).
+        """A solver for the same tube with about ``factor`` times as many points (same tolerances), or with a
+        better-placed map on as many.
 
-        With ``state`` (an unresolved state, ``ResolutionError.state``) whose meridian turns in a layer narrower
-        than ``LAYER_MAX_WIDTH`` (``find_layer``), the new grid can also put half of its points in that layer
-        (``chebyshev.LayerMap`` centred there, of width 1.5 times the layer's half width at half maximum: the
-        width that converged fastest on the layers measured, at the middle of L/B = 0.5, b/B = 6 and at the knee
-        of L/B = 20, b/B = 3, both at f = 0.05); 81 to 151 intervals then resolve what 401 Chebyshev intervals
-        without the map did not. Whether it does is decided on the state itself: solved again on the finer grid
-        with and without the new map, the smaller resolution error estimate wins. Without ``state`` the grid
-        keeps this solver's map (unmapped for ``TubeSolver(tube, nodes=n)``, all that the FMU rebuilds). Raises
-        SolverError past MAX_NODES intervals."""
+        With ``state`` (an unresolved state, ``ResolutionError.state``) whose meridian turns in layers narrower
+        than ``LAYER_MAX_WIDTH`` (``find_layers``), the new grid can also put half of its points in those layers
+        (``chebyshev.LayerMap`` centred at each, of width 1.5 times its half width at half maximum: the width
+        that converged fastest on the layers measured, at the middle of L/B = 0.5, b/B = 6 and at the knee of
+        L/B = 20, b/B = 3, both at f = 0.05). Whether it does is decided on the state itself, solved again on the
+        candidate grids: if the new map resolves it (estimate <= ``max_resolution_error``) on this solver's own
+        number of intervals and narrows or adds a layer (so that a sequence of such steps cannot cycle), that
+        grid is taken (a layer that sharpens along a path, at the Gent limit end of short tubes, is followed
+        without more points); otherwise the finer grid with the new map or with the old one, whichever gives the
+        smaller estimate. Without ``state`` the grid keeps this solver's map (unmapped for
+        ``TubeSolver(tube, nodes=n)``, all that the FMU rebuilds). Raises SolverError past MAX_NODES
+        intervals."""
         n = int(self.grid.n * factor) | 1
-        if n > MAX_NODES:
-            raise SolverError(f"the layer where the meridian turns is too thin to resolve with {MAX_NODES} Chebyshev "
-                              f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}"
-                              f"{', with a layer map' if self.layer is not None else ''}): the "
-                              "hoop tension far exceeds the axial force; raise the force or shorten the tube",
-                              limit=MAX_NODES)
+        fail = SolverError(f"the layer where the meridian turns is too thin to resolve with {MAX_NODES} Chebyshev "
+                           f"intervals (L/B = {self.tube.aspect:g}, b/B = {self.tube.prestretch:g}"
+                           f"{', with a layer map' if self.layer is not None else ''}): the "
+                           "hoop tension far exceeds the axial force; raise the force or shorten the tube",
+                           limit=MAX_NODES)
         layer = self.layer
-        if state is not None:
-            found = find_layer(state)
-            if found is not None:
-                # an unresolved state can look sharper than it is: an interior layer's width is kept above 0.02
-                # (narrower maps, 0.01 and below, converged to spurious states in the cases measured; at the ring,
-                # where the points cluster anyway, above 0.002), and shrinks by at most 0.7 from the width of the
-                # earlier layer it replaces. A layer that moved along the curve keeps its earlier place too (the
-                # curve starts at zero voltage again on the new grid); one near an earlier layer replaces it.
-                x0 = found[0]
-                prev = layer.layers if layer is not None else ()
-                near = [e for c, e in prev if abs(c - x0) <= 2.0 * e + 3.0 * found[1]]
-                width = max(1.5 * found[1], 0.002 if x0 == 1.0 else 0.02, 0.7 * max(near, default=0.0))
-                old = [(c, e) for c, e in prev if abs(c - x0) > 2.0 * e + 3.0 * found[1]]
-                mapped = LayerMap(old[-2:] + [(x0, width)], 0.5)
-                # the map helps where the layer is what the grid lacks, and can hurt where it is not (near the
-                # Gent limit the stiffening needs points everywhere): the state itself is solved on both finer
-                # grids, and the one with the smaller resolution error estimate is taken
-                best = None
-                for cand in (mapped, layer):
-                    trial = TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
-                                       max_resolution_error=None, layer=cand)
-                    try:
-                        err = trial.solve(state.voltage, state.force, guess=trial.transfer(state)).resolution_error
-                    except SolverError:
-                        continue
-                    if best is None or err < best[0]:
-                        best = (err, cand)
-                if best is not None:
-                    layer = best[1]
+        found = find_layers(state) if state is not None else []
+        if found:
+            prev = layer.layers if layer is not None else ()
+            tol = self.max_resolution_error if self.max_resolution_error is not None else 1e-6
+
+            def trial(nodes, cand):
+                t = TubeSolver(self.tube, nodes=nodes, xtol=self.xtol, max_iter=self.max_iter,
+                               max_resolution_error=None, layer=cand)
+                try:
+                    return t.solve(state.voltage, state.force, guess=t.transfer(state))
+                except SolverError:
+                    return None
+
+            def err(st):
+                return st.resolution_error if st is not None else math.inf
+
+            # the width measured on an unresolved state is too wide (about twice, in the cases measured): the
+            # state is solved again on the new map and the layers measured there, up to three times, on this
+            # solver's number of intervals
+            mapped = _layer_map(found, prev)
+            for _ in range(3):
+                st = trial(self.grid.n, mapped)
+                if st is None:
+                    break
+                # progress on the same number of intervals: a new layer, or one at most 0.8 times as wide as the
+                # earlier layer it replaces (so that a sequence of such steps cannot cycle)
+                narrower = any(all(abs(c - x0) > max(e, w) or w <= 0.8 * e for c, e in prev)
+                               for x0, w in mapped.layers)
+                # (_remaps: how many re-maps on this number of intervals led to this solver)
+                remaps = getattr(self, "_remaps", 0)
+                if narrower and err(st) <= tol and remaps < MAX_REMAPS:
+                    out = TubeSolver(self.tube, nodes=self.grid.n, xtol=self.xtol, max_iter=self.max_iter,
+                                     max_resolution_error=self.max_resolution_error, layer=mapped)
+                    out._remaps = remaps + 1
+                    return out
+                again = find_layers(st)
+                if not again:
+                    break
+                remapped = _layer_map(again, prev)
+                if all(abs(w1 / w0 - 1.0) < 0.2 for (_, w0), (_, w1) in zip(mapped.layers, remapped.layers)) \
+                        and len(remapped.layers) == len(mapped.layers):
+                    break
+                mapped = remapped
+            if n > MAX_NODES:
+                raise fail
+            # the map helps where the layer is what the grid lacks, and can hurt where it is not (near the Gent
+            # limit the stiffening needs points everywhere): the smaller estimate of the two finer grids wins
+            errs = [(err(trial(n, cand)), i, cand) for i, cand in enumerate((mapped, layer))]
+            best = min(errs, key=lambda e: (e[0], e[1]))
+            if math.isfinite(best[0]):
+                layer = best[2]
+        elif n > MAX_NODES:
+            raise fail
         return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
                           max_resolution_error=self.max_resolution_error, layer=layer)
 
