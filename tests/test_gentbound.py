@@ -40,6 +40,6 @@ def test_the_gent_limit_of_a_short_tube_is_where_shooting_finds_the_margin():
 
 def test_a_rest_state_past_the_margin_is_refused_naming_the_largest_prestretch():
     # L/B = 20, b/B = 10.9716 (0.99 of the Gent law's bound) at f = 0.05: the tube's own bound is 10.9101
-    with pytest.raises(LimitExceeded, match=r"largest pre-stretch whose rest state stays inside it is b/B = 10\.9101"):
+    with pytest.raises(LimitExceeded, match=r"long tube's rest state stays inside it up to b/B = 10\.9101"):
         TubeSolver(Tube(20.0, 10.9716)).solve(0.0, 0.05)
     assert long_tube_gent_prestretch(GentDielectric(120.0), 0.05) == pytest.approx(10.9101, abs=5e-5)

@@ -655,16 +655,20 @@ class TubeSolver:
         return y
 
     def _gent_refusal(self, f, gent_max, force_above=None):
-        """The LimitExceeded for a rest state past the Gent margin under force f: it names the tube's Gent limit of
-        the pre-stretch at that force (``gentbound.gent_prestretch``, the largest b/B whose rest state stays
-        inside the margin), and the force above which this pre-stretch's rest state is inside, if one was found."""
-        from .gentbound import gent_prestretch
+        """The LimitExceeded for a rest state past the Gent margin under force f: it names the long tube's Gent
+        limit of the pre-stretch at that force (``gentbound.long_tube_gent_prestretch``, closed forms, about a
+        millisecond; this length's own bound, ``gentbound.gent_prestretch``, follows the rest state with the solver
+        and costs 0.05-4 s, too much for an error in an FMU step), and the force above which this pre-stretch's rest
+        state is inside, if one was found."""
+        from .gentbound import long_tube_gent_prestretch
+        from .material import GentDielectric
 
         t = self.tube
         try:
-            bound = (f"; at this force the largest pre-stretch whose rest state stays inside it is "
-                     f"b/B = {gent_prestretch(t.aspect, f, t.jlim, 1.0 - gent_max):.8g} (the tube's Gent limit)")
-        except SolverError:
+            bound = (f"; at this force a long tube's rest state stays inside it up to b/B = "
+                     f"{long_tube_gent_prestretch(GentDielectric(t.jlim), f, 1.0 - gent_max):.8g} (the long tube's "
+                     f"Gent limit; detube.gentbound.gent_prestretch gives this length's)")
+        except (SolverError, ValueError):
             bound = ""
         above = f"; at b/B = {t.prestretch:g} it stays inside for forces above {force_above:.8g}" if force_above else ""
         return LimitExceeded(
