@@ -156,6 +156,14 @@ class FmuTube:
         """Several Real outputs in one getReal call, as a dict."""
         return dict(zip(names, self.s.getReal([self.vr[n] for n in names])))
 
+    def derivatives(self, outputs, inputs):
+        """d output / d input at the present inputs (fmi2GetDirectionalDerivative, one call per input), as a list of
+        rows, one per output: the FMU's own sensitivities of the solved state, no finite differences."""
+        unk, kn = [self.vr[n] for n in outputs], [self.vr[n] for n in inputs]
+        cols = [self.s.getDirectionalDerivative(unk, kn, [1.0 if j == k else 0.0 for j in range(len(kn))])
+                for k in range(len(kn))]
+        return [[c[i] for c in cols] for i in range(len(unk))]
+
     def step(self, h=1e-3, **inputs):
         """Set inputs and do one step; return the fmi2 status (0 ok, 2 discard, 3 error)."""
         for k, v in inputs.items():

@@ -9,17 +9,18 @@ Two algebraic loops close at every macro step:
 * mechanical (with a load): the mass gives the stroke, the quasi-static tube the force that produces it.
 
 ``coupling="implicit"``: one ngspice transient for the whole run, advanced once over each macro step in the
-foreground (stop and resume; ``RunningTransient``), since ngspice cannot roll back. Over the bulk of a step ngspice
-sees the capacitance going linearly in time to the end value extrapolated from the last steps; near the end
-(1/100 of the step before it, and at 1/1000 and 1/10000 where needed) the master predicts the charge at the end
-from ngspice's charge and current there, solves the tube and the mechanics at that charge (the mass's trapezoidal
-step solved with the tube by Newton's method on the force, with the FMU's compliance), and hands ngspice the tube's
-capacitance linearised in the charge, C = C_t + D (q - q_t): ngspice closes the electrical loop itself, at each of
-its own time points, which keeps a port that clamps the voltage (a conducting diode) in step with the tube. A step
-ends when ngspice's charge at the end matches the one the tube was solved at, to ``tol`` relative (the coupling
-residual; else the tube is solved at ngspice's charge and the capacitance mismatch is the residual). In the
-converged limit the circuit sees the same capacitance path as the restarted scheme (linear in time between the
-step's ends), up to the extrapolation's error in the bulk, O(h^3); see ``_step_running``.
+foreground (stop and resume; ``RunningTransient``), since ngspice cannot roll back; the step is Newton's method on
+both loops at once, its Jacobian the FMU's own sensitivities (fmi2GetDirectionalDerivative). Over the bulk of a
+step ngspice sees the capacitance going linearly in time to the end value extrapolated from the last steps; at
+1/100 of the step before its end the master predicts the charge at the end from ngspice's charge and current
+there, solves the tube once at that charge and a predicted force, and linearises the result along the mechanics'
+solution (the mass's trapezoidal step against the tube's stroke): the force and the capacitance as functions of
+the end charge, C = C* + D (q - q_p). ngspice gets that law and closes the electrical loop itself, at each of its
+own time points, which keeps a port that clamps the voltage (a conducting diode) in step with the tube. At the end
+the tube is solved at ngspice's charge and the linearisation's force: the residuals (stroke against the mass's,
+the capacitance ngspice used against the tube's) are second order in the prediction's miss, below ``tol``; two
+solves a step. In the converged limit the circuit sees the same capacitance path as the restarted scheme (linear
+in time between the step's ends), up to the extrapolation's error in the bulk, O(h^3); see ``_step_running``.
 
 ``coupling="implicit-restart"``: the scheme before, kept as the benchmark's baseline: at each macro step the
 circuit step is a fresh transient from the saved state, run again with the capacitance path updated (the end
@@ -50,10 +51,24 @@ FLAGS = ["tension_lost", "snap_through", "breakdown"]
 COLUMNS = ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity", "separation", "max_field",
            "ring_hoop_stress", "free_energy", "wrinkled_length", "iterations", "residual", "work_mech", "work_el")
 COUPLINGS = ("implicit", "explicit", "implicit-restart", "explicit-restart")
-#: the stops before the end of a macro step, as fractions of the step before its end, where the master predicts the
-#: charge at the end and solves the tube there (see ``_step_running``); more than 2.5e-6 apart (ngspice merges
-#: breakpoints closer than 5e-5 of its maximum step, h / 20)
-TAILS = (1e-2, 1e-3, 1e-4)
+#: the stop before the end of a macro step, as a fraction of the step before its end, where the master predicts the
+#: charge at the end and solves the tube there (see ``_step_running``); stops more than 2.5e-6 apart (ngspice
+#: merges breakpoints closer than 5e-5 of its maximum step, h / 20)
+TAIL = 1e-2
+#: a check at this fraction of the step before its end, where the tube's law moved the end capacitance by more than
+#: sqrt(tol) (relative) at the tail stop, or after a step whose end charge missed its prediction by more than
+#: ``RELIN``: the tube is linearised again there if the prediction moved by more than ``RELIN`` (the electrical
+#: residual goes as the square of the miss)
+CHECK, RELIN = 1e-3, 1e-5
+#: the first estimate of the electrical residual's coefficient in the square of the force correction at a trial
+#: solve (relative): above ``tol`` the tube is linearised again at the corrected force; each run raises it to what
+#: its own steps show (about 0.3 on actuator-step and buoy-roll)
+KAPPA = 1.0
+#: a step whose end charge moved off the prediction by more than this fraction of the relative change of the end
+#: capacitance that the tube's law made at the tail stop (and by more than ``tol``): the port clamps the voltage
+#: (a conducting diode: about 0.3-0.6 there; 1e-3 and less behind a resistance), and the next step's bulk law
+#: carries the charge
+GAIN = 0.1
 #: a stop in the middle of the step too, where the last step's extrapolated end capacitance missed the tube's by more
 #: than this (relative): coarse steps, a source or a diode that switches
 MID_STOP = 1e-3
@@ -119,15 +134,15 @@ class Master:
             raise FmuRefused(f"the FMU did not initialise: {self.fmu.refusal()}")
 
     # ------------------------------------------------------------------ one macro step
-    def _tube(self, P, elec):
-        """Set the tube's inputs and read its outputs (no step)."""
+    def _tube(self, P, elec, names=OUTPUTS):
+        """Set the tube's inputs and read its outputs ``names`` (no step)."""
         f = self.fmu
         f.set("force", P)
         if self.circuit is not None:
             f.set("charge_in", elec)
         else:
             f.set("voltage", elec)
-        out = f.reals(OUTPUTS)
+        out = f.reals(names)
         self.solves += 1
         out["status"] = f.get("solver_status")
         if out["status"] != 0:
@@ -195,29 +210,67 @@ class Master:
         raise _StepFailure(f"the electrical loop did not converge in {self.max_iter} passes at t = {t + h:.6g} s "
                            f"(capacitance residual {cres:.2e})")
 
+    def _trial(self, t, h, s, q, P):
+        """One tube solve at charge q (and force P; without a load the prescribed force), linearised along the
+        mechanics' solution with the FMU's own sensitivities (fmi2GetDirectionalDerivative): the mass's
+        trapezoidal step and the tube's stroke agree, to first order, at the force ``P_at(q')``, where the tube's
+        capacitance is ``C_at(q')`` (``_Linear``). One Newton step of the coupled loops (electrical and
+        mechanical) without a second solve; only the outputs it needs are read."""
+        ld = self.load
+        if ld is None:
+            P = self.force(t + h)
+        out = self._tube(P, q, _TRIAL)
+        (xP, xq), (CP, Cq) = self.fmu.derivatives(("stroke", "capacitance"), ("force", "charge_in"))
+        dP0 = dPdq = 0.0
+        if ld is not None:
+            x1, _, dx, _ = ld.trapezoid(t, h, s["x"], s["v"], s["P"], P)
+            if not (xP - dx > 0.0):
+                raise _StepFailure(f"the tube's compliance {xP:g} m/N at t = {t + h:.6g} s leaves the mechanical "
+                                   "loop without a solution (the tube shortens under more force)")
+            dP0, dPdq = -(out["stroke"] - x1) / (xP - dx), -xq / (xP - dx)
+        return _Linear(q, P + dP0, dPdq, out["capacitance"] + CP * dP0, Cq + CP * dPdq)
+
+    def _predict_force(self, t, h, s, q, P):
+        """The force at t + h for the end charge q, to start the step's Newton iteration: the mass's trapezoidal
+        step against the tube's stroke linearised at the last step's state (its compliance and d stroke / d charge)
+        plus that linearisation's defect, extrapolated from the last two steps (second order in the step, and
+        smooth where the charge is not: a diode that switches bends the charge, and with it the force). ``P``
+        (the force extrapolated in time) where the last step's sensitivities are not known yet, and without a
+        load."""
+        if self.load is None or self._xq is None:
+            return P
+        x1, _, dx, _ = self.load.trapezoid(t, h, s["x"], s["v"], s["P"], s["P"])
+        defect = _extrapolate(self._defects) if self._defects else 0.0
+        Pn = s["P"] + (x1 - s["x"] - self._xq * (q - s["Q"]) - defect) / (s["compliance"] - dx)
+        return Pn if Pn > 0 and math.isfinite(Pn) else P
+
     def _step_running(self, t, h, s):
         """One macro step on the running transient (``self.rt``): ngspice advances once over [t, t + h], in pieces;
         returns the accepted state as ``_step`` does (``iters``: the tube solves of the step).
 
-        Implicit. The bulk, up to t + h - h/100: the capacitance linear in time from the value ngspice sees at t to
-        the end value extrapolated (quadratically) from the last three steps, the restarted scheme's path to a
+        Implicit: Newton's method on the coupled step, its Jacobian the FMU's sensitivities, its one "function
+        evaluation" of the circuit ngspice's own advance over the last piece of the step.
+
+        The bulk, up to t + h - h/100 (``TAIL``): the capacitance linear in time from the value ngspice sees at t
+        to the end value extrapolated (quadratically) from the last three steps, the restarted scheme's path to a
         predicted end. Where the charge followed the capacitance at once in the last step (a port that clamps the
         voltage: a conducting diode), the bulk law carries the charge too, C = a(t) + D q, its fixed-charge part
         a extrapolated cubically: a path in time alone would move such a charge with the extrapolation's error.
         Where the last step's extrapolation missed by more than ``MID_STOP`` (coarse steps, a source or a diode
         switching), a first stop at t + h/2 re-aims the path at the tube's capacitance there.
 
-        At each stop the charge at t + h is predicted from ngspice's charge, current and current slope (an error
-        of order (h/100)^3), the tube and the mechanics are solved at that charge (``_mechanics``: Newton on the
-        force), and ngspice gets the tube's capacitance linearised in the charge for the rest of the step,
-        C = C_t + D (q - q_t) (D = dC/dq along the mechanics' solution: a secant between two solves of the step,
-        else the last one), blended in from the law in force: ngspice closes the electrical loop itself at each
-        of its time points. One check follows, at h/1000 before the end: where the prediction moved by more than
-        ``tol`` (relative) the tube is solved again there and the law re-centred, and a last check at h/10000;
-        a Newton iteration in time whose function evaluations are ngspice's own advance. The step ends with the
-        tube at the predicted charge, which ngspice's charge at t + h matches to the reported residual; where it
-        does not (a diode that switches in the last piece), the tube is solved again at ngspice's charge and the
-        capacitance mismatch is the residual.
+        At the stop the charge at t + h is predicted from ngspice's charge, current and current slope, and the
+        tube is solved once at that charge (``_trial``: the force extrapolated, or from the stop before), which
+        gives the tube's capacitance along the mechanics' solution linearised in the end charge, C = C* + D (q -
+        q_p) (the mass and the tube's compliance, and the capacitance's sensitivities to charge and force, in D).
+        ngspice gets that law for t + h, blended in from the law in force over the rest of the step: it closes
+        the electrical loop itself, at each of its time points, which keeps a port that clamps the voltage in step
+        with the tube whatever its charge does in the last piece. At t + h the tube is solved at ngspice's charge
+        and the force of the linearisation (``_mechanics``, which corrects the force further if the mechanical
+        residual is above ``tol``): the electrical residual is the capacitance ngspice used at the end against the
+        tube's there, second order in the prediction's miss. Two solves a step; where the last step's charge had
+        moved off the prediction by more than ``RELIN`` (a clamped port), one more check at h/1000 before the end
+        re-linearises the tube if the prediction moved by more than that.
 
         Explicit: the capacitance of the last step held over the step, the mechanics as in ``_mechanics``."""
         rt, tol = self.rt, self.tol
@@ -238,10 +291,12 @@ class Master:
         P = _extrapolate([hk["P"] for hk in hist[-2:]] + [s["P"]]) if self.load is not None else s["P"]
         if not (P > 0):
             P = s["P"]
-        stops = [t1 - f * h for f in ((0.5,) if self._coarse else ()) + TAILS]
+        stops = [t1 - f * h for f in ((0.5,) if self._coarse else ()) + (TAIL,)]
+        # a check near the end after a step whose charge moved off the prediction (a breakpoint: known now); else
+        # where the tube's law moves the end capacitance far (a diode that starts to conduct), a stop near there
+        check = t1 - CHECK * h
         tb = stops[0]
-        rt.breakpoints(stops[1:] if self._stiff else stops[1:3 if self._coarse else 2])
-        rt.breakpoints([t1])
+        rt.breakpoints(stops[1:] + ([check] if self._moved else []) + [t1])
         D = self._D
         if self._stiff and D:
             # where the charge follows the capacitance at once, the bulk too closes the loop, around the path
@@ -258,58 +313,74 @@ class Master:
             rt.law(t, (Cs - D * q0) * 1e9, D, tb, (cb - D * qb) * 1e9, D)
         else:
             rt.law(t, Cs * 1e9, 0.0, tb, (Cs + (C1 - Cs) * (tb - t) / h) * 1e9, 0.0)
-        r = rt.advance(tb, exact=False)
-        w_el = r["w_el"]
         n0 = self.solves
-        last, qp, moved = None, None, False
-        for j in range(len(stops)):
+        lin = C_first = None
+        self._shift = 0.0
+        w_el = 0.0
+        pending = list(stops)
+        tail = None
+        while pending:
+            T = pending.pop(0)
+            r = rt.advance(T, exact=False)
+            w_el += r["w_el"]
             dt = t1 - r["t"]
             if dt <= 0.0:
                 break                                          # ngspice merged the stop with the step's end
-            q_new = r["q"] + r["i"] * dt + 0.5 * r["di"] * dt * dt
-            if qp is not None and abs(q_new - qp) <= tol * max(abs(q_new), abs(qp)):
-                break                                          # the prediction holds: on to t + h
-            moved = qp is not None
-            qp = q_new
-            P, x1, v1, out, mres = self._mechanics(t, h, s, qp, P, True)
-            Ct = out["capacitance"]
-            if last is not None and abs(Ct - last[1]) > 1e-8 * Ct:
-                D = (Ct - last[1]) / (qp - last[0])            # dC/dq along the mechanics' solution at t + h
-            elif D is None:
-                V, Ci = out["terminal_voltage"], out["incremental_capacitance"]
-                D = (1.0 - Ct / Ci) / V if V != 0 and Ci > 0 else 0.0   # at fixed force: a start
-            if last is None:
-                C_first = Ct
-            last = (qp, Ct)
+            qp = r["q"] + r["i"] * dt + 0.5 * r["di"] * dt * dt
+            if T == check and abs(qp - lin.q) <= RELIN * abs(qp):
+                break                                          # the linearisation holds: on to t + h
+            P1g = lin.P_at(qp) if lin is not None else self._predict_force(t, h, s, qp, P)
+            lin = self._trial(t, h, s, qp, P1g)
+            shift = (lin.P - P1g) / lin.P if self.load is not None else 0.0
+            if self._kappa * shift * shift > 0.25 * tol:
+                # the force moved far from its guess: the capacitance linearised in it would miss the tube's by
+                # about kappa shift^2 (second order): linearised again at the corrected force
+                lin = self._trial(t, h, s, qp, lin.P)
+            else:
+                self._shift = max(self._shift, abs(shift))
+            if C_first is None:
+                C_first = lin.C
             c_now, d_now = rt.capacitance(r["q"]), rt.slope()
-            if t1 - r["t"] > 0.1 * h:
+            if dt > 0.1 * h:
                 # the middle of the step: aim the path at the tube's capacitance at the predicted charge, with the
                 # slope in force (the law's slope over half a step would bend the path with its own error)
-                rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (Ct - d_now * qp) * 1e9, d_now)
-            else:
-                # from the law ngspice sees now to the tube's, linearised at qp, blended over the rest of the step
-                rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (Ct - D * qp) * 1e9, D)
-            if j + 1 == len(stops):
-                break
-            # one check nearer t + h always (a diode that starts to conduct makes the charge follow the law at
-            # once); more after one that moved the prediction
-            r = rt.advance(stops[j + 1], exact=False)
-            w_el += r["w_el"]
+                rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (lin.C - d_now * qp) * 1e9, d_now)
+                continue
+            # how far the tube's law moves the end capacitance from the path in force: a port that clamps the
+            # voltage moves the charge as much (relative), and the prediction with it
+            aim = abs(lin.C - rt.capacitance(qp, t1)) / lin.C
+            if tail is None:
+                tail = (qp, aim)
+            # from the law ngspice sees now to the tube's, linearised at qp, blended over the rest of the step
+            rt.law(r["t"], (c_now - d_now * r["q"]) * 1e9, d_now, t1, (lin.C - lin.D * qp) * 1e9, lin.D)
+            if T != check and (self._moved or aim * aim > tol) and dt > 2.0 * CHECK * h:
+                pending.append(t1 - CHECK * h)
         if r["t"] < t1:
             r = rt.advance(t1)
             w_el += r["w_el"]
-        self._D = D
         q1 = r["q"]
-        self._stiff = moved
-        res_el = abs(q1 - qp) / max(abs(q1), abs(qp)) if qp is not None and q1 != qp else 0.0
-        if qp is None or res_el > tol:
-            # the charge moved off the prediction in the last piece: the tube at ngspice's charge, and the
-            # capacitance mismatch as the residual
-            self._stiff = True
-            P, x1, v1, out, mres = self._mechanics(t, h, s, q1, P, True)
-            res_el = abs(out["capacitance"] - rt.capacitance(q1)) / out["capacitance"]
-        self._c_seen, self._q_seen = rt.capacitance(q1), q1
-        self._coarse = qp is None or abs(C_first - C1) > MID_STOP * C_first
+        P, x1, v1, out, mres = self._mechanics(t, h, s, q1, lin.P_at(q1) if lin is not None else P, True)
+        c_seen = rt.capacitance(q1)
+        res_el = abs(out["capacitance"] - c_seen) / out["capacitance"]
+        miss = abs(q1 - lin.q) / max(abs(q1), abs(lin.q)) if lin is not None and q1 != lin.q else 0.0
+        if self.load is not None:
+            # the defect of the last step's linearisation over this step (second order in the step), for the next
+            # step's force prediction
+            if self._xq is not None:
+                self._defects = (self._defects + [x1 - s["x"] - s["compliance"] * (P - s["P"])
+                                                  - self._xq * (q1 - s["Q"])])[-2:]
+            self._xq = self.fmu.derivatives(("stroke",), ("charge_in",))[0][0]
+        if self._shift > 1e-5:
+            # the electrical residual's second-order coefficient in the force correction, as this run sees it
+            # (an upper bound: the residual has other parts); only where the correction dominates them
+            self._kappa = max(self._kappa, res_el / self._shift ** 2)
+        if lin is not None:
+            self._D = lin.D
+        # the port clamps the voltage where the charge followed the tube's law in the last piece
+        self._stiff = tail is None or (miss > tol and abs(q1 - tail[0]) > GAIN * tail[1] * max(abs(q1), 1e-30))
+        self._moved = lin is None or miss > RELIN
+        self._c_seen, self._q_seen = c_seen, q1
+        self._coarse = lin is None or abs(C_first - C1) > MID_STOP * C_first
         return dict(P=P, x=x1, v=v1, out=out, circ=None, iters=self.solves - n0, res=max(res_el, mres), w_el=w_el)
 
     # ------------------------------------------------------------------ the run
@@ -355,7 +426,8 @@ class Master:
         if self.circuit is not None and not self.restart:
             self.rt = self.circuit.running(t_end, h, s["C"])
             self._c_seen, self._q_seen, self._hist, self._D, self._stiff = s["C"], s["Q"], [], None, True
-            self._coarse = True
+            self._coarse = self._moved = True
+            self._xq, self._defects, self._kappa = None, [], KAPPA
         try:
             self._loop(n, h, s, res, record, until)
         finally:
@@ -418,6 +490,24 @@ class Master:
 
 class _StepFailure(Exception):
     pass
+
+
+#: what a trial solve of the running implicit step reads (the rest of the outputs only at the step's end)
+_TRIAL = ("stroke", "capacitance")
+
+
+@dataclass
+class _Linear:
+    """A tube solve at charge ``q`` linearised along the mechanics' solution: the force ``P + dP (q' - q)`` and
+    the capacitance ``C + D (q' - q)`` at a nearby end charge q' (``Master._trial``)."""
+    q: float
+    P: float
+    dP: float
+    C: float
+    D: float
+
+    def P_at(self, q):
+        return self.P + self.dP * (q - self.q)
 
 
 def _extrapolate(ys, cubic=False):

@@ -388,10 +388,11 @@ class RunningTransient:
         """dC/dq of the law now in force at the present stop."""
         return self.k_law[2] + self.k_law[3] * self.t
 
-    def capacitance(self, q):
-        """The capacitance [F] that the law now in force gives at charge q [C] at the present stop."""
+    def capacitance(self, q, t=None):
+        """The capacitance [F] that the law now in force gives at charge q [C] at the present stop (or at time t)."""
         ka, kb, kd, ke = self.k_law
-        return (ka + kb * self.t + (kd + ke * self.t) * q * 1e9) * 1e-9
+        t = self.t if t is None else t
+        return (ka + kb * t + (kd + ke * t) * q * 1e9) * 1e-9
 
     def breakpoints(self, times):
         """Times ngspice must land on exactly, set before it starts on the way to them: one set at a stop just
