@@ -141,6 +141,10 @@ class FmuTube:
         else:
             self.s.setBoolean(vr, [bool(value)])
 
+    def set_reals(self, values):
+        """Several Real inputs in one setReal call: {name: value}."""
+        self.s.setReal([self.vr[n] for n in values], [float(v) for v in values.values()])
+
     def get(self, name):
         k, vr = self.kind[name], [self.vr[name]]
         if k == "Real":

@@ -45,7 +45,7 @@ from ..errors import DetubeError
 from .fmu_driver import FmuRefused, FmuTube
 
 OUTPUTS = ["stroke", "charge", "capacitance", "terminal_voltage", "separation", "compliance", "max_field",
-           "ring_hoop_stress", "incremental_capacitance", "free_energy", "wrinkled_length"]
+           "ring_hoop_stress", "free_energy", "wrinkled_length"]
 FLAGS = ["tension_lost", "snap_through", "breakdown"]
 #: the time series a run records, in this order; each from the master's state, the FMU's outputs, or the run
 COLUMNS = ("time", "voltage", "charge", "capacitance", "force", "stroke", "velocity", "separation", "max_field",
@@ -137,11 +137,7 @@ class Master:
     def _tube(self, P, elec, names=OUTPUTS):
         """Set the tube's inputs and read its outputs ``names`` (no step)."""
         f = self.fmu
-        f.set("force", P)
-        if self.circuit is not None:
-            f.set("charge_in", elec)
-        else:
-            f.set("voltage", elec)
+        f.set_reals({"force": P, "charge_in" if self.circuit is not None else "voltage": elec})
         out = f.reals(names)
         self.solves += 1
         out["status"] = f.get("solver_status")
@@ -228,7 +224,7 @@ class Master:
                 raise _StepFailure(f"the tube's compliance {xP:g} m/N at t = {t + h:.6g} s leaves the mechanical "
                                    "loop without a solution (the tube shortens under more force)")
             dP0, dPdq = -(out["stroke"] - x1) / (xP - dx), -xq / (xP - dx)
-        return _Linear(q, P + dP0, dPdq, out["capacitance"] + CP * dP0, Cq + CP * dPdq)
+        return _Linear(q, P + dP0, dPdq, out["capacitance"] + CP * dP0, Cq + CP * dPdq, xq)
 
     def _predict_force(self, t, h, s, q, P):
         """The force at t + h for the end charge q, to start the step's Newton iteration: the mass's trapezoidal
@@ -366,10 +362,11 @@ class Master:
         if self.load is not None:
             # the defect of the last step's linearisation over this step (second order in the step), for the next
             # step's force prediction
+            # (d stroke / d charge from the step's last trial solve, a little off the end: the defect absorbs it)
             if self._xq is not None:
                 self._defects = (self._defects + [x1 - s["x"] - s["compliance"] * (P - s["P"])
                                                   - self._xq * (q1 - s["Q"])])[-2:]
-            self._xq = self.fmu.derivatives(("stroke",), ("charge_in",))[0][0]
+            self._xq = lin.xq if lin is not None else None
         if self._shift > 1e-5:
             # the electrical residual's second-order coefficient in the force correction, as this run sees it
             # (an upper bound: the residual has other parts); only where the correction dominates them
@@ -505,6 +502,7 @@ class _Linear:
     dP: float
     C: float
     D: float
+    xq: float   # d stroke / d charge at the solve (for the next step's force prediction)
 
     def P_at(self, q):
         return self.P + self.dP * (q - self.q)

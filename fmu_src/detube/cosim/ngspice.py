@@ -428,7 +428,7 @@ class RunningTransient:
         n = k0 + t.size
         q = 1e-9 * self._vec("qt", k0)
         vt = self._vec(self.c.node, k0)
-        end = {nd: float(self._vec(nd, n - 1)[-1]) for nd in self.nodes}
+        end = {nd: float(q[-1] * 1e9 if nd == "qt" else self._vec(nd, n - 1)[-1]) for nd in self.nodes}
         if not all(math.isfinite(x) for x in end.values()) or not math.isfinite(q[-1]):
             raise CircuitError(f"ngspice returned a non-finite node voltage for {self.c.path} at t = {T:.6g} s")
         # the transducer's current (= dq/dt) at T and its slope over ngspice's last interval
