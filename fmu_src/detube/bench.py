@@ -412,7 +412,9 @@ COSIM_SCHEMES = ("implicit-restart", "implicit", "explicit")
 def cosim_speed(quick=False, out=print, fmu=None):
     """Cost of a macro step on the two default scenarios, each coupling in one run: the median over the steps of
     the wall time and of the process's CPU time (the machine is shared: CPU time is the steadier figure), FMU solves
-    and ngspice passes per step, the largest coupling residual, and the runs' differences (stroke, charge)."""
+    and ngspice passes per step, the largest coupling residual, and the runs' differences (stroke, charge). The
+    split, as means over the run: wall time a step in the FMU (its solves and directional derivatives), a solve,
+    and a step in ngspice (the rest is the master)."""
     from .cosim.runner import generator_energy, run_transient
     from .fmu.build import cached_fmu
     from .scenario import load_scenario
@@ -422,7 +424,7 @@ def cosim_speed(quick=False, out=print, fmu=None):
     fmu = fmu or cached_fmu(log=lambda *a: None)
     rows = []
     out(f"{'scenario':<15}{'coupling':<18}{'steps':>6}{'wall ms':>9}{'cpu ms':>8}{'solves':>8}{'passes':>8}"
-        f"{'max resid':>11}{'energy bal':>11}")
+        f"{'max resid':>11}{'energy bal':>11}{'FMU ms':>8}{'/solve':>8}{'ngspice':>8}")
     for name, dur in (("actuator-step", 0.1 if quick else None), ("buoy-roll", 1.0 if quick else None)):
         sc = load_scenario(root / name / "scenario.toml")
         runs = {}
@@ -435,11 +437,15 @@ def cosim_speed(quick=False, out=print, fmu=None):
                 bal = generator_energy(sc, r).get("energy_balance_error")
             row = dict(scenario=name, coupling=coupling, steps=r.steps, wall_ms=r.median_step_ms(),
                        cpu_ms=r.median_step_ms(cpu=True), solves=r.solves / max(r.steps, 1), passes=passes,
-                       max_residual=r.max_residual, energy_balance=bal, stopped=r.stopped or None)
+                       max_residual=r.max_residual, energy_balance=bal, stopped=r.stopped or None,
+                       fmu_ms=1e3 * r.fmu_s / max(r.steps, 1), solve_ms=1e3 * r.fmu_s / max(r.solves, 1),
+                       ngspice_ms=1e3 * r.circuit_s / max(r.steps, 1))
             rows.append(row)
             out(f"{name:<15}{coupling:<18}{r.steps:>6d}{row['wall_ms']:>9.2f}{row['cpu_ms']:>8.2f}"
                 f"{row['solves']:>8.2f}{passes:>8.2f}{r.max_residual:>11.1e}"
-                + (f"{bal:>11.1e}" if bal is not None else f"{'':>11}") + (f"  {r.stopped}" if r.stopped else ""))
+                + (f"{bal:>11.1e}" if bal is not None else f"{'':>11}")
+                + f"{row['fmu_ms']:>8.2f}{row['solve_ms']:>8.3f}{row['ngspice_ms']:>8.2f}"
+                + (f"  {r.stopped}" if r.stopped else ""))
         a, b = runs["implicit-restart"], runs["implicit"]
         if not (a.stopped or b.stopped):
             d = {k: float(np.max(np.abs(a.array(k) - b.array(k))) / np.max(np.abs(a.array(k)))) for k in

@@ -95,6 +95,8 @@ class Results:
     max_residual: float = 0.0
     failure: bool = False
     solves: int = 0           # charge- or voltage-controlled tube solves (FMU output reads after an input change)
+    fmu_s: float = 0.0        # wall time in the FMU's solves and derivatives over the run (the benchmark's split)
+    circuit_s: float = 0.0    # and in ngspice (its advances and law changes, or its restarted steps)
     step_s: list = field(default_factory=list)      # wall time of each macro step (the benchmark's median)
     step_cpu_s: list = field(default_factory=list)  # and the process's CPU time (robust on a shared machine)
 
@@ -120,7 +122,7 @@ class Master:
         # the benchmark's baseline)
         self.restart = coupling.endswith("-restart")
         self.coupling, self.tol, self.max_iter = coupling.replace("-restart", ""), tol, max_iter
-        self.solves = 0
+        self.solves, self.fmu_s = 0, 0.0
         self.rt = None
         self.progress = progress
         p = dict(params or {})
@@ -137,16 +139,20 @@ class Master:
     def _tube(self, P, elec, names=OUTPUTS):
         """Set the tube's inputs and read its outputs ``names`` (no step)."""
         f = self.fmu
+        t0 = time.perf_counter()
         f.set_reals({"force": P, "charge_in" if self.circuit is not None else "voltage": elec})
         out = f.reals(names)
         self.solves += 1
         out["status"] = f.get("solver_status")
+        self.fmu_s += time.perf_counter() - t0
         if out["status"] != 0:
             raise _StepFailure(f.get("solver_message") or f.last_message() or "the FMU reported a problem")
         return out
 
-    def _mechanics(self, t, h, s, elec, P_guess, implicit):
-        """Mass and tube at t + h for a given electrical input: (P1, x1, v1, tube outputs, mech residual)."""
+    def _mechanics(self, t, h, s, elec, P_guess, implicit, names=OUTPUTS):
+        """Mass and tube at t + h for a given electrical input: (P1, x1, v1, tube outputs ``names``, mech
+        residual); the compliance, where ``names`` leaves it out, is read only where the force needs a
+        correction."""
         ld = self.load
         if ld is None:
             P1 = self.force(t + h)
@@ -163,11 +169,12 @@ class Master:
         P = P_guess
         for _ in range(30):
             x1, v1, dx, _ = ld.trapezoid(t, h, s["x"], s["v"], s["P"], P)
-            out = self._tube(P, elec)
+            out = self._tube(P, elec, names)
             r = out["stroke"] - x1
             if abs(r) <= self.tol * self.scale:
                 return P, x1, v1, out, abs(r) / self.scale
-            P -= r / (out["compliance"] - dx)
+            c = out["compliance"] if "compliance" in out else self.fmu.reals(["compliance"])["compliance"]
+            P -= r / (c - dx)
             if not (P > 0 and math.isfinite(P)):
                 raise _StepFailure(f"the tube force in the mechanical loop left the physical range (P = {P:g} N)")
         raise _StepFailure(f"the mechanical loop did not converge at t = {t + h:.6g} s (residual {r:.3e} m)")
@@ -210,13 +217,17 @@ class Master:
         """One tube solve at charge q (and force P; without a load the prescribed force), linearised along the
         mechanics' solution with the FMU's own sensitivities (fmi2GetDirectionalDerivative): the mass's
         trapezoidal step and the tube's stroke agree, to first order, at the force ``P_at(q')``, where the tube's
-        capacitance is ``C_at(q')`` (``_Linear``). One Newton step of the coupled loops (electrical and
-        mechanical) without a second solve; only the outputs it needs are read."""
+        capacitance is C + D (q' - q) (``_Linear``): the Jacobian of one Newton step on both loops, from one solve
+        (its error second order in the force's correction and the charge's miss). Only the outputs it needs are
+        read. Raises _StepFailure where the FMU refuses the inputs, or where the tube's compliance leaves the
+        mechanical loop without a solution."""
         ld = self.load
         if ld is None:
             P = self.force(t + h)
         out = self._tube(P, q, _TRIAL)
+        t0 = time.perf_counter()
         (xP, xq), (CP, Cq) = self.fmu.derivatives(("stroke", "capacitance"), ("force", "charge_in"))
+        self.fmu_s += time.perf_counter() - t0
         dP0 = dPdq = 0.0
         if ld is not None:
             x1, _, dx, _ = ld.trapezoid(t, h, s["x"], s["v"], s["P"], P)
@@ -224,7 +235,7 @@ class Master:
                 raise _StepFailure(f"the tube's compliance {xP:g} m/N at t = {t + h:.6g} s leaves the mechanical "
                                    "loop without a solution (the tube shortens under more force)")
             dP0, dPdq = -(out["stroke"] - x1) / (xP - dx), -xq / (xP - dx)
-        return _Linear(q, P + dP0, dPdq, out["capacitance"] + CP * dP0, Cq + CP * dPdq, xq)
+        return _Linear(q, P + dP0, dPdq, out["capacitance"] + CP * dP0, Cq + CP * dPdq, xP, xq)
 
     def _predict_force(self, t, h, s, q, P):
         """The force at t + h for the end charge q, to start the step's Newton iteration: the mass's trapezoidal
@@ -233,11 +244,12 @@ class Master:
         smooth where the charge is not: a diode that switches bends the charge, and with it the force). ``P``
         (the force extrapolated in time) where the last step's sensitivities are not known yet, and without a
         load."""
-        if self.load is None or self._xq is None:
+        if self.load is None or self._tan is None:
             return P
+        xP, xq = self._tan
         x1, _, dx, _ = self.load.trapezoid(t, h, s["x"], s["v"], s["P"], s["P"])
         defect = _extrapolate(self._defects) if self._defects else 0.0
-        Pn = s["P"] + (x1 - s["x"] - self._xq * (q - s["Q"]) - defect) / (s["compliance"] - dx)
+        Pn = s["P"] + (x1 - s["x"] - xq * (q - s["Q"]) - defect) / (xP - dx)
         return Pn if Pn > 0 and math.isfinite(Pn) else P
 
     def _step_running(self, t, h, s):
@@ -264,9 +276,13 @@ class Master:
         with the tube whatever its charge does in the last piece. At t + h the tube is solved at ngspice's charge
         and the force of the linearisation (``_mechanics``, which corrects the force further if the mechanical
         residual is above ``tol``): the electrical residual is the capacitance ngspice used at the end against the
-        tube's there, second order in the prediction's miss. Two solves a step; where the last step's charge had
-        moved off the prediction by more than ``RELIN`` (a clamped port), one more check at h/1000 before the end
-        re-linearises the tube if the prediction moved by more than that.
+        tube's there, second order in the prediction's miss and in the force's correction at the trial. Two
+        solves a step. Where the tube's law moves the end capacitance by more than sqrt(tol) (relative) from the
+        path in force (a diode that starts to conduct moves the charge as much), or where the last step's charge
+        missed its prediction by more than ``RELIN``, a check at h/1000 (``CHECK``) before the end re-linearises
+        the tube if the prediction moved by more than ``RELIN``; where the trial's force correction is large
+        enough that its second-order error (``KAPPA``, as the run measures it) would exceed ``tol``, the trial
+        is solved again at the corrected force. The force at the first trial comes from ``_predict_force``.
 
         Explicit: the capacitance of the last step held over the step, the mechanics as in ``_mechanics``."""
         rt, tol = self.rt, self.tol
@@ -355,18 +371,20 @@ class Master:
             r = rt.advance(t1)
             w_el += r["w_el"]
         q1 = r["q"]
-        P, x1, v1, out, mres = self._mechanics(t, h, s, q1, lin.P_at(q1) if lin is not None else P, True)
+        P, x1, v1, out, mres = self._mechanics(t, h, s, q1, lin.P_at(q1) if lin is not None else P, True,
+                                               _FINAL if lin is not None else OUTPUTS)
         c_seen = rt.capacitance(q1)
         res_el = abs(out["capacitance"] - c_seen) / out["capacitance"]
         miss = abs(q1 - lin.q) / max(abs(q1), abs(lin.q)) if lin is not None and q1 != lin.q else 0.0
         if self.load is not None:
             # the defect of the last step's linearisation over this step (second order in the step), for the next
             # step's force prediction
-            # (d stroke / d charge from the step's last trial solve, a little off the end: the defect absorbs it)
-            if self._xq is not None:
-                self._defects = (self._defects + [x1 - s["x"] - s["compliance"] * (P - s["P"])
-                                                  - self._xq * (q1 - s["Q"])])[-2:]
-            self._xq = lin.xq if lin is not None else None
+            # (the sensitivities from the step's last trial solve, a little off its end: the defect absorbs that,
+            # and the end solve needs no sensitivities)
+            if self._tan is not None:
+                xP, xq = self._tan
+                self._defects = (self._defects + [x1 - s["x"] - xP * (P - s["P"]) - xq * (q1 - s["Q"])])[-2:]
+            self._tan = (lin.xP, lin.xq) if lin is not None else None
         if self._shift > 1e-5:
             # the electrical residual's second-order coefficient in the force correction, as this run sees it
             # (an upper bound: the residual has other parts); only where the correction dominates them
@@ -419,12 +437,14 @@ class Master:
 
         record(s, out, 0, 0.0)
         t0 = time.perf_counter()
-        self.solves = 0
+        self.solves, self.fmu_s = 0, 0.0
+        if self.circuit is not None:
+            self.circuit.busy_s = 0.0
         if self.circuit is not None and not self.restart:
             self.rt = self.circuit.running(t_end, h, s["C"])
             self._c_seen, self._q_seen, self._hist, self._D, self._stiff = s["C"], s["Q"], [], None, True
             self._coarse = self._moved = True
-            self._xq, self._defects, self._kappa = None, [], KAPPA
+            self._tan, self._defects, self._kappa = None, [], KAPPA
         try:
             self._loop(n, h, s, res, record, until)
         finally:
@@ -432,7 +452,8 @@ class Master:
                 self.rt.close()
                 self.rt = None
         res.runtime_s = time.perf_counter() - t0
-        res.solves = self.solves
+        res.solves, res.fmu_s = self.solves, self.fmu_s
+        res.circuit_s = self.circuit.busy_s if self.circuit is not None else 0.0
         return res
 
     def _loop(self, n, h, s, res, record, until=None):
@@ -470,7 +491,7 @@ class Master:
             if self.rt is not None:
                 self._hist = (self._hist + [s])[-3:]
             s = dict(t=t + h, P=st["P"], x=st["x"], v=st["v"], Q=o["charge"], V=o["terminal_voltage"],
-                     C=o["capacitance"], compliance=o["compliance"])
+                     C=o["capacitance"], compliance=o.get("compliance"))
             res.max_residual = max(res.max_residual, st["res"])
             record(s, o, st["iters"], st["res"], w_mech, w_el)
             res.steps = i + 1
@@ -491,6 +512,8 @@ class _StepFailure(Exception):
 
 #: what a trial solve of the running implicit step reads (the rest of the outputs only at the step's end)
 _TRIAL = ("stroke", "capacitance")
+#: and at its end: what the run records (the compliance only where the force needs a correction)
+_FINAL = [n for n in OUTPUTS if n != "compliance"]
 
 
 @dataclass
@@ -502,7 +525,8 @@ class _Linear:
     dP: float
     C: float
     D: float
-    xq: float   # d stroke / d charge at the solve (for the next step's force prediction)
+    xP: float   # d stroke / d force and d stroke / d charge at the solve (the next step's force prediction)
+    xq: float
 
     def P_at(self, q):
         return self.P + self.dP * (q - self.q)

@@ -32,6 +32,7 @@ import logging
 import math
 import os
 import re
+import time
 from pathlib import Path
 
 import numpy as np
@@ -191,6 +192,7 @@ class Circuit:
                 self.state[n] = float(v)
         self.reltol = reltol
         self.points = points_per_step
+        self.busy_s = 0.0   # wall time in ngspice (steps, advances, law changes): the benchmark's split
         self._validate()
 
     def _validate(self):
@@ -249,6 +251,13 @@ class Circuit:
         linearly from c0 to c1 [F]. Returns a dict: ``state`` (node voltages at the end), ``v`` (transducer voltage
         at the end), ``q`` (its charge), ``w_el`` (int v dq over the step: electrical energy into the transducer),
         ``t``, ``vt``, ``qt`` (the ngspice time points). Does not change the saved state (``accept`` does)."""
+        start = time.perf_counter()
+        try:
+            return self._step(t0, h, c0, c1, state)
+        finally:
+            self.busy_s += time.perf_counter() - start
+
+    def _step(self, t0, h, c0, c1, state=None):
         ng = engine()
         state = dict(self.state if state is None else state)
         cn0, cn1 = c0 * 1e9, c1 * 1e9
@@ -376,6 +385,11 @@ class RunningTransient:
     def law(self, t0, a0, d0, t1, a1, d1):
         """From the present stop on: C = a + d q (C in nF, q in nF V, i.e. q / 1 nF), a and d linear in time through
         (a0, d0) at t0 and (a1, d1) at t1."""
+        start = time.perf_counter()
+        self._law(t0, a0, d0, t1, a1, d1)
+        self.c.busy_s += time.perf_counter() - start
+
+    def _law(self, t0, a0, d0, t1, a1, d1):
         kb = (a1 - a0) / (t1 - t0)
         ke = (d1 - d0) / (t1 - t0)
         k = [float(x) for x in (a0 - kb * t0, kb, d0 - ke * t0, ke)]
@@ -404,6 +418,13 @@ class RunningTransient:
         """Run to T, a time given to ``breakpoints`` before (or the next stop time at the least). ``exact=False``:
         a stop anywhere from T to the last breakpoint will do (ngspice may merge close breakpoints); the stop's
         time is the result's ``t``."""
+        start = time.perf_counter()
+        try:
+            return self._advance(T, exact)
+        finally:
+            self.c.busy_s += time.perf_counter() - start
+
+    def _advance(self, T, exact=True):
         if not T > self.t:
             raise CircuitError(f"ngspice cannot go back: asked for t = {T!r} s at t = {self.t!r} s")
         self._cmd("delete all")
