@@ -69,9 +69,14 @@ KAPPA = 1.0
 #: (a conducting diode: about 0.3-0.6 there; 1e-3 and less behind a resistance), and the next step's bulk law
 #: carries the charge
 GAIN = 0.1
-#: a stop in the middle of the step too, where the last step's extrapolated end capacitance missed the tube's by more
-#: than this (relative): coarse steps, a source or a diode that switches
+#: stops within the step too, where the last step's extrapolated end capacitance missed the tube's by more than
+#: this (relative): coarse steps, a source or a diode that switches
 MID_STOP = 1e-3
+#: those stops, as fractions of the step before its end: at each the path is aimed again at the tube's capacitance
+#: at the charge predicted for the end. Three rather than one: at 4 ms and 10 ms steps on actuator-step the charge
+#: error against the monolithic reference went from 6.8e-4 and 6.5e-4 (one, at h/2) to 1.5e-4 and 3.4e-4, and
+#: generator-cycle's energy error at 0.1 s steps from 7e-2 to 2e-4; four or more were no better
+MIDS = (0.75, 0.5, 0.25)
 _FROM_STATE = {"time": "t", "force": "P", "stroke": "x", "velocity": "v"}
 _FROM_OUTPUT = {"voltage": "terminal_voltage", **{k: k for k in ("charge", "capacitance", "separation", "max_field",
                                                                "ring_hoop_stress", "free_energy", "wrinkled_length")}}
@@ -265,7 +270,9 @@ class Master:
         voltage: a conducting diode), the bulk law carries the charge too, C = a(t) + D q, its fixed-charge part
         a extrapolated cubically: a path in time alone would move such a charge with the extrapolation's error.
         Where the last step's extrapolation missed by more than ``MID_STOP`` (coarse steps, a source or a diode
-        switching), a first stop at t + h/2 re-aims the path at the tube's capacitance there.
+        switching), stops at h/4, h/2 and 3h/4 (``MIDS``) re-aim the path at the tube's capacitance at the
+        charge predicted for the end (a trial the FMU refuses, at a prediction over most of a step, leaves the
+        path as it was).
 
         At the stop the charge at t + h is predicted from ngspice's charge, current and current slope, and the
         tube is solved once at that charge (``_trial``: the force extrapolated, or from the stop before), which
@@ -303,7 +310,7 @@ class Master:
         P = _extrapolate([hk["P"] for hk in hist[-2:]] + [s["P"]]) if self.load is not None else s["P"]
         if not (P > 0):
             P = s["P"]
-        stops = [t1 - f * h for f in ((0.5,) if self._coarse else ()) + (TAIL,)]
+        stops = [t1 - f * h for f in (MIDS if self._coarse else ()) + (TAIL,)]
         # a check near the end after a step whose charge moved off the prediction (a breakpoint: known now); else
         # where the tube's law moves the end capacitance far (a diode that starts to conduct), a stop near there
         check = t1 - CHECK * h
@@ -342,7 +349,14 @@ class Master:
             if T == check and abs(qp - lin.q) <= RELIN * abs(qp):
                 break                                          # the linearisation holds: on to t + h
             P1g = lin.P_at(qp) if lin is not None else self._predict_force(t, h, s, qp, P)
-            lin = self._trial(t, h, s, qp, P1g)
+            if dt > 0.1 * h:
+                try:
+                    mid = self._trial(t, h, s, qp, P1g)
+                except _StepFailure:
+                    continue               # a prediction over most of a step can be wild: the path stays as it is
+                lin = mid
+            else:
+                lin = self._trial(t, h, s, qp, P1g)
             shift = (lin.P - P1g) / lin.P if self.load is not None else 0.0
             if self._kappa * shift * shift > 0.25 * tol:
                 # the force moved far from its guess: the capacitance linearised in it would miss the tube's by
