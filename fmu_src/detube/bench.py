@@ -542,7 +542,10 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("speed"
                                        energy_J=e, err_energy=err))
                 es.append(err)
             usable = [(h, x) for h, x in zip(hg[:-2] if coupling.startswith("implicit") else hg, es)]
-            out(f"  observed order ({coupling}, energy): {_order(*zip(*usable)):.2f}")
+            # and without the coarsest step (10 a force cycle), which is outside the asymptotic range: its error
+            # can be far from the trend either way, and the fit with it
+            out(f"  observed order ({coupling}, energy): {_order(*zip(*usable)):.2f}, from the second step on "
+                f"{_order(*zip(*usable[1:])):.2f}")
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     for a, (scn, key, lab) in zip(ax, (("actuator-step", "err_stroke", "stroke error at 40 ms"),

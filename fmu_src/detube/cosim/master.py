@@ -128,6 +128,7 @@ class Master:
         self.restart = coupling.endswith("-restart")
         self.coupling, self.tol, self.max_iter = coupling.replace("-restart", ""), tol, max_iter
         self.solves, self.fmu_s = 0, 0.0
+        self._inputs = None     # the force and electrical input of the last solve
         self.rt = None
         self.progress = progress
         p = dict(params or {})
@@ -146,6 +147,7 @@ class Master:
         f = self.fmu
         t0 = time.perf_counter()
         f.set_reals({"force": P, "charge_in" if self.circuit is not None else "voltage": elec})
+        self._inputs = (P, elec)
         out = f.reals(names)
         self.solves += 1
         out["status"] = f.get("solver_status")
@@ -233,14 +235,16 @@ class Master:
         t0 = time.perf_counter()
         (xP, xq), (CP, Cq) = self.fmu.derivatives(("stroke", "capacitance"), ("force", "charge_in"))
         self.fmu_s += time.perf_counter() - t0
-        dP0 = dPdq = 0.0
+        dP0 = dPdq = mres = 0.0
         if ld is not None:
             x1, _, dx, _ = ld.trapezoid(t, h, s["x"], s["v"], s["P"], P)
+            mres = abs(out["stroke"] - x1) / self.scale
             if not (xP - dx > 0.0):
                 raise _StepFailure(f"the tube's compliance {xP:g} m/N at t = {t + h:.6g} s leaves the mechanical "
                                    "loop without a solution (the tube shortens under more force)")
             dP0, dPdq = -(out["stroke"] - x1) / (xP - dx), -xq / (xP - dx)
-        return _Linear(q, P + dP0, dPdq, out["capacitance"] + CP * dP0, Cq + CP * dPdq, xP, xq)
+        return _Linear(q, P + dP0, dPdq, out["capacitance"] + CP * dP0, Cq + CP * dPdq, xP, xq, P, mres,
+                       out["capacitance"])
 
     def _predict_force(self, t, h, s, q, P):
         """The force at t + h for the end charge q, to start the step's Newton iteration: the mass's trapezoidal
@@ -385,10 +389,24 @@ class Master:
             r = rt.advance(t1)
             w_el += r["w_el"]
         q1 = r["q"]
-        P, x1, v1, out, mres = self._mechanics(t, h, s, q1, lin.P_at(q1) if lin is not None else P, True,
-                                               _FINAL if lin is not None else OUTPUTS)
         c_seen = rt.capacitance(q1)
-        res_el = abs(out["capacitance"] - c_seen) / out["capacitance"]
+        qmiss = abs(q1 - lin.q) / max(abs(q1), abs(lin.q), 1e-300) if lin is not None else math.inf
+        if (lin is not None and self._inputs == (lin.P_in, lin.q) and lin.mres <= tol and qmiss <= tol
+                and abs(c_seen - lin.C_in) <= tol * lin.C_in):
+            # the trial was the answer (fine steps): the tube there, the end charge and the capacitance ngspice
+            # used agree with it to tol; its outputs without a second solve (the inputs are unchanged)
+            P = lin.P_in
+            x1, v1 = (self.load.trapezoid(t, h, s["x"], s["v"], s["P"], P)[:2] if self.load is not None
+                      else (None, 0.0))
+            out = self.fmu.reals(_FINAL)
+            if x1 is None:
+                x1 = out["stroke"]
+            mres = lin.mres
+            res_el = max(abs(c_seen - lin.C_in) / lin.C_in, qmiss)
+        else:
+            P, x1, v1, out, mres = self._mechanics(t, h, s, q1, lin.P_at(q1) if lin is not None else P, True,
+                                                   _FINAL if lin is not None else OUTPUTS)
+            res_el = abs(out["capacitance"] - c_seen) / out["capacitance"]
         miss = abs(q1 - lin.q) / max(abs(q1), abs(lin.q)) if lin is not None and q1 != lin.q else 0.0
         if self.load is not None:
             # the defect of the last step's linearisation over this step (second order in the step), for the next
@@ -541,6 +559,9 @@ class _Linear:
     D: float
     xP: float   # d stroke / d force and d stroke / d charge at the solve (the next step's force prediction)
     xq: float
+    P_in: float   # the solve itself: its force, mechanical residual (relative) and capacitance
+    mres: float
+    C_in: float
 
     def P_at(self, q):
         return self.P + self.dP * (q - self.q)
