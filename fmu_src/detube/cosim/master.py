@@ -315,8 +315,9 @@ class Master:
         if not (P > 0):
             P = s["P"]
         stops = [t1 - f * h for f in (MIDS if self._coarse else ()) + (TAIL,)]
-        # a check near the end after a step whose charge moved off the prediction (a breakpoint: known now); else
+        # a check near the end after a step whose charge moved off the prediction (a breakpoint: known now); and
         # where the tube's law moves the end capacitance far (a diode that starts to conduct), a stop near there
+        # (the first time point of ngspice's past it)
         check = t1 - CHECK * h
         tb = stops[0]
         rt.breakpoints(stops[1:] + ([check] if self._moved else []) + [t1])
@@ -407,7 +408,7 @@ class Master:
             P, x1, v1, out, mres = self._mechanics(t, h, s, q1, lin.P_at(q1) if lin is not None else P, True,
                                                    _FINAL if lin is not None else OUTPUTS)
             res_el = abs(out["capacitance"] - c_seen) / out["capacitance"]
-        miss = abs(q1 - lin.q) / max(abs(q1), abs(lin.q)) if lin is not None and q1 != lin.q else 0.0
+        miss = qmiss if lin is not None else 0.0
         if self.load is not None:
             # the defect of the last step's linearisation over this step (second order in the step), for the next
             # step's force prediction
