@@ -653,9 +653,10 @@ def sweep_bench(quick=False, out=print):
     other case, started together: what two busy cores of this machine give without any engine (on a virtual
     machine two busy cores are often slower each than one alone). Then the sweep on a LocalCluster of 1 and of 2
     worker processes, timed from the first case submitted to the last result written (starting the cluster is
-    timed apart). Every process first runs one case (imports, caches). The three are run in turn, three times
+    timed apart). Every process first runs one case (imports, caches). The four are run in turn, seven times
     (once with --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed
-    by other processes. Wall-clock figures depend on that load; CPU times much less: the CPU overhead per case is
+    by other processes (on this virtual machine, idle but for the bench, the same 2-second run varied by up to 1.7
+    times between repeats, so three repeats were too few). Wall-clock figures depend on that load; CPU times much less: the CPU overhead per case is
     what the workers spend besides the cases' own threads (``cpu_s``) plus what this process (scheduler, client,
     table) spends, over the cases; the speed-up 2 workers give on 2 otherwise idle cores is estimated as
     2 x (the cases' CPU) / (all the sweep's CPU).
@@ -669,7 +670,7 @@ def sweep_bench(quick=False, out=print):
     from . import sweep
 
     na, nb = (8, 5) if quick else (20, 10)
-    repeat = 1 if quick else 3
+    repeat = 1 if quick else 7
     text = (f"[sweep]\nname = 'bench'\ncase = 'curve'\noutputs = ['max_actuation_strain', 'end_voltage']\n"
             f"[fixed]\nforce = 1.0\n[vary]\naspect = {{ from = 1, to = 6, n = {na} }}\n"
             f"prestretch = {{ from = 1.5, to = 3, n = {nb} }}\n")
