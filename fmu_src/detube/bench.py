@@ -652,8 +652,8 @@ def sweep_bench(quick=False, out=print):
     environment (Dask's nanny gives its workers one BLAS thread). Two plain processes: the same, each with every
     other case, started together: what two busy cores of this machine give without any engine (on a virtual
     machine two busy cores are often slower each than one alone). Then the sweep on a LocalCluster of 1 and of 2
-    worker processes, timed from the first case submitted to the last result written (starting the cluster is
-    timed apart). Every process first runs one case (imports, caches). The four are run in turn, seven times
+    worker processes, each started for its run and closed after it (an idle cluster beside the measured one slows
+    it), timed from the first case submitted to the last result written (starting the cluster is timed apart). Every process first runs one case (imports, caches). The four are run in turn, seven times
     (once with --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed
     by other processes (on this virtual machine, idle but for the bench, the same 2-second run varied by up to 1.7
     times between repeats, so three repeats were too few). Wall-clock figures depend on that load; CPU times much less: the CPU overhead per case is
@@ -684,34 +684,35 @@ def sweep_bench(quick=False, out=print):
         path.write_text(text)
         sw = sweep.load_sweep(path)
         warm = (sweep.execute, sw.kind, sw.cases[0], sw.outputs)
-        clusters, start = {}, {}
-        try:
+        start = {1: [], 2: []}
+        for r in range(repeat):
+            one_s, one_cpu = _plain_processes(path, env, 1)
+            runs["one"].append((one_s, one_cpu, one_cpu))
+            two_s, two_cpu = _plain_processes(path, env, 2)
+            runs["two"].append((two_s, two_cpu, two_cpu))
             for k in (1, 2):
+                # one cluster at a time, started for its run and closed after it: an idle second cluster in this
+                # process left the 1-worker sweep's worker out of a case 5-17% of the time (measured), against
+                # 1.2% alone
                 t0 = time.perf_counter()
-                clusters[k] = sweep.connect(workers=k)
-                start[k] = time.perf_counter() - t0
-                clusters[k][0].run(*warm)
-            for r in range(repeat):
-                one_s, one_cpu = _plain_processes(path, env, 1)
-                runs["one"].append((one_s, one_cpu, one_cpu))
-                two_s, two_cpu = _plain_processes(path, env, 2)
-                runs["two"].append((two_s, two_cpu, two_cpu))
-                for k in (1, 2):
-                    client = clusters[k][0]
+                client, cluster = sweep.connect(workers=k)
+                try:
+                    start[k].append(time.perf_counter() - t0)
+                    client.run(*warm)
                     w0, c0 = client.run(time.process_time), time.process_time()
                     s = sweep.run_sweep(sw, Path(tmp) / f"out{k}-{r}", client=client, progress=False, plot=False)
                     parent, w1 = time.process_time() - c0, client.run(time.process_time)
-                    assert s["ran"] == n and s["failed"] == 0
-                    wcpu = [w1[a] - w0[a] for a in w0]
-                    runs[k].append((s["seconds"], parent + sum(wcpu), max(wcpu)))
-                    rows = sweep.read_results(Path(tmp) / f"out{k}-{r}")
-                    cases = sum(row["cpu_s"] for row in rows)
-                    split[k].append((cases, sum(wcpu) - cases, parent))
-                    busy[k].append(sum(row["run_s"] for row in rows) / s["seconds"])
-        finally:
-            for client, cluster in clusters.values():
-                client.close()
-                cluster.close()
+                finally:
+                    client.close()
+                    cluster.close()
+                assert s["ran"] == n and s["failed"] == 0
+                wcpu = [w1[a] - w0[a] for a in w0]
+                runs[k].append((s["seconds"], parent + sum(wcpu), max(wcpu)))
+                rows = sweep.read_results(Path(tmp) / f"out{k}-{r}")
+                cases = sum(row["cpu_s"] for row in rows)
+                split[k].append((cases, sum(wcpu) - cases, parent))
+                busy[k].append(sum(row["run_s"] for row in rows) / s["seconds"])
+        start = {k: float(np.median(v)) for k, v in start.items()}
     one, two, w1, w2 = (min(x[0] for x in runs[k]) for k in ("one", "two", 1, 2))
     cpu_one = float(np.median([x[1] for x in runs["one"]]))
     # per run: (the workers' and this process's CPU besides the cases) per case, and the speed-up that 2 workers
