@@ -982,8 +982,8 @@ def execute_batch(kind, cases, outputs):
 
 
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
-    """Keep ``2 x threads`` tasks in flight. A task is a batch of cases sized from the mean CPU time of a case so
-    far to take about TASK_S (one case per task until the first results; at most MAX_BATCH; at most half of what
+    """Keep ``2 x threads`` tasks in flight (one case a thread at the start). A task is a batch of cases sized from
+    the mean CPU time of a case so far to take about TASK_S (one case per task until the first result; at most MAX_BATCH; at most half of what
     is left per thread, so that the batches shrink towards the end and every worker stays busy, but not below
     MIN_TASK_S, where Dask's own cost a task would begin to count): Dask's cost per
     task (milliseconds of CPU in the scheduler's process and the worker; a scheduler handles some thousands of
@@ -1025,7 +1025,12 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     def cases_of(key):
         return [h for _, h, _ in meta.get(key, ())]
 
-    for _ in range(2 * nthreads):
+    def top_up():
+        while len(meta) < 2 * nthreads and (queue or singles):
+            submit()
+
+    # one case a thread first (nothing is known of their cost), then up to two tasks a thread in flight
+    for _ in range(nthreads):
         submit()
     try:
         for f in ac:
@@ -1058,7 +1063,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
                     on_result(row, client, cases_of)
             table.flush()
             del meta[f.key]
-            submit()
+            top_up()
     except KeyboardInterrupt:
         for f in list(ac.futures):
             f.cancel()
