@@ -202,6 +202,8 @@ def test_killed_worker_case_runs_again_and_rerun_skips_what_is_done(tmp_path, cl
         if killed:
             return
         busy = {w: keys for w, keys in c.processing().items() if keys}
+        if not busy:  # both workers between tasks at this result (the first tasks are single cases): a later one
+            return
         w = next(iter(busy))
         killed.update(worker=w, cases={h for k in busy[w] for h in cases_of(k)})
         os.kill(pids[w], signal.SIGKILL)
