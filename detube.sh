@@ -17,6 +17,7 @@ system_packages() {
   if ! command -v gcc >/dev/null 2>&1; then need_apt+=(gcc libc6-dev); fi
   if ! $PY -c "import venv, ensurepip" >/dev/null 2>&1; then need_apt+=(python3-venv); fi
   if [ ${#need_apt[@]} -gt 0 ]; then
+    echo "detube.sh: installing Debian packages: ${need_apt[*]}" >&2
     SUDO=""; [ "$(id -u)" = 0 ] || SUDO="sudo"
     $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need_apt[@]}" >/dev/null
   fi
@@ -27,6 +28,7 @@ setup() {
   [ -x "$VENV/bin/python" ] || $PY -m venv "$VENV"
   stamp="$VENV/.detube-installed"
   if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+    echo "detube.sh: installing detube and its dependencies into $VENV (the first time about a minute)" >&2
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' 2>&1 | grep -v "is ignored" || true
     "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, pythonfmu, fmpy, PySpice, libcosimpy, distributed, pyarrow" && touch "$stamp"
   fi

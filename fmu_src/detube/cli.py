@@ -306,14 +306,17 @@ def cmd_sweep(args):
     sw = load_sweep(args.sweep)
     out = prepare_outdir(args.out or os.path.join("out", f"sweep-{sw.name}"), protect=[sw.path])
     print(f"{sw.name}: {len(sw.cases)} {sw.kind.name} cases -> {out}", flush=True)
+    t0 = time.perf_counter()
     try:
         s = run_sweep(sw, out, scheduler=args.scheduler, workers=args.workers, timeout=args.timeout,
                       retry_failed=args.retry_failed)
     except SweepInterrupted as e:
         print(f"detube: {e}", file=sys.stderr)
         return 130
-    print(f"{s['ran']} cases run in {s['seconds']:.1f} s ({s['failed']} failed or lost: see the status and error "
-          f"columns), {s['done_before']} done before; results in {out}")
+    sys.stderr.flush()  # the progress line (stderr) before the summary (stdout)
+    print(f"{s['ran']} cases run in {s['seconds']:.1f} s ({time.perf_counter() - t0:.1f} s in all, with the cluster's "
+          f"start, the tables and the figures; {s['failed']} failed or lost: see the status and error columns), "
+          f"{s['done_before']} done before; results in {out}")
     if args.reference:
         print(f"reference table written to {write_reference(sw, out)}")
     return EXIT_OK
