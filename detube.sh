@@ -13,7 +13,10 @@ PY=python3
 need_apt=()
 system_packages() {
   # ngspice's shared library for the circuit scenarios, gcc for the FMU's loader, venv for the environment
-  if ! ls /usr/lib/*/libngspice.so.0 /usr/lib/libngspice.so.0 >/dev/null 2>&1; then need_apt+=(libngspice0); fi
+  # (either place will do: `ls A B` fails when one of them is missing, which made every run call apt-get)
+  if ! compgen -G "/usr/lib/*/libngspice.so.0" >/dev/null && [ ! -e /usr/lib/libngspice.so.0 ]; then
+    need_apt+=(libngspice0)
+  fi
   if ! command -v gcc >/dev/null 2>&1; then need_apt+=(gcc libc6-dev); fi
   if ! $PY -c "import venv, ensurepip" >/dev/null 2>&1; then need_apt+=(python3-venv); fi
   if [ ${#need_apt[@]} -gt 0 ]; then
