@@ -983,13 +983,15 @@ def execute_batch(kind, cases, outputs):
 
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     """Keep ``2 x threads`` tasks in flight (one case a thread at the start). A task is a batch of cases sized from
-    the mean CPU time of a case so far to take about TASK_S (one case per task until the first result; at most MAX_BATCH; at most half of what
-    is left per thread, so that the batches shrink towards the end and every worker stays busy, but not below
-    MIN_TASK_S, where Dask's own cost a task would begin to count): Dask's cost per
-    task (milliseconds of CPU in the scheduler's process and the worker; a scheduler handles some thousands of
-    tasks a second) is then small against the work even for 20-ms curves. CPU time rather than wall time, because
-    other processes on the machine stretch the wall time. The cases of a batch whose worker died a fourth time are
-    sent again one per task, so that only the one that kills its worker is lost."""
+    the mean CPU time of a case so far to take about TASK_S (one case per task until the first result; at most
+    MAX_BATCH; at most 1/1.5 of what is left per thread, so that the batches shrink towards the end and every worker
+    stays busy, but not below MIN_TASK_S, where Dask's own cost a task would begin to count). Dask's cost per task
+    (about 5 ms of CPU here in the scheduler's process and the worker) is then small against the work even for
+    10-ms curves; 1/1.5 rather than 1/2 makes a 200-curve sweep on 2 workers 12 tasks instead of 15, at the same
+    balance at the end (simulated with case costs scattered by +-50%: 4.0% over the ideal time against 4.8%; Dask's
+    CPU a case 0.70-0.74 ms against 0.83-0.95 measured). CPU time rather than wall time, because other processes on
+    the machine stretch the wall time. The cases of a batch whose worker died a fourth time are sent again one per
+    task, so that only the one that kills its worker is lost."""
     from collections import deque
 
     from distributed import as_completed
@@ -1007,7 +1009,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
         if not stats["n"]:
             return 1
         mean = max(stats["s"] / stats["n"], 1e-6)
-        b = min(int(TASK_S / mean), MAX_BATCH, len(queue) // (2 * nthreads))
+        b = min(int(TASK_S / mean), MAX_BATCH, int(len(queue) / (1.5 * nthreads)))
         return max(1, b, min(int(MIN_TASK_S / mean), MAX_BATCH))
 
     def submit():
