@@ -515,6 +515,14 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n
 
 /* ------------------------------------------------------------------------------------------------ derivatives */
 
+/* where value reference vr stands in table[0..n), or -1 */
+static int position(const fmi2ValueReference *table, int n, fmi2ValueReference vr)
+{
+    for (int i = 0; i < n; i++)
+        if (table[i] == vr) return i;
+    return -1;
+}
+
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference unknown[], size_t n_unknown,
                                         const fmi2ValueReference known[], size_t n_known, const fmi2Real dknown[],
                                         fmi2Real dunknown[])
@@ -527,9 +535,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     }
     int row[4 * DETUBE_N_VARS], col[4 * DETUBE_N_VARS];
     for (size_t a = 0; a < n_unknown; a++) {
-        row[a] = -1;
-        for (int i = 0; i < DETUBE_N_DOUT; i++)
-            if (detube_dout[i] == unknown[a]) row[a] = i;
+        row[a] = position(detube_dout, DETUBE_N_DOUT, unknown[a]);
         if (row[a] < 0) {
             say(x, fmi2Error, "fmi2GetDirectionalDerivative: no derivative of value reference %u (%s); these "
                 "outputs have one: stroke, separation, actuation_strain, charge, capacitance, terminal_voltage",
@@ -538,9 +544,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
         }
     }
     for (size_t b = 0; b < n_known; b++) {
-        col[b] = -1;
-        for (int j = 0; j < DETUBE_N_DIN; j++)
-            if (detube_din[j] == known[b]) col[b] = j;
+        col[b] = position(detube_din, DETUBE_N_DIN, known[b]);
         if (col[b] < 0) {
             say(x, fmi2Error, "fmi2GetDirectionalDerivative: value reference %u (%s) is not an input; the inputs "
                 "are voltage, force, charge_in", known[b], known[b] < DETUBE_N_VARS ? detube_name[known[b]] : "none");
