@@ -653,13 +653,14 @@ def sweep_bench(quick=False, out=print):
     other case, started together: what two busy cores of this machine give without any engine (on a virtual
     machine two busy cores are often slower each than one alone). Then the sweep on a LocalCluster of 1 and of 2
     worker processes, each started for its run and closed after it (an idle cluster beside the measured one slows
-    it), timed from the first case submitted to the last result written (starting the cluster is timed apart). Every process first runs one case (imports, caches). The four are run in turn, seven times
-    (once with --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed
-    by other processes (on this virtual machine, idle but for the bench, the same 2-second run varied by up to 1.7
-    times between repeats, so three repeats were too few). Wall-clock figures depend on that load; CPU times much less: the CPU overhead per case is
-    what the workers spend besides the cases' own threads (``cpu_s``) plus what this process (scheduler, client,
-    table) spends, over the cases; the speed-up 2 workers give on 2 otherwise idle cores is estimated as
-    2 x (the cases' CPU) / (all the sweep's CPU).
+    it), timed from the first case submitted to the last result written (starting the cluster is timed apart).
+    Every process first runs one case (imports, caches). The four are run in turn, seven times (once with
+    --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed by other
+    processes (on this virtual machine, idle but for the bench, the same 2-second run varied by up to 1.7 times
+    between repeats, so three repeats were too few). Wall-clock figures depend on that load; CPU times much less:
+    the CPU overhead per case is what the workers spend besides the cases' own threads (``cpu_s``) plus what this
+    process (scheduler, client, table) spends, over the cases; the speed-up 2 workers give on 2 otherwise idle
+    cores is estimated as 2 x (the cases' CPU) / (all the sweep's CPU).
     """
     import os
     import tempfile

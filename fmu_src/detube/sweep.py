@@ -16,8 +16,8 @@ scenario keys have the units of the scenario file). A case kind (``KINDS``) says
 called and runs one case; adding a kind is one class and one entry.
 
 Results go to ``results.csv`` (the rows of each Dask task appended and flushed when its results arrive) and
-``results.parquet`` (rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs, ``status`` (ok,
-failed, lost: its worker died a fourth time running it), ``error``, ``run_s`` and ``cpu_s`` (wall and CPU time of
+``results.parquet`` (rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs,
+``status`` (ok, failed, lost: its worker died a fourth time running it), ``error``, ``run_s`` and ``cpu_s`` (wall and CPU time of
 the case on its worker: their ratio shows how much other processes slowed it) and ``worker``. Each case is
 identified by a content hash of its kind, inputs (and scenario and netlist text) and of the detube version and
 sources, so a second run into the same folder skips what is done.
@@ -714,8 +714,9 @@ def _uncell(s, t):
 
 
 class ResultTable:
-    """``results.csv`` (appended, a line a case, flushed a task at a time: the journal a rerun reads) and ``results.parquet``
-    (rewritten from all rows, through a temporary file and a rename, so a reader never sees half a file)."""
+    """``results.csv`` (appended, a line a case, flushed a task at a time: the journal a rerun reads) and
+    ``results.parquet`` (rewritten from all rows, through a temporary file and a rename, so a reader never sees
+    half a file)."""
 
     def __init__(self, folder, types):
         self.folder = Path(folder)
@@ -747,12 +748,9 @@ class ResultTable:
         self.writer = csv.writer(self.fh)
         self._last_parquet, self._parquet_s = time.monotonic(), 0.0  # the first snapshot after PARQUET_EVERY_S
 
-    def add(self, row, flush=True):
-        """Append ``row``; ``flush=False`` leaves it in the file's buffer until the next ``flush()`` (the rows of
-        one task are written with one system call)."""
+    def add(self, row):
+        """Append ``row``; it reaches the file at the next ``flush()`` (the rows of one task in one system call)."""
         self.writer.writerow([_cell(row.get(k), t) for k, t in self.types.items()])
-        if flush:
-            self.fh.flush()
         self.rows[row["hash"]] = row
         if time.monotonic() - self._last_parquet > max(PARQUET_EVERY_S, 20 * self._parquet_s):
             self.write_parquet()  # at most 5% of the time goes to snapshots, however long the table
@@ -937,7 +935,7 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
     A worker that dies in a case has it run again by the scheduler on another worker (up to
     ``distributed.scheduler.allowed-failures`` times, then the case is ``lost``). Ctrl-C (KeyboardInterrupt) writes
     the tables and raises SweepInterrupted; a rerun completes them. ``on_result(row, client, cases_of)`` is called
-    after each row is written; ``cases_of(key)`` gives the case hashes of a task (the tests kill a worker with it).
+    after each row is added (the CSV is flushed after a task's last row); ``cases_of(key)`` gives the case hashes of a task (the tests kill a worker with it).
     Returns a dict: total, done_before, ran, failed, seconds (from the first case submitted to the last result), out.
     """
     log = log or (lambda m: print(m, file=sys.stderr, flush=True))
@@ -1053,7 +1051,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
             for (i, h, p), r in zip(batch, results):
                 row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
                        **{k: r.get(k) for k in TAIL}}
-                table.add(row, flush=on_result is not None)
+                table.add(row)
                 stats["ran"] += 1
                 stats["failed"] += r["status"] != "ok"
                 if r.get("cpu_s") is not None:
