@@ -980,14 +980,17 @@ def execute_batch(kind, cases, outputs):
 
 
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
-    """Keep ``2 x threads`` tasks in flight (one case a thread at the start). A task is a batch of cases sized from
-    the mean CPU time of a case so far to take about TASK_S (one case per task until the first result; at most
-    MAX_BATCH; at most 1/1.5 of what is left per thread, so that the batches shrink towards the end and every worker
-    stays busy, but not below MIN_TASK_S, where Dask's own cost a task would begin to count). Dask's cost per task
-    (about 5 ms of CPU here in the scheduler's process and the worker) is then small against the work even for
-    10-ms curves; 1/1.5 rather than 1/2 makes a 200-curve sweep on 2 workers 12 tasks instead of 15, at the same
-    balance at the end (simulated with case costs scattered by +-50%: 4.0% over the ideal time against 4.8%; Dask's
-    CPU a case 0.70-0.74 ms against 0.83-0.95 measured). CPU time rather than wall time, because other processes on
+    """Keep ``2 x threads`` tasks in flight, two a thread on each worker (a single case each at the start), so that
+    a worker always has its next task when it finishes one: a task is sent to the worker whose task just ended
+    (Dask's loose restriction: any other worker if that one is gone). Left to itself, the scheduler gave the next
+    task to a worker still busy with a long one while the other went idle (seen in its task stream: 6% of the
+    sweep's worker time idle, at the start and at the end). A task is a batch of cases sized from the mean CPU
+    time of a case so far to take about TASK_S (at most MAX_BATCH; at most 1/1.5 of what is left per thread, so
+    that the batches shrink towards the end and every worker stays busy, but not below MIN_TASK_S, where Dask's
+    own cost a task would begin to count). Dask's cost per task (about 5 ms of CPU here in the scheduler's process
+    and the worker) is then small against the work even for 10-ms curves; 1/1.5 rather than 1/2 makes a 200-curve
+    sweep on 2 workers 12 tasks instead of 15, at the same balance at the end (simulated with case costs scattered
+    by +-50%: 4.0% over the ideal time against 4.8%). CPU time rather than wall time, because other processes on
     the machine stretch the wall time. The cases of a batch whose worker died a fourth time are sent again one per
     task, so that only the one that kills its worker is lost."""
     from collections import deque
@@ -997,41 +1000,51 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
 
     client.register_plugin(_Setup(sweep.kind), name=f"detube-sweep-setup-{sweep.kind._digest}")
     bar = Progress(len(todo), skipped) if progress else None
-    nthreads = sum(client.nthreads().values()) or 1
-    queue, singles, meta = deque(todo), deque(), {}
+    threads = client.nthreads()
+    nthreads = sum(threads.values()) or 1
+    queue, singles, meta, on_worker = deque(todo), deque(), {}, {}
     stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0}
     ac = as_completed()
     t0 = time.perf_counter()
 
-    def batch_size():
+    def batch_size(where):
         if not stats["n"]:
             return 1
         mean = max(stats["s"] / stats["n"], 1e-6)
-        b = min(int(TASK_S / mean), MAX_BATCH, int(len(queue) / (1.5 * nthreads)))
+        # the worker's share of the cases not yet done (queued or in flight), less what it holds already
+        left = len(queue) + sum(len(b) for b in meta.values())
+        held = sum(len(meta[k]) for k, w in on_worker.items() if w == where)
+        share = left * threads.get(where, 1) / (2 * nthreads) - held
+        b = min(int(TASK_S / mean), MAX_BATCH, int(share))
         return max(1, b, min(int(MIN_TASK_S / mean), MAX_BATCH))
 
-    def submit():
+    def submit(where=None):
         if singles:
             batch = [singles.popleft()]
         elif queue:
-            batch = [queue.popleft() for _ in range(min(batch_size(), len(queue)))]
+            batch = [queue.popleft() for _ in range(min(batch_size(where), len(queue)))]
         else:
             return
+        on = {"workers": [where], "allow_other_workers": True} if where else {}
         f = client.submit(execute_batch, sweep.kind, [p for _, _, p in batch], sweep.outputs,
-                          key=f"cases-{batch[0][1]}-{len(batch)}", pure=False)
+                          key=f"cases-{batch[0][1]}-{len(batch)}", pure=False, **on)
         meta[f.key] = batch
+        on_worker[f.key] = where
         ac.add(f)
 
     def cases_of(key):
         return [h for _, h, _ in meta.get(key, ())]
 
-    def top_up():
+    def top_up(where=None):
         while len(meta) < 2 * nthreads and (queue or singles):
-            submit()
+            submit(where)
 
-    # one case a thread first (nothing is known of their cost), then up to two tasks a thread in flight
-    for _ in range(nthreads):
-        submit()
+    # two single cases a thread first (nothing is known of their cost): the second runs while the first's result
+    # sizes the batch that follows it
+    for addr, k in client.nthreads().items():
+        for _ in range(2 * k):
+            submit(addr)
+    top_up()
     try:
         for f in ac:
             batch = meta[f.key]
@@ -1062,8 +1075,9 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
                 if on_result:
                     on_result(row, client, cases_of)
             table.flush()
-            del meta[f.key]
-            top_up()
+            del meta[f.key], on_worker[f.key]
+            top_up(next((r["worker"] for r in results if str(r.get("worker")).startswith(("tcp:", "tls:", "inproc:",
+                                                                                          "ucx:"))), None))
     except KeyboardInterrupt:
         for f in list(ac.futures):
             f.cancel()
