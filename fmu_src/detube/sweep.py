@@ -985,14 +985,15 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     (Dask's loose restriction: any other worker if that one is gone). Left to itself, the scheduler gave the next
     task to a worker still busy with a long one while the other went idle (seen in its task stream: 6% of the
     sweep's worker time idle, at the start and at the end). A task is a batch of cases sized from the mean CPU
-    time of a case so far to take about TASK_S (at most MAX_BATCH; at most 1/1.5 of what is left per thread, so
-    that the batches shrink towards the end and every worker stays busy, but not below MIN_TASK_S, where Dask's
-    own cost a task would begin to count). Dask's cost per task (about 5 ms of CPU here in the scheduler's process
-    and the worker) is then small against the work even for 10-ms curves; 1/1.5 rather than 1/2 makes a 200-curve
-    sweep on 2 workers 12 tasks instead of 15, at the same balance at the end (simulated with case costs scattered
-    by +-50%: 4.0% over the ideal time against 4.8%). CPU time rather than wall time, because other processes on
-    the machine stretch the wall time. The cases of a batch whose worker died a fourth time are sent again one per
-    task, so that only the one that kills its worker is lost."""
+    time of a case so far to take about TASK_S (at most MAX_BATCH), but to hold at most half the worker's share
+    of the cases not yet done (queued or in flight) less what it holds already, so that the batches shrink
+    towards the end and no worker holds the last long one, and not below MIN_TASK_S, where Dask's own cost a task
+    (about 5 ms of CPU here in the scheduler's process and the worker) would begin to count. Simulated with the
+    curves' measured costs scattered by +-50% (2 workers, 200 curves): 4.1% over the ideal time in 17 tasks,
+    against 6.1% in 12 with two thirds of the share and 7.8% without counting what a worker holds; measured, the
+    workers are in a case 1.89-1.95 of 2 on average (was 1.71-1.94). CPU time rather than wall time, because
+    other processes on the machine stretch the wall time. The cases of a batch whose worker died a fourth time are
+    sent again one per task, so that only the one that kills its worker is lost."""
     from collections import deque
 
     from distributed import as_completed
