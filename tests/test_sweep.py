@@ -227,6 +227,31 @@ def test_killed_worker_case_runs_again_and_rerun_skips_what_is_done(tmp_path, cl
     assert sorted(r["case"] for r in csv_rows(out / "results.csv")) == sorted(str(i) for i in range(12))
 
 
+def test_a_worker_that_joins_during_the_sweep_gets_cases(tmp_path):
+    """A cluster that grows while a sweep runs (an adaptive cluster, a job queue's workers arriving late): the sweep
+    sends each task to the worker whose task ended, so it must look for new workers too, or the newcomer idles."""
+    s = sw.load_sweep(write(tmp_path, CURVES.format(points=100, aspects="{ from = 1.0, to = 4.0, n = 20 }")))
+    c, cluster = sw.connect(workers=1)
+    first = list(c.nthreads())
+    grown = []
+
+    def grow(row, client, cases_of):
+        if not grown:  # at the first result: a second worker, up before the sweep goes on
+            grown.append(True)
+            cluster.scale(2)
+            client.wait_for_workers(2, timeout=120)
+
+    try:
+        res = sw.run_sweep(s, tmp_path / "out", client=c, on_result=grow, progress=False)
+    finally:
+        c.close()
+        cluster.close()
+    rows = sw.read_results(tmp_path / "out")
+    assert res["ran"] == 40 and all(r["status"] == "ok" for r in rows)
+    late = [r for r in rows if r["worker"] not in first]
+    assert late, f"every case ran on the first worker {first}"
+
+
 def test_failed_case_is_recorded_and_the_others_go_on(tmp_path, client):
     p = write(tmp_path, FORCE_SWEEP + """
 [fixed]

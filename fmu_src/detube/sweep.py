@@ -17,8 +17,8 @@ called and runs one case; adding a kind is one class and one entry.
 
 Results go to ``results.csv`` (the rows of each Dask task appended and flushed when its results arrive) and
 ``results.parquet`` (rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs,
-``status`` (ok, failed, lost: its worker died a fourth time running it), ``error``, ``run_s`` and ``cpu_s`` (wall and CPU time of
-the case on its worker: their ratio shows how much other processes slowed it) and ``worker``. Each case is
+``status`` (ok, failed, lost: its worker died a fourth time running it), ``error``, ``run_s`` and ``cpu_s`` (wall
+and CPU time of the case on its worker: their ratio shows how much other processes slowed it) and ``worker``. Each case is
 identified by a content hash of its kind, inputs (and scenario and netlist text) and of the detube version and
 sources, so a second run into the same folder skips what is done.
 """
@@ -56,6 +56,7 @@ TASK_S = 1.0  # aim for the CPU time of one Dask task (a batch of cheap cases)
 #: while the last task, the one the other workers may wait for, stays short
 MIN_TASK_S = 0.05
 MAX_BATCH = 100
+WORKERS_EVERY_S = 1.0  # how often a sweep looks for workers that joined the cluster (after a result)
 
 
 class SweepError(DetubeError, ValueError):
@@ -935,7 +936,8 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
     A worker that dies in a case has it run again by the scheduler on another worker (up to
     ``distributed.scheduler.allowed-failures`` times, then the case is ``lost``). Ctrl-C (KeyboardInterrupt) writes
     the tables and raises SweepInterrupted; a rerun completes them. ``on_result(row, client, cases_of)`` is called
-    after each row is added (the CSV is flushed after a task's last row); ``cases_of(key)`` gives the case hashes of a task (the tests kill a worker with it).
+    after each row is added (the CSV is flushed after a task's last row); ``cases_of(key)`` gives the case hashes
+    of a task (the tests kill a worker with it).
     Returns a dict: total, done_before, ran, failed, seconds (from the first case submitted to the last result), out.
     """
     log = log or (lambda m: print(m, file=sys.stderr, flush=True))
@@ -982,9 +984,10 @@ def execute_batch(kind, cases, outputs):
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     """Keep ``2 x threads`` tasks in flight, two a thread on each worker (a single case each at the start), so that
     a worker always has its next task when it finishes one: a task is sent to the worker whose task just ended
-    (Dask's loose restriction: any other worker if that one is gone). Left to itself, the scheduler gave the next
-    task to a worker still busy with a long one while the other went idle (seen in its task stream: 6% of the
-    sweep's worker time idle, at the start and at the end). A task is a batch of cases sized from the mean CPU
+    (Dask's loose restriction: any other worker if that one is gone); a worker that joins the cluster during the
+    sweep gets two a thread when the sweep next looks (``look_at_workers``). Left to itself, the scheduler gave
+    the next task to a worker still busy with a long one while the other went idle (seen in its task stream: 6%
+    of the sweep's worker time idle, at the start and at the end). A task is a batch of cases sized from the mean CPU
     time of a case so far to take about TASK_S (at most MAX_BATCH), but to hold at most half the worker's share
     of the cases not yet done (queued or in flight) less what it holds already, so that the batches shrink
     towards the end and no worker holds the last long one, and not below MIN_TASK_S, where Dask's own cost a task
@@ -1001,8 +1004,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
 
     client.register_plugin(_Setup(sweep.kind), name=f"detube-sweep-setup-{sweep.kind._digest}")
     bar = Progress(len(todo), skipped) if progress else None
-    threads = client.nthreads()
-    nthreads = sum(threads.values()) or 1
+    pool = {"threads": {}, "n": 1, "seen": 0.0}  # the workers (address: threads), their threads, when looked at
     queue, singles, meta, on_worker = deque(todo), deque(), {}, {}
     stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0}
     ac = as_completed()
@@ -1015,7 +1017,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
         # the worker's share of the cases not yet done (queued or in flight), less what it holds already
         left = len(queue) + sum(len(b) for b in meta.values())
         held = sum(len(meta[k]) for k, w in on_worker.items() if w == where)
-        share = left * threads.get(where, 1) / (2 * nthreads) - held
+        share = left * pool["threads"].get(where, 1) / (2 * pool["n"]) - held
         b = min(int(TASK_S / mean), MAX_BATCH, int(share))
         return max(1, b, min(int(MIN_TASK_S / mean), MAX_BATCH))
 
@@ -1037,14 +1039,23 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
         return [h for _, h, _ in meta.get(key, ())]
 
     def top_up(where=None):
-        while len(meta) < 2 * nthreads and (queue or singles):
+        while len(meta) < 2 * pool["n"] and (queue or singles):
             submit(where)
+
+    def look_at_workers():
+        """Workers that joined since the last look (an adaptive cluster, a job queue's workers arriving) get two
+        tasks a thread of their own, as every worker at the start; those that left no longer count in the shares.
+        Looked at after a result at most every WORKERS_EVERY_S (one call to the scheduler)."""
+        now = dict(client.nthreads())
+        new = [a for a in now if a not in pool["threads"]]
+        pool.update(threads=now, n=sum(now.values()) or 1, seen=time.perf_counter())
+        for addr in new:
+            for _ in range(2 * now[addr]):
+                submit(addr)
 
     # two single cases a thread first (nothing is known of their cost): the second runs while the first's result
     # sizes the batch that follows it
-    for addr, k in client.nthreads().items():
-        for _ in range(2 * k):
-            submit(addr)
+    look_at_workers()
     top_up()
     try:
         for f in ac:
@@ -1077,6 +1088,8 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
                     on_result(row, client, cases_of)
             table.flush()
             del meta[f.key], on_worker[f.key]
+            if time.perf_counter() - pool["seen"] > WORKERS_EVERY_S:
+                look_at_workers()
             top_up(next((r["worker"] for r in results if str(r.get("worker")).startswith(("tcp:", "tls:", "inproc:",
                                                                                           "ucx:"))), None))
     except KeyboardInterrupt:
