@@ -18,9 +18,9 @@ called and runs one case; adding a kind is one class and one entry.
 Results go to ``results.csv`` (the rows of each Dask task appended and flushed when its results arrive) and
 ``results.parquet`` (rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs,
 ``status`` (ok, failed, lost: its worker died a fourth time running it), ``error``, ``run_s`` and ``cpu_s`` (wall
-and CPU time of the case on its worker: their ratio shows how much other processes slowed it) and ``worker``. Each case is
-identified by a content hash of its kind, inputs (and scenario and netlist text) and of the detube version and
-sources, so a second run into the same folder skips what is done.
+and CPU time of the case on its worker: their ratio shows how much other processes slowed it) and ``worker``.
+Each case is identified by a content hash of its kind, inputs (and scenario and netlist text) and of the detube
+version and sources, so a second run into the same folder skips what is done.
 """
 import argparse
 import copy
@@ -912,8 +912,10 @@ def connect(scheduler=None, workers=None, timeout=10.0):
                      "distributed.worker.memory.monitor-interval": "1s"})
     # no dashboard; the scheduler's small HTTP server moves to a free port when 8787 is taken: not worth a warning
     warnings.filterwarnings("ignore", message="Port 8787 is already in use")
+    # the workers log only what is critical: at shutdown a worker's heartbeat may find the scheduler gone and log
+    # it as an error with a traceback (seen once in nine bench runs), while what a case raises is in its row
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR, preload=[__name__])
+                           dashboard_address=None, silence_logs=logging.CRITICAL, preload=[__name__])
     return Client(cluster), cluster
 
 
