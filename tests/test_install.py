@@ -42,6 +42,7 @@ def test_the_installed_package_is_the_one_that_runs(installed):
                        text=True, cwd=str(cwd), env=env)
     assert p.stdout.strip().startswith(str(target))
     assert (target / "detube" / "_data" / "circuits" / "drive.cir").is_file()
+    assert (target / "detube" / "kernel.c").is_file()  # the solver's kernel, compiled at first use
 
 
 def test_build_fmu_run_and_curve_from_another_folder(installed):
@@ -53,7 +54,7 @@ def test_build_fmu_run_and_curve_from_another_folder(installed):
     assert "binaries/linux64/DielectricTube.so" in names
     # the FMU ships the model's modules only
     shipped = {n.split("/", 2)[2] for n in names if n.startswith("resources/_detube_")}
-    assert "fmu/model.py" in shipped and "tube.py" in shipped
+    assert "fmu/model.py" in shipped and "tube.py" in shipped and "_kernel.so" in shipped
     assert not {"cli.py", "scenario.py", "bench.py", "paper.py", "cosim/master.py"} & shipped
     p = _detube(installed, "run", "actuator-step", "--step", "0.004", "--fmu", str(fmu), "--out", str(cwd / "run"))
     assert p.returncode == 0, p.stderr[-2000:]

@@ -50,7 +50,7 @@ from scipy.linalg import lapack
 from .chebyshev import HalfGrid, LayerMap
 from .errors import LimitExceeded, ParameterError, SolverError, check_range
 from .material import GENT_MARGIN, GentDielectric
-from . import membranes
+from . import kernel, membranes
 
 _gesv, _getrf, _getrs = lapack.dgesv, lapack.dgetrf, lapack.dgetrs
 
@@ -276,6 +276,19 @@ class Linearisation:
         self._snf, self._sn2f, self._f = snf, sn2f, f
         self.phi_col = None  # TubeSolver.phi_column, made once
 
+    @classmethod
+    def from_kernel(cls, out, m, f):
+        """The Linearisation whose arrays are views of the compiled kernel's output block (``kernel.c``)."""
+        lin = cls.__new__(cls)
+        lin.parts = tuple(out[3 * m:10 * m].reshape(7, m))
+        lin.a22 = out[10 * m:11 * m]
+        lin.ac = out[11 * m:13 * m].reshape(2, m)
+        lin.cc = out[13 * m:15 * m].reshape(2, m)
+        lin.kd = out[15 * m:19 * m]
+        lin._snf, lin._sn2f, lin._f = out[19 * m:20 * m], out[20 * m:21 * m], f
+        lin.phi_col = None
+        return lin
+
     @property
     def q2(self):
         """d R2 / d f (for sensitivities only: made when asked)."""
@@ -333,6 +346,10 @@ class TubeSolver:
         self._gaps = (x - np.append(x[1:], 0.0), np.append(0.0, x[:-1] - x[1:]))
         self._minus_outward = -self._gaps[1]
         self._kappa = KAPPA0  # estimate of the quadratic-convergence constant (updated by newton)
+        # the compiled residual (detube.kernel; None: numpy) and the constant arrays it reads, by address
+        self._kernel = kernel.residual if type(self.mat) is GentDielectric else None  # the kernel's law is Gent's
+        self._b, self._jlim = float(tube.prestretch), float(self.mat.jlim)
+        self._kernel_ptrs = (self._kD.ctypes.data, self._dE.ctypes.data, self._dO.ctypes.data)
 
     # ------------------------------------------------------------------ equations
     def unpack(self, y):
@@ -340,7 +357,27 @@ class TubeSolver:
         return y[:m], y[m:2 * m], y[2 * m:]
 
     def residual(self, y, phi, f):
-        """Residual of the collocation equations and its Linearisation at (y, phi, f)."""
+        """Residual of the collocation equations and its Linearisation at (y, phi, f): the compiled kernel's
+        (``detube.kernel``) when there is one, else ``residual_numpy``'s (the same arithmetic)."""
+        if self._kernel is None:
+            return self.residual_numpy(y, phi, f)
+        m = self.m
+        if not y.flags.c_contiguous or y.dtype != np.float64:
+            y = np.ascontiguousarray(y, dtype=np.float64)
+        out = np.empty(kernel.OUT_BLOCK * m)
+        self._kernel(m, y.ctypes.data, phi, f, self._b, self._jlim, *self._kernel_ptrs, out.ctypes.data)
+        return out[:3 * m], Linearisation.from_kernel(out, m, f)
+
+    def stress_parts(self, y, phi, f):
+        """``GentDielectric.stress_jacobian`` at the points of ``y`` (its seven arrays), from the compiled kernel
+        when there is one (which makes the rest of the residual with them at no extra cost)."""
+        if self._kernel is None:
+            m = self.m
+            return self.mat.stress_jacobian(y[2 * m:], y[:m], phi)
+        return self.residual(y, phi, f)[1].parts
+
+    def residual_numpy(self, y, phi, f):
+        """``residual`` in numpy: the reference of the compiled kernel, and what runs without it."""
         m = self.m
         r, t, l1 = y[:m], y[m:2 * m], y[2 * m:]
         parts = self.mat.stress_jacobian(l1, r, phi)
@@ -1080,7 +1117,7 @@ class TubeState:
         asig = abs(sig)
         if asig[asig.argmin()] < 1e-4 * big:  # the bound of the noise level (above)
             r, l1 = self.r, self.lambda1
-            _, s2n, _, d12, d22, _, _ = mat.stress_jacobian(l1, r, phi)
+            _, s2n, _, d12, d22, _, _ = solver.stress_parts(self.y, phi, self.force)
             rmax, lmax = float(r[r.argmax()]), float(l1[l1.argmax()])
             noise = max(1e-9, 10.0 * self.resolution_error) * (r * (abs(d22) * rmax + abs(d12) * lmax)
                                                                + abs(s2n) * rmax)

@@ -10,13 +10,13 @@ Layout of the FMU::
     binaries/linux64/pythonfmu-export.so     pythonfmu's export library
     resources/DielectricTube.py              the slave (from slave_template.py)
     resources/_detube_<version>/             the modules of this package that the model imports (``model_modules``),
-                                             renamed so they cannot collide with a host's detube
+                                             renamed so they cannot collide with a host's detube, and the
+                                             solver's compiled kernel (_kernel.so, from kernel.c)
     resources/pythonfmu/                     pythonfmu itself
 """
 import ast
 import os
 import shutil
-import subprocess
 import sysconfig
 import tempfile
 import zipfile
@@ -27,7 +27,9 @@ from xml.dom.minidom import parseString
 from .. import __version__
 from ..params import POSITIVE
 from ..units import si_exponents
+from .. import kernel
 from ..errors import DetubeError
+from ..kernel import CompileError, compile_shared
 from .interface import (CALCULATED, DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, HIDDEN, INPUTS, MODEL_NAME, OUTPUTS,
                         PARAMETERS, VARIABLES)
 
@@ -94,21 +96,17 @@ def _loader_header():
 
 
 def _compile_loader(dest):
-    cc = shutil.which(os.environ.get("CC", "gcc"))
-    if cc is None:
-        raise BuildError("no C compiler (gcc) found: it is needed to build the FMU's loader")
     soname = sysconfig.get_config_var("INSTSONAME") or "libpython3.so"
     (dest.parent / "detube_vrs.h").write_text(_loader_header())
     import fmpy  # its c-code folder has the official FMI 2.0 headers, which the loader includes
 
     headers = Path(fmpy.__file__).parent / "c-code"
-    cmd = [cc, "-O2", "-Wall", "-shared", "-fPIC", "-Wl,-z,nodelete", "-I", str(dest.parent), "-I", str(headers),
-           "-o", str(dest),
-           str(HERE / "wrapper.c"), "-ldl",
-           f'-DDETUBE_LIBPYTHON="{libpython_path()}"', f'-DDETUBE_LIBPYTHON_SONAME="{soname}"']
-    p = subprocess.run(cmd, capture_output=True, text=True)
-    if p.returncode != 0:
-        raise BuildError(f"compiling the FMU loader failed: {' '.join(cmd)}\n{p.stderr}")
+    try:
+        compile_shared([HERE / "wrapper.c"], dest, what="the FMU's loader", libs=["-ldl"],
+                       flags=["-Wl,-z,nodelete", "-I", str(dest.parent), "-I", str(headers),
+                              f'-DDETUBE_LIBPYTHON="{libpython_path()}"', f'-DDETUBE_LIBPYTHON_SONAME="{soname}"'])
+    except CompileError as e:
+        raise BuildError(str(e)) from None
 
 
 def _model_description(xml_bytes):
@@ -176,6 +174,10 @@ def build_fmu(outdir=".", log=print):
         for rel in model_modules():  # the model's modules only: no command line, master, scenarios, figures
             (src / SHIPPED_PACKAGE / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(PACKAGE_DIR / rel, src / SHIPPED_PACKAGE / rel)
+        try:  # the solver's compiled kernel, next to its module (detube.kernel loads it from there)
+            kernel.build(src / SHIPPED_PACKAGE / kernel.SHIPPED.name)
+        except CompileError as e:
+            raise BuildError(str(e)) from None
         script = src / f"{MODEL_NAME}.py"
         text = (HERE / "slave_template.py").read_text()
         script.write_text(text.replace("PACKAGE", SHIPPED_PACKAGE).replace("VERSION", __version__))

@@ -1,0 +1,77 @@
+/* The tube solver's collocation residual and its Linearisation in one pass (detube/kernel.py loads this;
+ * detube/tube.py, TubeSolver.residual and Linearisation, is the same arithmetic in numpy and the reference).
+ *
+ * Per point i of the half grid (m points): the Gent dielectric's nominal stresses and their derivatives
+ * (material.GentDielectric.stress_jacobian), the residual of the three collocation equations and the diagonals
+ * that the Newton step's reduced system needs (tube.Linearisation: lambda1 eliminated node by node). Plain IEEE
+ * arithmetic in the order of the numpy code (compiled without -ffast-math); the differentiation matrix product
+ * sums in another order than BLAS, so the results agree with numpy's to round-off, not bit for bit.
+ *
+ * out (21 m doubles): R (3m) | s1 s2 d11 d12 d22 s1_phi s2_phi (7m) | a22 (m) | ac: a20 a21 (2m) |
+ *                     cc: c0 c1 (2m) | kd (4m) | snf sn2f (2m)
+ */
+#include <math.h>
+#include <stddef.h>
+
+int detube_residual(int m, const double *y, double phi, double f, double prestretch, double jlim,
+                    const double *kD, const double *dE, const double *dO, double *out)
+{
+    const double *r = y, *t = y + m, *l1v = y + 2 * m;
+    double *R = out, *P = out + 3 * m, *a22 = out + 10 * m, *ac = out + 11 * m, *cc = out + 13 * m;
+    double *kd = out + 15 * m, *trig = out + 19 * m;
+    const double finv = 1.0 / f, p2 = phi * phi, two_jlim = 2.0 / jlim;
+    int n2 = 2 * m;
+    for (int i = 0; i < m; i++) {
+        double l1 = l1v[i], l2 = r[i];
+        double q1 = l1 * l1, q2 = l2 * l2, p = l1 * l2;
+        double inv12 = 1.0 / (q1 * q2);
+        double i1 = inv12 / q1, i2 = inv12 / q2;
+        double a1 = l1 - inv12 / l1, a2 = l2 - inv12 / l2;
+        double G = 1.0 / (1.0 - (q1 + q2 + inv12 - 3.0) / jlim);
+        double cG = two_jlim * (G * G);
+        double e1 = p * l2, e2 = p * l1;
+        double s1 = G * a1 - p2 * e1, s2 = G * a2 - p2 * e2;
+        double ca1 = cG * a1;
+        double d11 = ca1 * a1 + G * (1.0 + 3.0 * i1) - p2 * q2;
+        double d22 = cG * (a2 * a2) + G * (1.0 + 3.0 * i2) - p2 * q1;
+        double d12 = ca1 * a2 + (2.0 * G) * (inv12 / p) - (2.0 * p2) * p;
+        P[i] = s1;
+        P[m + i] = s2;
+        P[2 * m + i] = d11;
+        P[3 * m + i] = d12;
+        P[4 * m + i] = d22;
+        P[5 * m + i] = (-2.0 * phi) * e1;
+        P[6 * m + i] = (-2.0 * phi) * e2;
+        double sn = cos(t[i]), st = sin(t[i]);
+        double cs = -st, snf = sn * finv, sn2f = sn * snf;
+        trig[i] = snf;
+        trig[m + i] = sn2f;
+        /* d/dZ of r (even) and of theta (odd): the block-diagonal product, row i of each block */
+        double dr = 0.0, dt = 0.0;
+        const double *rowE = kD + (size_t)i * n2, *rowO = kD + (size_t)(m + i) * n2 + m;
+        for (int j = 0; j < m; j++) {
+            dr += rowE[j] * r[j];
+            dt += rowO[j] * t[j];
+        }
+        R[i] = l1 * st + dr;
+        R[m + i] = s2 * sn2f + dt;
+        R[2 * m + i] = s1 * snf - 1.0;
+        /* the Linearisation's rows */
+        double e = d12 / d11;
+        double a = d11 * snf;
+        a22[i] = a;
+        ac[i] = d12 * snf;
+        ac[m + i] = s1 * (cs * finv);
+        cc[i] = -(cs / a);
+        cc[m + i] = e * sn;
+        kd[i] = cs * e + dE[i];
+        kd[m + i] = l1 * sn + (s1 / d11) * (cs * cs / sn);
+        kd[2 * m + i] = sn2f * (d22 - e * d12);
+        kd[3 * m + i] = (snf * cs) * (2.0 * s2 - e * s1) + dO[i];
+    }
+    R[0] = r[0] - prestretch;
+    cc[0] = 0.0;  /* the ring row of R1 is the boundary condition r = b, which has no lambda1 */
+    kd[0] = 1.0;
+    kd[m] = 0.0;
+    return 0;
+}

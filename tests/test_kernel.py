@@ -1,0 +1,95 @@
+"""The solver's compiled kernel (``detube/kernel.c``) against the numpy code it replaces (``TubeSolver.residual_numpy``,
+``GentDielectric.stress_jacobian``): the same residual and Linearisation to round-off on perturbed states of short,
+long and layer-mapped tubes, the same curves, the FMU's own copy, and the numpy fallback when it is switched off."""
+import os
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from detube import kernel
+from detube.continuation import trace_curve
+from detube.tube import Tube, TubeSolver
+
+NAMES = ("a22", "ac", "cc", "kd", "_snf", "_sn2f")
+
+
+def test_the_kernel_is_built_here():
+    """This machine has gcc (the FMU's loader needs it too): the solver runs the compiled residual."""
+    assert kernel.residual is not None
+    assert TubeSolver(Tube(2.0, 3.0))._kernel is kernel.residual
+
+
+def _states():
+    """Solvers and a (voltage, force) each: states only, resolved or not (the arithmetic is what is compared)."""
+    from detube.chebyshev import LayerMap
+
+    yield TubeSolver(Tube(0.5, 1.5, 10.0)), 0.1, 1.0
+    yield TubeSolver(Tube(6.0, 3.0)), 0.25, 1.0
+    yield TubeSolver(Tube(20.0, 3.0), nodes=121, max_resolution_error=None), 0.2, 0.05
+    yield TubeSolver(Tube(20.0, 3.0), nodes=61, layer=LayerMap([(0.95, 0.02)]), max_resolution_error=None), 0.2, 0.05
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_residual_and_linearisation_equal_the_numpy_code(k):
+    s, phi, f = list(_states())[k]
+    st = s.solve(phi, f)
+    rng = np.random.default_rng(k)
+    m = s.m
+    for scale in (0.0, 1e-3, 3e-2):
+        y = st.y * (1.0 + scale * rng.standard_normal(st.y.size))
+        R, lin = s.residual(y, phi * 1.01, f * 0.9)
+        R0, lin0 = s.residual_numpy(y, phi * 1.01, f * 0.9)
+        # R is a sum of terms much larger than itself near a solution (the differentiation matrices' entries
+        # times r and theta): round-off is measured against the terms, the other arrays against themselves
+        terms = np.concatenate((np.abs(s._kD) @ np.abs(y[:2 * m]), np.zeros(m))) + np.abs(R0) + 1.0
+        assert np.all(np.abs(R - R0) <= 1e-14 * terms)
+        for a, b in zip(lin.parts, lin0.parts):
+            assert np.allclose(a, b, rtol=1e-13, atol=0.0)
+        for name in NAMES:
+            a, b = getattr(lin, name), getattr(lin0, name)
+            assert a.shape == b.shape
+            assert np.all(np.abs(a - b) <= 1e-13 * np.abs(b) + 1e-15 * np.max(np.abs(b)))
+        assert s.stress_parts(y, phi, f)[3] == pytest.approx(s.mat.stress_jacobian(y[2 * m:], y[:m], phi)[3],
+                                                             rel=1e-13)
+
+
+def test_a_whole_curve_is_the_numpy_codes_curve():
+    """From rest to loss of tension: the same states, the same end (the event located by Brent's method)."""
+    tube = Tube(6.0, 3.0)
+    fast = TubeSolver(tube)
+    plain = TubeSolver(tube)
+    plain._kernel = None
+    a, b = trace_curve(fast, 1.0, points=60), trace_curve(plain, 1.0, points=60)
+    assert a.end_reason == b.end_reason and len(a.states) == len(b.states)
+    assert a.end.voltage == pytest.approx(b.end.voltage, rel=1e-11)
+    for x, y in zip(a.states, b.states):
+        assert x.separation == pytest.approx(y.separation, rel=1e-11)
+        assert x.charge == pytest.approx(y.charge, rel=1e-11)
+
+
+def test_detube_kernel_0_switches_it_off():
+    code = "from detube import kernel, tube; print(kernel.residual, tube.TubeSolver(tube.Tube(1.0, 2.0))._kernel)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env=dict(os.environ, DETUBE_KERNEL="0"))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["None", "None"]
+
+
+def test_the_fmu_ships_its_kernel_and_its_model_runs_it(fmu):
+    """The FMU carries the kernel compiled next to the solver's modules (no compiler needed where it runs), and
+    an instance's solver uses it."""
+    names = zipfile.ZipFile(fmu).namelist()
+    assert any(n.startswith("resources/_detube_") and n.endswith("/_kernel.so") for n in names)
+    assert not any(n.endswith("kernel.c") for n in names)
+    # in a process of its own (building the FMU imports its modules into the builder's process), with no compiler
+    code = ("import sys\nfrom detube.cosim.fmu_driver import FmuTube\nt = FmuTube(sys.argv[1])\n"
+            "t.step(1e-3, voltage=1000.0, force=1.0)\n"
+            "k = [m for n, m in sys.modules.items() if n.startswith('_detube_') and n.endswith('.kernel')]\n"
+            "print(len(k), k[0].residual is not None, k[0].SHIPPED.exists(), k[0].SOURCE.exists())\nt.close()\n")
+    out = subprocess.run([sys.executable, "-c", code, str(fmu)], capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, CC="/nonexistent/cc"))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[-4:] == ["1", "True", "True", "False"]
