@@ -52,8 +52,15 @@ def test_residual_and_linearisation_equal_the_numpy_code(k):
             a, b = getattr(lin, name), getattr(lin0, name)
             assert a.shape == b.shape
             assert np.all(np.abs(a - b) <= 1e-13 * np.abs(b) + 1e-15 * np.max(np.abs(b)))
-        assert s.stress_parts(y, phi, f)[3] == pytest.approx(s.mat.stress_jacobian(y[2 * m:], y[:m], phi)[3],
-                                                             rel=1e-13)
+    # a state's stresses: the invariant to the bit (the Gent margin's decisions use the same I everywhere)
+    st = s.solve(phi, f)
+    sig1, sig2, inv = st._stresses
+    l1, r = st.lambda1, st.r
+    s1, s2, inv0 = s.mat.stresses_and_invariant(l1, r, phi)
+    assert np.array_equal(inv, inv0) and np.array_equal(sig1, s1 * l1) and np.array_equal(sig2, s2 * r)
+    _, s2j, _, d12, d22, _, _ = s.mat.stress_jacobian(l1, r, phi)
+    for a, b in zip(st._hoop_parts, (s2j, d12, d22)):
+        assert np.allclose(a, b, rtol=1e-13, atol=0.0)
 
 
 def test_a_whole_curve_is_the_numpy_codes_curve():

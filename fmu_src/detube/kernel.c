@@ -75,3 +75,32 @@ int detube_residual(int m, const double *y, double phi, double f, double prestre
     kd[m] = 0.0;
     return 0;
 }
+
+/* A state's stresses in one pass (tube.TubeState._stresses and the noise level of hoop_stress_minimum):
+ * out (6 m doubles): sigma1 = s1 l1, sigma2 = s2 r, I (the arithmetic of GentDielectric.stresses_and_invariant,
+ * operation for operation, so that I is the same to the bit as numpy's and _admissible's) | s2, d12, d22 (those
+ * of GentDielectric.stress_jacobian). */
+int detube_state_stresses(int m, const double *y, double phi, double jlim, double *out)
+{
+    const double *r = y, *l1v = y + 2 * m;
+    const double p2 = phi * phi, two_jlim = 2.0 / jlim;
+    for (int i = 0; i < m; i++) {
+        double l1 = l1v[i], l2 = r[i];
+        double q1 = l1 * l1, q2 = l2 * l2;
+        double inv12 = 1.0 / (q1 * q2);
+        double inv = q1 + q2 + inv12;
+        double G = 1.0 / (1.0 - (inv - 3.0) / jlim);
+        out[i] = (G * (l1 - inv12 / l1) - p2 * (l1 * q2)) * l1;
+        out[m + i] = (G * (l2 - inv12 / l2) - p2 * (q1 * l2)) * l2;
+        out[2 * m + i] = inv;
+        /* stress_jacobian's s2, d12, d22 */
+        double p = l1 * l2, i2 = inv12 / q2;
+        double a1 = l1 - inv12 / l1, a2 = l2 - inv12 / l2;
+        double Gj = 1.0 / (1.0 - (q1 + q2 + inv12 - 3.0) / jlim);
+        double cG = two_jlim * (Gj * Gj);
+        out[3 * m + i] = Gj * a2 - p2 * (p * l1);
+        out[4 * m + i] = (cG * a1) * a2 + (2.0 * Gj) * (inv12 / p) - (2.0 * p2) * p;
+        out[5 * m + i] = cG * (a2 * a2) + Gj * (1.0 + 3.0 * i2) - p2 * q1;
+    }
+    return 0;
+}

@@ -4,7 +4,8 @@ about 70 numpy calls on arrays of 10 to 100 values (each numpy call costs about 
 The numpy code in ``tube.py`` and ``material.py`` stays: it is the reference the tests hold this to, and what runs
 where no kernel can be had.
 
-``residual`` is the loaded function, or None. It comes from, first found: ``_kernel.so`` next to this module (the
+``residual`` and ``state_stresses`` (a state's true stresses, invariant and hoop-stress derivatives) are the
+loaded functions, or None. It comes from, first found: ``_kernel.so`` next to this module (the
 FMU ships one, compiled when the FMU is built), or ``kernel.c`` compiled with gcc (``$CC``) into the cache folder
 (``$DETUBE_CACHE`` or ``~/.cache/detube``) under the hash of its source, once per machine and source. No compiler,
 a failed build or ``DETUBE_KERNEL=0`` in the environment: None, and the solver runs its numpy code (same results
@@ -21,8 +22,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "kernel.c"
 SHIPPED = HERE / "_kernel.so"
-#: the size of the kernel's output block, in multiples of the half grid's number of points m
-OUT_BLOCK = 21
+#: the sizes of the functions' output blocks, in multiples of the half grid's number of points m
+OUT_BLOCK, STATE_BLOCK = 21, 6
 
 
 class CompileError(RuntimeError):
@@ -64,7 +65,7 @@ def build(dest):
 
 def _load():
     if os.environ.get("DETUBE_KERNEL", "1") == "0":
-        return None
+        return None, None
     paths = [SHIPPED] if SHIPPED.exists() else []
     if SOURCE.exists():
         path = cache_root() / f"kernel-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
@@ -77,14 +78,18 @@ def _load():
             paths.append(path)
     for path in paths:
         try:
-            fn = ctypes.CDLL(str(path)).detube_residual
+            lib = ctypes.CDLL(str(path))
+            fns = lib.detube_residual, lib.detube_state_stresses
         except (OSError, AttributeError):
             continue
-        fn.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_double,
-                       ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-        fn.restype = ctypes.c_int
-        return fn
-    return None
+        p, d, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
+        fns[0].argtypes = [i, p, d, d, d, d, p, p, p, p]
+        fns[1].argtypes = [i, p, d, d, p]
+        for fn in fns:
+            fn.restype = ctypes.c_int
+        return fns
+    return None, None
 
 
-residual = _load()
+#: the compiled functions, or None each (see the module's docstring)
+residual, state_stresses = _load()

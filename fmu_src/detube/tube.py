@@ -368,14 +368,6 @@ class TubeSolver:
         self._kernel(m, y.ctypes.data, phi, f, self._b, self._jlim, *self._kernel_ptrs, out.ctypes.data)
         return out[:3 * m], Linearisation.from_kernel(out, m, f)
 
-    def stress_parts(self, y, phi, f):
-        """``GentDielectric.stress_jacobian`` at the points of ``y`` (its seven arrays), from the compiled kernel
-        when there is one (which makes the rest of the residual with them at no extra cost)."""
-        if self._kernel is None:
-            m = self.m
-            return self.mat.stress_jacobian(y[2 * m:], y[:m], phi)
-        return self.residual(y, phi, f)[1].parts
-
     def residual_numpy(self, y, phi, f):
         """``residual`` in numpy: the reference of the compiled kernel, and what runs without it."""
         m = self.m
@@ -1009,10 +1001,31 @@ class TubeState:
 
     @_cached
     def _stresses(self):
-        """(sigma1, sigma2, I) at the points, in one pass (``GentDielectric.stresses_and_invariant``)."""
+        """(sigma1, sigma2, I) at the points, in one pass (``GentDielectric.stresses_and_invariant``; the compiled
+        kernel's, which also keeps the hoop stress's derivatives for ``_hoop_parts``, when there is one)."""
+        solver = self.solver
+        if solver._kernel is not None:
+            m, y = solver.m, self.y
+            if not y.flags.c_contiguous:
+                y = np.ascontiguousarray(y)
+            out = np.empty(kernel.STATE_BLOCK * m)
+            kernel.state_stresses(m, y.ctypes.data, self.voltage, solver._jlim, out.ctypes.data)
+            P = out.reshape(kernel.STATE_BLOCK, m)
+            self.__dict__["_hoop_parts"] = P[3], P[4], P[5]
+            return P[0], P[1], P[2]
         l1, r = self.lambda1, self.r
-        s1, s2, inv = self.solver.mat.stresses_and_invariant(l1, r, self.voltage)
+        s1, s2, inv = solver.mat.stresses_and_invariant(l1, r, self.voltage)
         return s1 * l1, s2 * r, inv
+
+    @_cached
+    def _hoop_parts(self):
+        """(s2, d s2/d l1, d s2/d r) at the points (``GentDielectric.stress_jacobian``'s): the noise level of the
+        hoop stress (``hoop_stress_minimum``)."""
+        self._stresses  # with the kernel, this makes them too
+        if "_hoop_parts" in self.__dict__:
+            return self.__dict__["_hoop_parts"]
+        _, s2, _, d12, d22, _, _ = self.solver.mat.stress_jacobian(self.lambda1, self.r, self.voltage)
+        return s2, d12, d22
 
     @property
     def sigma1(self):
@@ -1117,7 +1130,7 @@ class TubeState:
         asig = abs(sig)
         if asig[asig.argmin()] < 1e-4 * big:  # the bound of the noise level (above)
             r, l1 = self.r, self.lambda1
-            _, s2n, _, d12, d22, _, _ = solver.stress_parts(self.y, phi, self.force)
+            s2n, d12, d22 = self._hoop_parts
             rmax, lmax = float(r[r.argmax()]), float(l1[l1.argmax()])
             noise = max(1e-9, 10.0 * self.resolution_error) * (r * (abs(d22) * rmax + abs(d12) * lmax)
                                                                + abs(s2n) * rmax)
