@@ -1,6 +1,7 @@
 """The solver's compiled kernel (``detube/kernel.c``) against the numpy code it replaces (``TubeSolver.residual_numpy``,
-``GentDielectric.stress_jacobian``): the same residual and Linearisation to round-off on perturbed states of short,
-long and layer-mapped tubes, the same curves, the FMU's own copy, and the numpy fallback when it is switched off."""
+``GentDielectric.stress_jacobian``, the bordered solve): the same residual, Linearisation, state stresses and Newton
+steps to round-off on perturbed states of short, long and layer-mapped tubes, the same curves, the FMU's own copy,
+and the numpy fallback when it is switched off."""
 import os
 import subprocess
 import sys
@@ -61,6 +62,42 @@ def test_residual_and_linearisation_equal_the_numpy_code(k):
     _, s2j, _, d12, d22, _, _ = s.mat.stress_jacobian(l1, r, phi)
     for a, b in zip(st._hoop_parts, (s2j, d12, d22)):
         assert np.allclose(a, b, rtol=1e-13, atol=0.0)
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_the_bordered_solve_equals_the_numpy_code(k):
+    """The bordered Newton step (assembly, LU, back-substitution) and the later solves with its kept factors (the
+    tangent's unit right-hand side, another one): the numpy path runs when the border's column is not the
+    Linearisation's own phi column (a copy of it), the compiled one when it is; LAPACK is the same library."""
+    s, phi, f = list(_states())[k]
+    st = s.solve(phi, f)
+    rng = np.random.default_rng(10 + k)
+    y = st.y * (1.0 + 1e-3 * rng.standard_normal(st.y.size))
+    _, lin = s.residual(y, phi, f)
+    n = 3 * s.m
+    row, b, b2 = rng.standard_normal(n), rng.standard_normal(n + 1), rng.standard_normal(n + 1)
+    col = s.phi_column(lin)
+    got = [s.linear_solve(lin, b, border=(col, row, 0.7))]
+    assert s._lu[5][0] == "kernel"
+    got += [s.bordered_unit_solve(lin, (col, row, 0.7)), s.linear_solve(lin, b2, border=(col, row, 0.7))]
+    s._lu = None  # (else the kept factors serve the copy too)
+    ref = [s.linear_solve(lin, b, border=(col.copy(), row, 0.7))]
+    assert not isinstance(s._lu[5][0], str)
+    ref += [s.bordered_unit_solve(lin, (col, row, 0.7)), s.linear_solve(lin, b2, border=(col, row, 0.7))]
+    for a, r in zip(got, ref):
+        assert np.allclose(a, r, rtol=1e-12, atol=1e-13 * np.max(np.abs(r)))
+
+
+def test_a_singular_bordered_matrix_is_a_solver_error_on_both_paths():
+    from detube.errors import SolverError
+
+    s, phi, f = list(_states())[1]
+    _, lin = s.residual(s.solve(phi, f).y, phi, f)
+    col, zero = s.phi_column(lin), np.zeros(3 * s.m)  # an extra equation 0 = b: the last row vanishes
+    for c in (col, col.copy()):
+        s._lu = None
+        with pytest.raises(SolverError, match="singular bordered Newton matrix"):
+            s.linear_solve(lin, np.ones(3 * s.m + 1), border=(c, zero, 0.0))
 
 
 def test_a_whole_curve_is_the_numpy_codes_curve():

@@ -12,6 +12,7 @@
  */
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 int detube_residual(int m, const double *y, double phi, double f, double prestretch, double jlim,
                     const double *kD, const double *dE, const double *dO, double *out)
@@ -103,4 +104,104 @@ int detube_state_stresses(int m, const double *y, double phi, double jlim, doubl
         out[5 * m + i] = cG * (a2 * a2) + Gj * (1.0 + 3.0 * i2) - p2 * q1;
     }
     return 0;
+}
+
+/* The bordered Newton step (tube.TubeSolver.linear_solve with a border whose column is d R / d phi, and its
+ * back-substitutions): the reduced matrix of order n = 2m + 1 assembled from the template A0 (the differentiation
+ * blocks with the ring row, Fortran order) and a Linearisation's block (lin, from detube_residual), factorised and
+ * solved with LAPACK's dgetrf/dgetrs (scipy's, whose addresses detube_set_lapack is given once). The same
+ * arithmetic as the numpy code, operation for operation; LAPACK is the same library.
+ *
+ * work ((n n + 2 m + n / 2 + 1) doubles): the LU factors (n n) | gl (m) | col3 (m) | the pivots (n ints), kept by
+ * the caller for later back-substitutions (detube_bordered_back). x (3 m + 1): the solution. Returns LAPACK's info
+ * (0: done; > 0: singular). */
+typedef void (*getrf_t)(int *, int *, double *, int *, int *, int *);
+typedef void (*getrs_t)(char *, int *, int *, double *, int *, int *, double *, int *, int *);
+static getrf_t lapack_getrf;
+static getrs_t lapack_getrs;
+
+void detube_set_lapack(void *getrf, void *getrs)
+{
+    lapack_getrf = (getrf_t)getrf;
+    lapack_getrs = (getrs_t)getrs;
+}
+
+static int back(int m, const double *lin, double *work, const double *b, double *x)
+{
+    int n = 2 * m + 1, m2 = 2 * m, one = 1, info = 0;
+    double *lu = work, *gl = work + (size_t)n * n, *col3 = gl + m;
+    int *piv = (int *)(col3 + m);
+    const double *a22 = lin + 10 * m, *ac0 = lin + 11 * m, *ac1 = lin + 12 * m, *c0 = lin + 13 * m,
+                 *c1 = lin + 14 * m;
+    double *dd = x;  /* the reduced solution is solved in place in x[:n] and then spread out */
+    char trans = 'N';
+    if (b != 0) {
+        const double *b3 = b + m2;
+        double g = 0.0;
+        for (int i = 0; i < m; i++) {
+            dd[i] = b[i] - c0[i] * b3[i];
+            dd[m + i] = b[m + i] - c1[i] * b3[i];
+            g += gl[i] * b3[i];
+        }
+        dd[m2] = b[3 * m] - g;
+    } else {
+        for (int i = 0; i < m2; i++)
+            dd[i] = 0.0;
+        dd[m2] = 1.0;
+    }
+    lapack_getrs(&trans, &n, &one, lu, &n, piv, dd, &n, &info);
+    if (info != 0)
+        return info;
+    double dp = dd[m2];
+    x[3 * m] = dp;
+    for (int i = 0; i < m; i++) {
+        if (b != 0)
+            x[m2 + i] = (b[m2 + i] - ac0[i] * dd[i] - ac1[i] * dd[m + i] - dp * col3[i]) / a22[i];
+        else
+            x[m2 + i] = -(ac0[i] * dd[i] + ac1[i] * dd[m + i] + dp * col3[i]) / a22[i];
+    }
+    return 0;
+}
+
+int detube_bordered(int m, const double *A0, const double *lin, const double *row, double corner, const double *b,
+                    double *work, double *x)
+{
+    int n = 2 * m + 1, m2 = 2 * m, info = 0;
+    double *lu = work, *gl = work + (size_t)n * n, *col3 = gl + m;
+    int *piv = (int *)(col3 + m);
+    const double *a22 = lin + 10 * m, *ac0 = lin + 11 * m, *ac1 = lin + 12 * m, *c0 = lin + 13 * m,
+                 *c1 = lin + 14 * m, *kd = lin + 15 * m, *snf = lin + 19 * m, *sn2f = lin + 20 * m;
+    const double *s1phi = lin + 8 * m, *s2phi = lin + 9 * m;
+    for (size_t k = 0; k < (size_t)n * n; k++)
+        lu[k] = A0[k];
+    double g = 0.0;
+    for (int i = 0; i < m; i++) {
+        /* the four reduced diagonals: A[i, i], A[i, m + i], A[m + i, i], A[m + i, m + i] (Fortran: col * n + row) */
+        lu[(size_t)i * n + i] = kd[i];
+        lu[(size_t)(m + i) * n + i] = kd[m + i];
+        lu[(size_t)i * n + m + i] = kd[2 * m + i];
+        lu[(size_t)(m + i) * n + m + i] = kd[3 * m + i];
+        col3[i] = s1phi[i] * snf[i];              /* d R3 / d phi */
+        double colt = s2phi[i] * sn2f[i];         /* d R2 / d phi; d R1 / d phi = 0 */
+        gl[i] = row[m2 + i] / a22[i];
+        /* the border: column 2M (col reduced), row 2M (row reduced) */
+        lu[(size_t)m2 * n + i] = 0.0 - c0[i] * col3[i];
+        lu[(size_t)m2 * n + m + i] = colt - c1[i] * col3[i];
+        lu[(size_t)i * n + m2] = row[i] - gl[i] * ac0[i];
+        lu[(size_t)(m + i) * n + m2] = row[m + i] - gl[i] * ac1[i];
+    }
+    for (int i = 0; i < m; i++)
+        g += gl[i] * col3[i];
+    lu[(size_t)m2 * n + m2] = corner - g;
+    lapack_getrf(&n, &n, lu, &n, piv, &info);
+    if (info != 0)
+        return info;
+    return back(m, lin, work, b, x);
+}
+
+/* A back-substitution with the kept factors (work) of detube_bordered for the right-hand side b (3 m + 1), or
+ * for (0, ..., 0, 1) when b is NULL (the tangent of pseudo-arclength continuation). */
+int detube_bordered_back(int m, const double *lin, double *work, const double *b, double *x)
+{
+    return back(m, lin, work, b, x);
 }

@@ -1,15 +1,16 @@
-"""The solver's hot loop compiled (``kernel.c``): ``TubeSolver.residual`` - the Gent dielectric's stresses and
-their derivatives, the collocation residual and the Newton step's ``Linearisation`` - in one C call instead of
-about 70 numpy calls on arrays of 10 to 100 values (each numpy call costs about as much as its arithmetic there).
-The numpy code in ``tube.py`` and ``material.py`` stays: it is the reference the tests hold this to, and what runs
-where no kernel can be had.
+"""The solver's hot loop compiled (``kernel.c``), called through ctypes: ``TubeSolver.residual`` (the Gent
+dielectric's stresses and their derivatives, the collocation residual and the Newton step's ``Linearisation``), a
+state's stresses, and the bordered Newton step (assembly of the reduced matrix, LU and back-substitutions with
+scipy's own LAPACK) - each one call instead of tens of numpy calls on arrays of 10 to 100 values, where each numpy
+call costs about as much as its arithmetic. The numpy code in ``tube.py`` and ``material.py`` stays: it is the
+reference the tests hold this to (the same results to round-off, most of them to the bit), and what runs where no
+kernel can be had.
 
-``residual`` and ``state_stresses`` (a state's true stresses, invariant and hoop-stress derivatives) are the
-loaded functions, or None. It comes from, first found: ``_kernel.so`` next to this module (the
-FMU ships one, compiled when the FMU is built), or ``kernel.c`` compiled with gcc (``$CC``) into the cache folder
-(``$DETUBE_CACHE`` or ``~/.cache/detube``) under the hash of its source, once per machine and source. No compiler,
-a failed build or ``DETUBE_KERNEL=0`` in the environment: None, and the solver runs its numpy code (same results
-to round-off, about a third more time a curve point).
+``residual``, ``state_stresses``, ``bordered`` and ``bordered_back`` are the loaded functions, or None each. They
+come from, first found: ``_kernel.so`` next to this module (the FMU ships one, compiled when the FMU is built), or
+``kernel.c`` compiled with gcc (``$CC``) into the cache folder (``$DETUBE_CACHE`` or ``~/.cache/detube``) under
+the hash of its source, once per machine and source. No compiler, a failed build or ``DETUBE_KERNEL=0`` in the
+environment: None, and the solver runs its numpy code (about 1.5 times the time a curve point).
 """
 import ctypes
 import hashlib
@@ -65,7 +66,7 @@ def build(dest):
 
 def _load():
     if os.environ.get("DETUBE_KERNEL", "1") == "0":
-        return None, None
+        return None, None, None, None
     paths = [SHIPPED] if SHIPPED.exists() else []
     if SOURCE.exists():
         path = cache_root() / f"kernel-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
@@ -79,17 +80,34 @@ def _load():
     for path in paths:
         try:
             lib = ctypes.CDLL(str(path))
-            fns = lib.detube_residual, lib.detube_state_stresses
-        except (OSError, AttributeError):
+            fns = lib.detube_residual, lib.detube_state_stresses, lib.detube_bordered, lib.detube_bordered_back
+            lib.detube_set_lapack(ctypes.c_void_p(_lapack("dgetrf")), ctypes.c_void_p(_lapack("dgetrs")))
+        except (OSError, AttributeError, KeyError, ValueError):
             continue
         p, d, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
         fns[0].argtypes = [i, p, d, d, d, d, p, p, p, p]
         fns[1].argtypes = [i, p, d, d, p]
+        fns[2].argtypes = [i, p, p, p, d, p, p, p]
+        fns[3].argtypes = [i, p, p, p, p]
         for fn in fns:
             fn.restype = ctypes.c_int
         return fns
-    return None, None
+    return None, None, None, None
+
+
+def _lapack(name):
+    """The address of scipy's LAPACK routine ``name`` (``scipy.linalg.cython_lapack``'s exported C function, the
+    library that ``scipy.linalg.lapack`` calls too)."""
+    from scipy.linalg import cython_lapack
+
+    capsule = cython_lapack.__pyx_capi__[name]
+    api = ctypes.pythonapi
+    api.PyCapsule_GetName.restype = ctypes.c_char_p
+    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
+    api.PyCapsule_GetPointer.restype = ctypes.c_void_p
+    api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+    return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
 
 
 #: the compiled functions, or None each (see the module's docstring)
-residual, state_stresses = _load()
+residual, state_stresses, bordered, bordered_back = _load()

@@ -248,7 +248,7 @@ class Linearisation:
     condition's 1 and 0), written into the matrix in one indexed assignment (``TubeSolver._kidx``).
     """
 
-    __slots__ = ("a22", "ac", "cc", "kd", "parts", "phi_col", "_snf", "_sn2f", "_f")
+    __slots__ = ("a22", "ac", "cc", "kd", "parts", "phi_col", "_snf", "_sn2f", "_f", "_addr")
 
     def __init__(self, solver, l1, f, parts, sn, cs, snf, sn2f):
         s1, s2, d11, d12, d22, _, _ = parts
@@ -275,11 +275,14 @@ class Linearisation:
         np.add((snf * cs) * (2.0 * s2 - e * s1), solver._dO, out=kd[3 * m:])
         self._snf, self._sn2f, self._f = snf, sn2f, f
         self.phi_col = None  # TubeSolver.phi_column, made once
+        self._addr = None  # the address of the compiled kernel's block (from_kernel): none here
 
     @classmethod
-    def from_kernel(cls, out, m, f):
-        """The Linearisation whose arrays are views of the compiled kernel's output block (``kernel.c``)."""
+    def from_kernel(cls, out, m, f, addr):
+        """The Linearisation whose arrays are views of the compiled kernel's output block (``kernel.c``) at
+        address ``addr`` (which the compiled bordered solve reads)."""
         lin = cls.__new__(cls)
+        lin._addr = addr
         lin.parts = tuple(out[3 * m:10 * m].reshape(7, m))
         lin.a22 = out[10 * m:11 * m]
         lin.ac = out[11 * m:13 * m].reshape(2, m)
@@ -350,6 +353,9 @@ class TubeSolver:
         self._kernel = kernel.residual if type(self.mat) is GentDielectric else None  # the kernel's law is Gent's
         self._b, self._jlim = float(tube.prestretch), float(self.mat.jlim)
         self._kernel_ptrs = (self._kD.ctypes.data, self._dE.ctypes.data, self._dO.ctypes.data)
+        n = 2 * m + 1
+        self._A0_addr = self._A0.ctypes.data
+        self._work_size = n * n + 2 * m + n // 2 + 1  # LU, gl, col3, pivots (detube_bordered's work block)
 
     # ------------------------------------------------------------------ equations
     def unpack(self, y):
@@ -365,8 +371,9 @@ class TubeSolver:
         if not y.flags.c_contiguous or y.dtype != np.float64:
             y = np.ascontiguousarray(y, dtype=np.float64)
         out = np.empty(kernel.OUT_BLOCK * m)
-        self._kernel(m, y.ctypes.data, phi, f, self._b, self._jlim, *self._kernel_ptrs, out.ctypes.data)
-        return out[:3 * m], Linearisation.from_kernel(out, m, f)
+        addr = out.ctypes.data
+        self._kernel(m, y.ctypes.data, phi, f, self._b, self._jlim, *self._kernel_ptrs, addr)
+        return out[:3 * m], Linearisation.from_kernel(out, m, f, addr)
 
     def residual_numpy(self, y, phi, f):
         """``residual`` in numpy: the reference of the compiled kernel, and what runs without it."""
@@ -436,6 +443,8 @@ class TubeSolver:
                 d3 = ((b3.T - lin.ac[0] * dd[:m].T - lin.ac[1] * dd[m:].T) / lin.a22).T
             return np.concatenate((dd, d3))
         col, row, corner = border
+        if lin._addr is not None and col is lin.phi_col:
+            return self._bordered_compiled(lin, b, row, corner)
         col3 = col[m2:]
         gl = row[m2:] / lin.a22
         Kt = self._A0.copy()
@@ -450,6 +459,24 @@ class TubeSolver:
         self._lu = (lin, row, np.array(row, dtype=float), corner,
                     col if col is lin.phi_col else np.array(col, dtype=float), factors)
         return self._bordered_back(lin, b, factors)
+
+    def _bordered_compiled(self, lin, b, row, corner):
+        """``linear_solve`` with the border (phi column, row, corner) in one compiled call (``kernel.c``,
+        detube_bordered: the same assembly, LU and back-substitution, LAPACK's getrf/getrs). The factors are
+        kept as the numpy path's are, for the tangent."""
+        m = self.m
+        if not (row.flags.c_contiguous and row.dtype == np.float64):
+            row = np.ascontiguousarray(row, dtype=np.float64)
+        if not (b.flags.c_contiguous and b.dtype == np.float64):
+            b = np.ascontiguousarray(b, dtype=np.float64)
+        ws = self._work_size
+        buf = np.empty(ws + 3 * m + 1)
+        addr = buf.ctypes.data
+        if kernel.bordered(m, self._A0_addr, lin._addr, row.ctypes.data, corner, b.ctypes.data, addr,
+                           addr + 8 * ws) != 0:
+            raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
+        self._lu = (lin, row, np.array(row, dtype=float), corner, lin.phi_col, ("kernel", buf, addr))
+        return buf[ws:]
 
     def _kept_factors(self, lin, border):
         """The kept bordered factorisation if it is the one of (lin, border), else None. The row is compared by
@@ -474,6 +501,8 @@ class TubeSolver:
             b = np.zeros(3 * self.m + 1)
             b[-1] = 1.0
             return self.linear_solve(lin, b, border)
+        if isinstance(factors[0], str):  # ("kernel", buffer, address): the compiled solve's
+            return self._back_compiled(lin, None, factors)
         lu, piv, _, col3 = factors
         m = self.m
         rhs = np.zeros(2 * m + 1)
@@ -489,6 +518,8 @@ class TubeSolver:
     def _bordered_back(self, lin, b, factors):
         """The bordered solve from its factorisation (lu, piv, gl, col3): reduce the right-hand side,
         back-substitute, recover lambda1."""
+        if isinstance(factors[0], str):  # ("kernel", buffer, address): the compiled solve's
+            return self._back_compiled(lin, b, factors)
         lu, piv, gl, col3 = factors
         m = self.m
         b3 = b[2 * m:3 * m]
@@ -502,6 +533,16 @@ class TubeSolver:
         out[3 * m] = dp
         np.divide(b3 - lin.ac[0] * dd[:m] - lin.ac[1] * dd[m:2 * m] - dp * col3, lin.a22, out=out[2 * m:3 * m])
         return out
+
+    def _back_compiled(self, lin, b, factors):
+        """A back-substitution with the compiled solve's kept factors, for ``b`` or (b None) the unit vector."""
+        x = np.empty(3 * self.m + 1)
+        if b is not None and not (b.flags.c_contiguous and b.dtype == np.float64):
+            b = np.ascontiguousarray(b, dtype=np.float64)
+        if kernel.bordered_back(self.m, lin._addr, factors[2], None if b is None else b.ctypes.data,
+                                x.ctypes.data) != 0:
+            raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
+        return x
 
     def phi_column(self, lin):
         """d R / d phi (a 3M-vector; the same array for the same Linearisation: do not modify it)."""
