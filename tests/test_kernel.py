@@ -100,12 +100,14 @@ def test_a_singular_bordered_matrix_is_a_solver_error_on_both_paths():
             s.linear_solve(lin, np.ones(3 * s.m + 1), border=(c, zero, 0.0))
 
 
-def test_a_whole_curve_is_the_numpy_codes_curve():
-    """From rest to loss of tension: the same states, the same end (the event located by Brent's method)."""
-    tube = Tube(6.0, 3.0)
+@pytest.mark.parametrize("aspect", [6.0, 20.0])
+def test_a_whole_curve_is_the_numpy_codes_curve(aspect):
+    """From rest to loss of tension: the same states, the same end (the event located by Brent's method; at
+    L/B = 20 past the flat-zero hoop stress of the uniaxial middle, whose noise level the state's stresses set)."""
+    tube = Tube(aspect, 3.0)
     fast = TubeSolver(tube)
-    plain = TubeSolver(tube)
-    plain._kernel = None
+    plain = TubeSolver(tube, compiled=False)
+    assert fast.compiled and not plain.compiled
     a, b = trace_curve(fast, 1.0, points=60), trace_curve(plain, 1.0, points=60)
     assert a.end_reason == b.end_reason and len(a.states) == len(b.states)
     assert a.end.voltage == pytest.approx(b.end.voltage, rel=1e-11)

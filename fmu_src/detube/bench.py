@@ -60,7 +60,8 @@ CURVE_BVP_TOLS = (1e-6, 1e-7, 1e-8, 1e-9)
 def curve_bench(quick=False, out=print, points=400):
     """Whole voltage-strain curves (b/B = 3, f = 1, from zero voltage to loss of tension), cost per point at equal
     error: this solver's ``trace_curve(..., points=400)`` (pseudo-arclength, default grid; run time of the whole
-    call, including its first coarse pass, over the number of states) against a plain ``solve_bvp``
+    call, including its first coarse pass, over the number of states; with the compiled kernel, and with the numpy
+    code, ``TubeSolver(compiled=False)``, the same states, in turn) against a plain ``solve_bvp``
     continuation through the same voltages, each solve started from the previous voltage's solution. Errors:
     largest relative error of separation and charge at 12 voltages along the curve against 201 intervals
     (xtol 1e-13). The speed-up is the cost per point of the cheapest solve_bvp tolerance whose error is at most
@@ -74,12 +75,14 @@ def curve_bench(quick=False, out=print, points=400):
     out(f"{'L/B':>5}{'method':>13}{'setting':>12}{'points':>8}{'ms/point':>10}{'max error':>11}{'speed-up':>10}")
     for a in aspects:
         tube = Tube(a, 3.0)
-        per, c = [], None
-        for _ in range(1 if quick else 3):
-            t0 = time.process_time()
-            c = trace_curve(TubeSolver(tube), 1.0, points=points)
-            per.append((time.process_time() - t0) / len(c.states))
-        per_point = float(np.median(per))
+        per, plain, c = [], [], None
+        for _ in range(1 if quick else 3):  # the compiled kernel and the numpy code, in turn
+            for compiled, times in ((True, per), (False, plain)):
+                t0 = time.process_time()
+                cc = trace_curve(TubeSolver(tube, compiled=compiled), 1.0, points=points)
+                times.append((time.process_time() - t0) / len(cc.states))
+                c = cc if compiled else c
+        per_point, plain_point = float(np.median(per)), float(np.median(plain))
         volts = np.array([st.voltage for st in c.states])
         pick = np.unique(np.linspace(1, len(volts) - 1, 12).astype(int))
         ref_solver = TubeSolver(tube, nodes=201, xtol=1e-13, max_resolution_error=None)
@@ -93,10 +96,13 @@ def curve_bench(quick=False, out=print, points=400):
 
         err = error({i: (c.states[i].separation, c.states[i].charge) for i in pick})
         row = dict(aspect=a, method="collocation", setting=f"N={c.end.solver.grid.n}", points=len(c.states),
-                   ms_per_point=1e3 * per_point, error=err, end_reason=c.end_reason)
+                   ms_per_point=1e3 * per_point, error=err, end_reason=c.end_reason, compiled=c.end.solver.compiled,
+                   numpy_ms_per_point=1e3 * plain_point)
         rows.append(row)
         out(f"{a:>5g}{'collocation':>13}{row['setting']:>12}{row['points']:>8d}{row['ms_per_point']:>10.3f}"
-            f"{err:>11.1e}")
+            f"{err:>11.1e}" + ("" if row["compiled"] else "   (numpy: no compiled kernel here)"))
+        out(f"{a:>5g}{'collocation':>13}{'numpy code':>12}{row['points']:>8d}{1e3 * plain_point:>10.3f}{'':>11}"
+            f"  (the same states; the compiled kernel is {plain_point / per_point:.2f}x faster)")
         bvp_rows = []
         for tol in tols:
             t0 = time.process_time()

@@ -305,13 +305,16 @@ class Linearisation:
 
 class TubeSolver:
     """Collocation solver for one tube. ``nodes`` is the (odd) number of Chebyshev intervals of the full tube.
+    ``compiled=False`` runs the numpy code even where the compiled kernel (``detube.kernel``) is there (the
+    reference it is tested against, and the benchmark's comparison); ``self.compiled`` says which runs.
 
     >>> s = TubeSolver(Tube(aspect=0.5, prestretch=3.0)).solve(voltage=0.5, force=1.0)
     >>> round(s.separation, 6) > 0
     True
     """
 
-    def __init__(self, tube, nodes=None, xtol=1e-11, max_iter=40, max_resolution_error=1e-6, layer=None):
+    def __init__(self, tube, nodes=None, xtol=1e-11, max_iter=40, max_resolution_error=1e-6, layer=None,
+                 compiled=True):
         self.tube = tube
         self.mat = tube.material
         self.layer = layer
@@ -350,7 +353,9 @@ class TubeSolver:
         self._minus_outward = -self._gaps[1]
         self._kappa = KAPPA0  # estimate of the quadratic-convergence constant (updated by newton)
         # the compiled residual (detube.kernel; None: numpy) and the constant arrays it reads, by address
-        self._kernel = kernel.residual if type(self.mat) is GentDielectric else None  # the kernel's law is Gent's
+        # the compiled kernel (detube.kernel) unless asked not to, where there is one, and for Gent's law (its own)
+        self.compiled = bool(compiled and kernel.residual is not None and type(self.mat) is GentDielectric)
+        self._kernel = kernel.residual if self.compiled else None
         self._b, self._jlim = float(tube.prestretch), float(self.mat.jlim)
         self._kernel_ptrs = (self._kD.ctypes.data, self._dE.ctypes.data, self._dO.ctypes.data)
         n = 2 * m + 1
@@ -884,7 +889,7 @@ class TubeSolver:
             tol = self.max_resolution_error if self.max_resolution_error is not None else 1e-6
 
             def trial(nodes, cand):
-                t = TubeSolver(self.tube, nodes=nodes, xtol=self.xtol, max_iter=self.max_iter,
+                t = TubeSolver(self.tube, nodes=nodes, xtol=self.xtol, max_iter=self.max_iter, compiled=self.compiled,
                                max_resolution_error=None, layer=cand)
                 try:
                     return t.solve(state.voltage, state.force, guess=t.transfer(state))
@@ -910,7 +915,8 @@ class TubeSolver:
                 remaps = getattr(self, "_remaps", 0)
                 if narrower and err(st) <= tol and remaps < MAX_REMAPS:
                     out = TubeSolver(self.tube, nodes=self.grid.n, xtol=self.xtol, max_iter=self.max_iter,
-                                     max_resolution_error=self.max_resolution_error, layer=mapped)
+                                     max_resolution_error=self.max_resolution_error, layer=mapped,
+                                     compiled=self.compiled)
                     out._remaps = remaps + 1
                     return out
                 again = find_layers(st)
@@ -931,7 +937,7 @@ class TubeSolver:
                 layer = best[2]
         elif n > MAX_NODES:
             raise fail
-        return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter,
+        return TubeSolver(self.tube, nodes=n, xtol=self.xtol, max_iter=self.max_iter, compiled=self.compiled,
                           max_resolution_error=self.max_resolution_error, layer=layer)
 
     def refinement_change(self, state, factor=1.5, control="voltage"):
@@ -943,7 +949,7 @@ class TubeSolver:
         low before they decay geometrically (at the Gent limit end of short tubes: an estimate 3e-7 with a change
         9e-4). Returns inf if the finer solve fails."""
         fine = TubeSolver(self.tube, nodes=int(self.grid.n * factor) | 1, xtol=self.xtol, max_iter=self.max_iter,
-                          max_resolution_error=None, layer=self.layer)
+                          max_resolution_error=None, layer=self.layer, compiled=self.compiled)
         try:
             g = fine.transfer(state)
             if control == "charge" and state.voltage > 0:
