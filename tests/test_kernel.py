@@ -88,6 +88,33 @@ def test_the_bordered_solve_equals_the_numpy_code(k):
         assert np.allclose(a, r, rtol=1e-12, atol=1e-13 * np.max(np.abs(r)))
 
 
+def test_hoop_minimum_admissibility_and_resolution_equal_the_numpy_code():
+    """The state quantities the compiled kernel decides for every curve point, against the numpy code on the
+    states of whole curves: the smallest hoop stress (including the dip between points of b/B = 6 and the flat-zero
+    middle of L/B = 20), the domain test (also on stretches made negative, NaN, past the Gent limit) and the
+    resolution estimate."""
+    from detube.tube import TubeState
+
+    for aspect, b, f in ((6.0, 3.0, 1.0), (20.0, 3.0, 1.0), (0.5, 6.0, 1.0), (20.0, 1.2, 0.05)):
+        tube = Tube(aspect, b)
+        c = trace_curve(TubeSolver(tube), f, points=40)
+        for st in c.states:
+            if st.wrinkled:
+                continue
+            s = st.solver
+            plain = TubeSolver(tube, nodes=s.grid.n, layer=s.layer, max_resolution_error=None, compiled=False)
+            ref = TubeState(plain, st.y, st.voltage, st.force, st.iterations)
+            z, v = st.hoop_stress_minimum
+            z0, v0 = ref.hoop_stress_minimum
+            assert v == pytest.approx(v0, rel=1e-9, abs=1e-14) and z == pytest.approx(z0, abs=1e-9)
+            # (highest coefficients are sums of terms of the size of the values: round-off is absolute there)
+            assert st.resolution_error == pytest.approx(ref.resolution_error, rel=1e-9, abs=1e-13)
+            for y in (st.y, st.y * np.r_[np.ones(s.m), np.ones(s.m), -np.ones(s.m)],
+                      np.where(np.arange(st.y.size) == 3, np.nan, st.y), st.y * 8.0):
+                y = np.ascontiguousarray(y)
+                assert s._admissible(y) == plain._admissible(y)
+
+
 def test_a_singular_bordered_matrix_is_a_solver_error_on_both_paths():
     from detube.errors import SolverError
 

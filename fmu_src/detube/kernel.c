@@ -205,3 +205,152 @@ int detube_bordered_back(int m, const double *lin, double *work, const double *b
 {
     return back(m, lin, work, b, x);
 }
+
+/* The common cases of tube.TubeState.hoop_stress_minimum, decided and valued as the numpy code does (its
+ * comments say why): sig (m) the nodal true hoop stresses, hp (3m) s2, d s2/d l1, d s2/d r at the points, y the
+ * state (r, theta, lambda1), noise_factor max(1e-9, 10 x the resolution error), De the half grid's even
+ * differentiation matrix (m x m, row-major), inward and minus_outward the intervals towards the middle and
+ * (negated) towards the ring; work (4m + 2). Returns 0 with work[4m] the minimum's value (the nodal value, or the
+ * flat-zero points' value weighted up by the noise level) and work[4m + 1] its point, where the numpy code returns
+ * before any search between points; 1 where it would search (the caller runs the numpy code); -1 on a NaN. */
+static void slope_fall(int m, const double *De, const double *s, const double *inward, const double *mout,
+                       double *slope, double *fall)
+{
+    for (int i = 0; i < m; i++) {
+        double d = 0.0;
+        const double *row = De + (size_t)i * m;
+        for (int j = 0; j < m; j++)
+            d += row[j] * s[j];
+        slope[i] = d;
+        double a = d * inward[i], b = d * mout[i];
+        fall[i] = a > b ? a : b;
+    }
+}
+
+int detube_hoop_min(int m, const double *sig, const double *hp, const double *y, double noise_factor,
+                    const double *De, const double *inward, const double *mout, double *work)
+{
+    double *value = work + 4 * m, *kd = work + 4 * m + 1;
+    double *slope = work, *fall = work + m, *noise = work + 2 * m, *s = work + 3 * m;
+    int kk = 0;
+    double hi = sig[0];
+    for (int i = 0; i < m; i++) {
+        if (sig[i] != sig[i])
+            return -1;
+        if (sig[i] < sig[kk])
+            kk = i;
+        if (sig[i] > hi)
+            hi = sig[i];
+    }
+    double lo = sig[kk];
+    double big = 1.0;
+    if (hi > big)
+        big = hi;
+    if (-lo > big)
+        big = -lo;
+    slope_fall(m, De, sig, inward, mout, slope, fall);
+    if (lo >= 1e-4 * big) {
+        int ok = 1;
+        for (int i = 0; i < m && ok; i++)
+            ok = sig[i] - fall[i] >= 0.0;
+        if (ok) {
+            *kd = kk;
+            *value = lo;
+            return 0;
+        }
+    }
+    double amin = fabs(sig[0]);
+    for (int i = 1; i < m; i++)
+        if (fabs(sig[i]) < amin)
+            amin = fabs(sig[i]);
+    const double *cur = sig;
+    int any_noise = 0;
+    if (amin < 1e-4 * big) {
+        const double *r = y, *l1 = y + 2 * m, *s2n = hp, *d12 = hp + m, *d22 = hp + 2 * m;
+        double rmax = r[0], lmax = l1[0];
+        for (int i = 1; i < m; i++) {
+            if (r[i] > rmax)
+                rmax = r[i];
+            if (l1[i] > lmax)
+                lmax = l1[i];
+        }
+        int flat = 0;
+        for (int i = 0; i < m; i++) {
+            noise[i] = noise_factor * (r[i] * (fabs(d22[i]) * rmax + fabs(d12[i]) * lmax) + fabs(s2n[i]) * rmax);
+            flat |= fabs(sig[i]) < noise[i];
+        }
+        any_noise = 1;
+        if (flat) {
+            for (int i = 0; i < m; i++) {
+                double st;
+                if (i == 0)
+                    st = fabs(sig[1] - sig[0]);
+                else if (i == m - 1)
+                    st = fabs(sig[m - 1] - sig[m - 2]);
+                else {
+                    double a = fabs(sig[i + 1] - sig[i]), b = fabs(sig[i] - sig[i - 1]);
+                    st = a > b ? a : b;
+                }
+                double w1 = 1.0 - st / noise[i], w2 = 1.0 - fabs(sig[i]) / noise[i];
+                double w = (w1 > 0.0 ? w1 : 0.0) * (w2 > 0.0 ? w2 : 0.0);
+                s[i] = sig[i] + noise[i] * w;
+            }
+            slope_fall(m, De, s, inward, mout, slope, fall);
+            kk = 0;
+            for (int i = 1; i < m; i++)
+                if (s[i] < s[kk])
+                    kk = i;
+            cur = s;
+        }
+    }
+    double best = cur[kk], bound = best < 0.0 ? best : 0.0;
+    for (int i = 0; i < m; i++)
+        if (cur[i] - fall[i] < bound && fall[i] > (any_noise ? noise[i] : 0.0))
+            return 1;
+    *kd = kk;
+    *value = best;
+    return 0;
+}
+
+/* tube.TubeSolver._admissible: positive stretches, a meridian that does not turn over, inside the Gent limit
+ * (I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim, rounded as the stresses' I); 0 on a NaN. */
+int detube_admissible(int m, const double *y, double jlim)
+{
+    const double *r = y, *t = y + m, *l1 = y + 2 * m;
+    const double half_pi = 0.5 * 3.14159265358979323846, top = 3.0 + jlim;
+    for (int i = 0; i < m; i++) {
+        if (!(r[i] > 0.0) || !(l1[i] > 0.0) || !(fabs(t[i]) < half_pi))
+            return 0;
+        double q0 = r[i] * r[i], q1 = l1[i] * l1[i];
+        if (!(q0 + q1 + 1.0 / (q0 * q1) < top))
+            return 0;
+    }
+    return 1;
+}
+
+/* tube.TubeState.resolution_error: the largest of the highest Chebyshev coefficients (tail, t x m, row-major) of
+ * r and of lambda1 over the largest nodal value of each (NaN if a coefficient is). */
+double detube_resolution(int m, int t, const double *tail, const double *y)
+{
+    const double *u[2] = {y, y + 2 * m};
+    double out = 0.0;
+    for (int k = 0; k < 2; k++) {
+        double cmax = 0.0, umax = 0.0;
+        for (int i = 0; i < t; i++) {
+            double c = 0.0;
+            for (int j = 0; j < m; j++)
+                c += tail[(size_t)i * m + j] * u[k][j];
+            if (c != c)
+                return c;  /* NaN */
+            if (fabs(c) > cmax)
+                cmax = fabs(c);
+        }
+        for (int j = 0; j < m; j++)
+            if (fabs(u[k][j]) > umax)
+                umax = fabs(u[k][j]);
+        double e = cmax / umax;
+        if (k == 0 || e > out)
+            out = e;
+    }
+    return out;
+}

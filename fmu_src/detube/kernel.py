@@ -6,7 +6,9 @@ call costs about as much as its arithmetic. The numpy code in ``tube.py`` and ``
 reference the tests hold this to (the same results to round-off, most of them to the bit), and what runs where no
 kernel can be had.
 
-``residual``, ``state_stresses``, ``bordered`` and ``bordered_back`` are the loaded functions, or None each. They
+``residual``, ``state_stresses``, ``bordered``, ``bordered_back``, ``hoop_min`` (the common cases of a state's
+smallest hoop stress), ``admissible`` and ``resolution`` (a state's resolution estimate) are the loaded functions,
+or None each. They
 come from, first found: ``_kernel.so`` next to this module (the FMU ships one, compiled when the FMU is built), or
 ``kernel.c`` compiled with gcc (``$CC``) into the cache folder (``$DETUBE_CACHE`` or ``~/.cache/detube``) under
 the hash of its source, once per machine and source. No compiler, a failed build or ``DETUBE_KERNEL=0`` in the
@@ -66,7 +68,7 @@ def build(dest):
 
 def _load():
     if os.environ.get("DETUBE_KERNEL", "1") == "0":
-        return None, None, None, None
+        return (None,) * 7
     paths = [SHIPPED] if SHIPPED.exists() else []
     if SOURCE.exists():
         path = cache_root() / f"kernel-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
@@ -80,7 +82,8 @@ def _load():
     for path in paths:
         try:
             lib = ctypes.CDLL(str(path))
-            fns = lib.detube_residual, lib.detube_state_stresses, lib.detube_bordered, lib.detube_bordered_back
+            fns = (lib.detube_residual, lib.detube_state_stresses, lib.detube_bordered, lib.detube_bordered_back,
+                   lib.detube_hoop_min, lib.detube_admissible, lib.detube_resolution)
             lib.detube_set_lapack(ctypes.c_void_p(_lapack("dgetrf")), ctypes.c_void_p(_lapack("dgetrs")))
         except (OSError, AttributeError, KeyError, ValueError):
             continue
@@ -89,10 +92,14 @@ def _load():
         fns[1].argtypes = [i, p, d, d, p]
         fns[2].argtypes = [i, p, p, p, d, p, p, p]
         fns[3].argtypes = [i, p, p, p, p]
+        fns[4].argtypes = [i, p, p, p, d, p, p, p, p]
+        fns[5].argtypes = [i, p, d]
+        fns[6].argtypes = [i, i, p, p]
         for fn in fns:
             fn.restype = ctypes.c_int
+        fns[6].restype = ctypes.c_double
         return fns
-    return None, None, None, None
+    return (None,) * 7
 
 
 def _lapack(name):
@@ -110,4 +117,4 @@ def _lapack(name):
 
 
 #: the compiled functions, or None each (see the module's docstring)
-residual, state_stresses, bordered, bordered_back = _load()
+residual, state_stresses, bordered, bordered_back, hoop_min, admissible, resolution = _load()

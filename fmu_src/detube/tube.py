@@ -360,6 +360,11 @@ class TubeSolver:
         self._kernel_ptrs = (self._kD.ctypes.data, self._dE.ctypes.data, self._dO.ctypes.data)
         n = 2 * m + 1
         self._A0_addr = self._A0.ctypes.data
+        self._De = np.ascontiguousarray(self.grid.D_even, dtype=np.float64)
+        self._gaps_c = [np.ascontiguousarray(a, dtype=np.float64) for a in (self._gaps[0], self._minus_outward)]
+        self._hoop_addrs = (self._De.ctypes.data, self._gaps_c[0].ctypes.data, self._gaps_c[1].ctypes.data)
+        self._tail = np.ascontiguousarray(self.grid.tail, dtype=np.float64)
+        self._tail_addr = self._tail.ctypes.data
         self._work_size = n * n + 2 * m + n // 2 + 1  # LU, gl, col3, pivots (detube_bordered's work block)
 
     # ------------------------------------------------------------------ equations
@@ -589,6 +594,8 @@ class TubeSolver:
         """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test):
         I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim (``GentDielectric.gent_fraction`` < 1, written out with the same
         rounding as ``GentDielectric.invariant``: this runs at every Newton trial)."""
+        if self._kernel is not None and y.flags.c_contiguous and y.dtype == np.float64:
+            return bool(kernel.admissible(self.m, y.ctypes.data, self._jlim))
         Y = y.reshape(3, self.m)
         r, l1 = Y[0], Y[2]
         at = abs(Y[1])
@@ -1056,9 +1063,11 @@ class TubeState:
             if not y.flags.c_contiguous:
                 y = np.ascontiguousarray(y)
             out = np.empty(kernel.STATE_BLOCK * m)
-            kernel.state_stresses(m, y.ctypes.data, self.voltage, solver._jlim, out.ctypes.data)
+            yaddr, addr = y.ctypes.data, out.ctypes.data
+            kernel.state_stresses(m, yaddr, self.voltage, solver._jlim, addr)
             P = out.reshape(kernel.STATE_BLOCK, m)
             self.__dict__["_hoop_parts"] = P[3], P[4], P[5]
+            self.__dict__["_addrs"] = (yaddr, addr, y)  # for hoop_stress_minimum's compiled common cases
             return P[0], P[1], P[2]
         l1, r = self.lambda1, self.r
         s1, s2, inv = solver.mat.stresses_and_invariant(l1, r, self.voltage)
@@ -1137,8 +1146,15 @@ class TubeState:
         tube, below a noise level set by the resolution error; see the code) it counts as up to that level
         above its value, so that round-off there does not decide loss of tension.""" 
         solver = self.solver
-        g, mat, phi = solver.grid, solver.mat, self.voltage
         sig = self.sigma2
+        if "_addrs" in self.__dict__:  # the compiled kernel's state stresses: its common cases too (kernel.c)
+            yaddr, addr, _ = self._addrs
+            m = solver.m
+            work = np.empty(4 * m + 2)
+            if kernel.hoop_min(m, addr + 8 * m, addr + 24 * m, yaddr, max(1e-9, 10.0 * self.resolution_error),
+                               *solver._hoop_addrs, work.ctypes.data) == 0:
+                return 0.5 * self.tube.aspect * float(solver.grid.x[int(work[-1])]), float(work[-2])
+        g, mat, phi = solver.grid, solver.mat, self.voltage
         x, m = g.x, g.m
         inward, outward = solver._gaps
         k = int(sig.argmin())
@@ -1277,6 +1293,10 @@ class TubeState:
     def resolution_error(self):
         """Estimate of the discretisation error: the size of the highest Chebyshev coefficients of r and lambda1
         relative to their largest, from the values at the points."""
+        solver = self.solver
+        if solver._kernel is not None:
+            y = self.y if self.y.flags.c_contiguous else np.ascontiguousarray(self.y)
+            return kernel.resolution(solver.m, solver._tail.shape[0], solver._tail_addr, y.ctypes.data)
         u = self.y.reshape(3, -1)[::2]  # r and lambda1
         c = abs(self.solver.grid.tail @ u.T).T  # rows r, lambda1
         au = abs(u)
