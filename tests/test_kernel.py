@@ -49,6 +49,7 @@ def test_residual_and_linearisation_equal_the_numpy_code(k):
         assert np.all(np.abs(R - R0) <= 1e-14 * terms)
         for a, b in zip(lin.parts, lin0.parts):
             assert np.allclose(a, b, rtol=1e-13, atol=0.0)
+        assert np.array_equal(s.phi_column(lin), s.phi_column(lin0))  # the kernel's own, the numpy code's
         for name in NAMES:
             a, b = getattr(lin, name), getattr(lin0, name)
             assert a.shape == b.shape
@@ -125,6 +126,11 @@ def test_a_singular_bordered_matrix_is_a_solver_error_on_both_paths():
         s._lu = None
         with pytest.raises(SolverError, match="singular bordered Newton matrix"):
             s.linear_solve(lin, np.ones(3 * s.m + 1), border=(c, zero, 0.0))
+    lin.a22[3] = 0.0  # d s1 / d lambda1 vanishing at a node: the axial balance's own error, on both paths
+    for c in (col, col.copy()):
+        s._lu = None
+        with pytest.raises(SolverError, match="axial balance is singular"):
+            s.linear_solve(lin, np.ones(3 * s.m + 1), border=(c, np.ones(3 * s.m), 0.0))
 
 
 @pytest.mark.parametrize("aspect", [6.0, 20.0])

@@ -7,8 +7,8 @@
  * arithmetic in the order of the numpy code (compiled without -ffast-math); the differentiation matrix product
  * sums in another order than BLAS, so the results agree with numpy's to round-off, not bit for bit.
  *
- * out (21 m doubles): R (3m) | s1 s2 d11 d12 d22 s1_phi s2_phi (7m) | a22 (m) | ac: a20 a21 (2m) |
- *                     cc: c0 c1 (2m) | kd (4m) | snf sn2f (2m)
+ * out (24 m doubles): R (3m) | s1 s2 d11 d12 d22 s1_phi s2_phi (7m) | a22 (m) | ac: a20 a21 (2m) |
+ *                     cc: c0 c1 (2m) | kd (4m) | snf sn2f (2m) | d R / d phi (3m: TubeSolver.phi_column)
  */
 #include <math.h>
 #include <stddef.h>
@@ -47,6 +47,9 @@ int detube_residual(int m, const double *y, double phi, double f, double prestre
         double cs = -st, snf = sn * finv, sn2f = sn * snf;
         trig[i] = snf;
         trig[m + i] = sn2f;
+        trig[2 * m + i] = 0.0;                         /* d R1 / d phi */
+        trig[3 * m + i] = P[6 * m + i] * sn2f;         /* d R2 / d phi */
+        trig[4 * m + i] = P[5 * m + i] * snf;          /* d R3 / d phi */
         /* d/dZ of r (even) and of theta (odd): the block-diagonal product, row i of each block */
         double dr = 0.0, dt = 0.0;
         const double *rowE = kD + (size_t)i * n2, *rowO = kD + (size_t)(m + i) * n2 + m;
@@ -112,9 +115,10 @@ int detube_state_stresses(int m, const double *y, double phi, double jlim, doubl
  * solved with LAPACK's dgetrf/dgetrs (scipy's, whose addresses detube_set_lapack is given once). The same
  * arithmetic as the numpy code, operation for operation; LAPACK is the same library.
  *
- * work ((n n + 2 m + n / 2 + 1) doubles): the LU factors (n n) | gl (m) | col3 (m) | the pivots (n ints), kept by
- * the caller for later back-substitutions (detube_bordered_back). x (3 m + 1): the solution. Returns LAPACK's info
- * (0: done; > 0: singular). */
+ * work ((n n + 2 m + n / 2 + 1 + 3 m + 1) doubles): the LU factors (n n) | gl (m) | col3 (m) | the pivots (n ints)
+ * | the right-hand side when b is NULL (Newton's: -(R, g_extra), R from the Linearisation's block), kept by the
+ * caller for later back-substitutions (detube_bordered_back). x (3 m + 1): the solution. Returns LAPACK's info
+ * (0: done; > 0: singular), or -2 where d s1 / d lambda1 vanishes at a node (TubeSolver._check_axial). */
 typedef void (*getrf_t)(int *, int *, double *, int *, int *, int *);
 typedef void (*getrs_t)(char *, int *, int *, double *, int *, int *, double *, int *, int *);
 static getrf_t lapack_getrf;
@@ -164,7 +168,7 @@ static int back(int m, const double *lin, double *work, const double *b, double 
 }
 
 int detube_bordered(int m, const double *A0, const double *lin, const double *row, double corner, const double *b,
-                    double *work, double *x)
+                    double g_extra, double *work, double *x)
 {
     int n = 2 * m + 1, m2 = 2 * m, info = 0;
     double *lu = work, *gl = work + (size_t)n * n, *col3 = gl + m;
@@ -172,6 +176,29 @@ int detube_bordered(int m, const double *A0, const double *lin, const double *ro
     const double *a22 = lin + 10 * m, *ac0 = lin + 11 * m, *ac1 = lin + 12 * m, *c0 = lin + 13 * m,
                  *c1 = lin + 14 * m, *kd = lin + 15 * m, *snf = lin + 19 * m, *sn2f = lin + 20 * m;
     const double *s1phi = lin + 8 * m, *s2phi = lin + 9 * m;
+    /* TubeSolver._check_axial: d s1 / d lambda1 must not vanish at a node (|a22| >= 1e-12 of its largest) */
+    double lo = a22[0], hi = a22[0], alo = fabs(a22[0]), ahi = fabs(a22[0]);
+    for (int i = 0; i < m; i++) {
+        if (a22[i] != a22[i])
+            return -2;
+        if (a22[i] < lo)
+            lo = a22[i];
+        if (a22[i] > hi)
+            hi = a22[i];
+        if (fabs(a22[i]) < alo)
+            alo = fabs(a22[i]);
+        if (fabs(a22[i]) > ahi)
+            ahi = fabs(a22[i]);
+    }
+    if (lo > 0.0 ? !(lo >= 1e-12 * (hi > 1.0 ? hi : 1.0)) : !(alo >= 1e-12 * (ahi > 1.0 ? ahi : 1.0)))
+        return -2;
+    if (b == 0) {  /* Newton's right-hand side -(R, g), R the residual in the Linearisation's block */
+        double *rhs = (double *)(piv + n + (n & 1));
+        for (int i = 0; i < 3 * m; i++)
+            rhs[i] = -lin[i];
+        rhs[3 * m] = -g_extra;
+        b = rhs;
+    }
     for (size_t k = 0; k < (size_t)n * n; k++)
         lu[k] = A0[k];
     double g = 0.0;

@@ -26,7 +26,7 @@ HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "kernel.c"
 SHIPPED = HERE / "_kernel.so"
 #: the sizes of the functions' output blocks, in multiples of the half grid's number of points m
-OUT_BLOCK, STATE_BLOCK = 21, 6
+OUT_BLOCK, STATE_BLOCK = 24, 6
 
 
 class CompileError(RuntimeError):
@@ -90,7 +90,7 @@ def _load():
         p, d, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
         fns[0].argtypes = [i, p, d, d, d, d, p, p, p, p]
         fns[1].argtypes = [i, p, d, d, p]
-        fns[2].argtypes = [i, p, p, p, d, p, p, p]
+        fns[2].argtypes = [i, p, p, p, d, p, d, p, p]
         fns[3].argtypes = [i, p, p, p, p]
         fns[4].argtypes = [i, p, p, p, d, p, p, p, p]
         fns[5].argtypes = [i, p, d]

@@ -289,7 +289,7 @@ class Linearisation:
         lin.cc = out[13 * m:15 * m].reshape(2, m)
         lin.kd = out[15 * m:19 * m]
         lin._snf, lin._sn2f, lin._f = out[19 * m:20 * m], out[20 * m:21 * m], f
-        lin.phi_col = None
+        lin.phi_col = out[21 * m:24 * m]  # TubeSolver.phi_column's, made by the kernel
         return lin
 
     @property
@@ -365,7 +365,8 @@ class TubeSolver:
         self._hoop_addrs = (self._De.ctypes.data, self._gaps_c[0].ctypes.data, self._gaps_c[1].ctypes.data)
         self._tail = np.ascontiguousarray(self.grid.tail, dtype=np.float64)
         self._tail_addr = self._tail.ctypes.data
-        self._work_size = n * n + 2 * m + n // 2 + 1  # LU, gl, col3, pivots (detube_bordered's work block)
+        # detube_bordered's work block: LU, gl, col3, the pivots, Newton's right-hand side
+        self._work_size = n * n + 2 * m + n // 2 + 1 + 3 * m + 1
 
     # ------------------------------------------------------------------ equations
     def unpack(self, y):
@@ -432,6 +433,8 @@ class TubeSolver:
             factors = self._kept_factors(lin, border)
             if factors is not None:
                 return self._bordered_back(lin, b, factors)
+            if lin._addr is not None and border[0] is lin.phi_col:
+                return self._bordered_compiled(lin, b, border[1], border[2])
         self._check_axial(lin)
         m2 = 2 * m
         b3 = b[m2:3 * m]
@@ -453,8 +456,6 @@ class TubeSolver:
                 d3 = ((b3.T - lin.ac[0] * dd[:m].T - lin.ac[1] * dd[m:].T) / lin.a22).T
             return np.concatenate((dd, d3))
         col, row, corner = border
-        if lin._addr is not None and col is lin.phi_col:
-            return self._bordered_compiled(lin, b, row, corner)
         col3 = col[m2:]
         gl = row[m2:] / lin.a22
         Kt = self._A0.copy()
@@ -470,20 +471,24 @@ class TubeSolver:
                     col if col is lin.phi_col else np.array(col, dtype=float), factors)
         return self._bordered_back(lin, b, factors)
 
-    def _bordered_compiled(self, lin, b, row, corner):
+    def _bordered_compiled(self, lin, b, row, corner, g=0.0):
         """``linear_solve`` with the border (phi column, row, corner) in one compiled call (``kernel.c``,
-        detube_bordered: the same assembly, LU and back-substitution, LAPACK's getrf/getrs). The factors are
-        kept as the numpy path's are, for the tangent."""
+        detube_bordered: the same axial check, assembly, LU and back-substitution, LAPACK's getrf/getrs); ``b``
+        None is Newton's right-hand side -(R, g) with R the Linearisation's residual. The factors are kept as
+        the numpy path's are, for the tangent."""
         m = self.m
         if not (row.flags.c_contiguous and row.dtype == np.float64):
             row = np.ascontiguousarray(row, dtype=np.float64)
-        if not (b.flags.c_contiguous and b.dtype == np.float64):
+        if b is not None and not (b.flags.c_contiguous and b.dtype == np.float64):
             b = np.ascontiguousarray(b, dtype=np.float64)
         ws = self._work_size
         buf = np.empty(ws + 3 * m + 1)
         addr = buf.ctypes.data
-        if kernel.bordered(m, self._A0_addr, lin._addr, row.ctypes.data, corner, b.ctypes.data, addr,
-                           addr + 8 * ws) != 0:
+        info = kernel.bordered(m, self._A0_addr, lin._addr, row.ctypes.data, corner,
+                               None if b is None else b.ctypes.data, g, addr, addr + 8 * ws)
+        if info == -2:
+            self._check_axial(lin)  # raises its SolverError
+        if info != 0:
             raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
         self._lu = (lin, row, np.array(row, dtype=float), corner, lin.phi_col, ("kernel", buf, addr))
         return buf[ws:]
@@ -632,10 +637,13 @@ class TubeSolver:
                 ad = abs(d)
             else:
                 g, gy, gp = extra(self, y, phi, lin)
-                rhs = np.empty(n + 1)
-                np.negative(R, out=rhs[:n])
-                rhs[n] = -g
-                d = self.linear_solve(lin, rhs, border=(self.phi_column(lin), gy, gp))
+                if lin._addr is not None:  # the compiled step, its right-hand side -(R, g) made in C
+                    d = self._bordered_compiled(lin, None, gy, gp, g)
+                else:
+                    rhs = np.empty(n + 1)
+                    np.negative(R, out=rhs[:n])
+                    rhs[n] = -g
+                    d = self.linear_solve(lin, rhs, border=(self.phi_column(lin), gy, gp))
                 ad = abs(d)
                 dp = float(d[n])
                 d = d[:n]
