@@ -12,7 +12,7 @@ or None each. They
 come from, first found: ``_kernel.so`` next to this module (the FMU ships one, compiled when the FMU is built), or
 ``kernel.c`` compiled with gcc (``$CC``) into the cache folder (``$DETUBE_CACHE`` or ``~/.cache/detube``) under
 the hash of its source, once per machine and source. No compiler, a failed build or ``DETUBE_KERNEL=0`` in the
-environment: None, and the solver runs its numpy code (about 1.5 times the time a curve point).
+environment: None, and the solver runs its numpy code (about twice the time a curve point).
 """
 import ctypes
 import hashlib
