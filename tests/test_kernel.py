@@ -149,6 +149,36 @@ def test_a_whole_curve_is_the_numpy_codes_curve(aspect):
         assert x.charge == pytest.approx(y.charge, rel=1e-11)
 
 
+def test_a_linearisation_is_shared_by_copies_and_not_pickled():
+    """A Linearisation refers to the kernel's block by address: a copy shares it, a pickle would carry a dead
+    address into another process, so it is refused; a copied state finds its compiled quantities again."""
+    import copy
+    import pickle
+
+    s = TubeSolver(Tube(6.0, 3.0))
+    st = s.solve(0.25, 1.0)
+    assert copy.deepcopy(st.lin) is st.lin and copy.copy(st.lin) is st.lin
+    with pytest.raises(TypeError, match="not pickled"):
+        pickle.dumps(st.lin)
+    v = st.hoop_stress_minimum
+    twin = copy.copy(st)
+    twin.__dict__.pop("hoop_stress_minimum")
+    assert twin.hoop_stress_minimum == v
+
+
+def test_wrong_sizes_are_refused_before_the_kernel_reads_them():
+    s = TubeSolver(Tube(6.0, 3.0))
+    y = s.solve(0.25, 1.0).y
+    with pytest.raises(ValueError, match="not 3 x"):
+        s.residual(np.append(y, 1.0), 0.25, 1.0)
+    _, lin = s.residual(y, 0.25, 1.0)
+    with pytest.raises(ValueError, match="border row"):
+        s.linear_solve(lin, np.ones(y.size + 1), border=(s.phi_column(lin), np.ones(y.size - 1), 0.0))
+    assert s._admissible(y)
+    with pytest.raises(ValueError):  # (the numpy code's reshape refuses it)
+        s._admissible(y[:-1])
+
+
 def test_detube_kernel_0_switches_it_off():
     code = "from detube import kernel, tube; print(kernel.residual, tube.TubeSolver(tube.Tube(1.0, 2.0))._kernel)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
@@ -162,6 +192,9 @@ def test_the_fmu_ships_its_kernel_and_its_model_runs_it(fmu):
     an instance's solver uses it."""
     names = zipfile.ZipFile(fmu).namelist()
     assert any(n.startswith("resources/_detube_") and n.endswith("/_kernel.so") for n in names)
+    for info in zipfile.ZipFile(fmu).infolist():  # the libraries readable by any user that unpacks the FMU
+        if info.filename.endswith(".so"):
+            assert (info.external_attr >> 16) & 0o055 == 0o055, (info.filename, oct(info.external_attr >> 16))
     assert not any(n.endswith("kernel.c") for n in names)
     # in a process of its own (building the FMU imports its modules into the builder's process), with no compiler
     code = ("import sys\nfrom detube.cosim.fmu_driver import FmuTube\nt = FmuTube(sys.argv[1])\n"

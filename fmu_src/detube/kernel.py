@@ -51,9 +51,15 @@ def compile_shared(sources, dest, flags=(), libs=(), what="a shared library"):
     os.close(fd)
     cmd = [cc, "-O2", "-Wall", "-shared", "-fPIC", *flags, "-o", tmp, *map(str, sources), *libs]
     try:
-        p = subprocess.run(cmd, capture_output=True, text=True)
+        try:
+            p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        except subprocess.TimeoutExpired:
+            raise CompileError(f"compiling {what} took more than 300 s: {' '.join(cmd)}") from None
         if p.returncode != 0:
             raise CompileError(f"compiling {what} failed: {' '.join(cmd)}\n{p.stderr}")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o755 & ~umask)  # mkstemp's file is 0600: a library others load (the FMU's) must be readable
         os.replace(tmp, dest)
     finally:
         if os.path.exists(tmp):
@@ -66,19 +72,25 @@ def build(dest):
     return compile_shared([SOURCE], dest, flags=["-ffp-contract=off"], libs=["-lm"], what="the solver's kernel")
 
 
+#: the signatures of scipy's exported LAPACK routines that kernel.c calls (32-bit integers, Fortran convention)
+LAPACK_SIGNATURES = {"dgetrf": "void (int *, int *, {d} *, int *, int *, int *)",
+                     "dgetrs": "void (char *, int *, int *, {d} *, int *, int *, {d} *, int *, int *)"}
+DOUBLE_NAMES = ("double", "__pyx_t_5scipy_6linalg_13cython_lapack_d")
+
+
 def _load():
     if os.environ.get("DETUBE_KERNEL", "1") == "0":
         return (None,) * 7
-    paths = [SHIPPED] if SHIPPED.exists() else []
-    if SOURCE.exists():
-        path = cache_root() / f"kernel-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
-        if not path.exists():
-            try:
+    if SOURCE.exists():  # a checkout or an installed package: the build of this source (never a stale copy)
+        try:
+            path = cache_root() / f"kernel-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
+            if not path.exists():
                 build(path)
-            except (CompileError, OSError):
-                path = None
-        if path is not None:
-            paths.append(path)
+        except Exception:  # no compiler, no home, an unwritable cache: the numpy code runs
+            return (None,) * 7
+        paths = [path]
+    else:  # inside the FMU, which ships the library compiled with it and not the source
+        paths = [SHIPPED] if SHIPPED.exists() else []
     for path in paths:
         try:
             lib = ctypes.CDLL(str(path))
@@ -113,7 +125,11 @@ def _lapack(name):
     api.PyCapsule_GetName.argtypes = [ctypes.py_object]
     api.PyCapsule_GetPointer.restype = ctypes.c_void_p
     api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
-    return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
+    signature = api.PyCapsule_GetName(capsule)
+    # the double type is a typedef whose name scipy may change; the integers must stay 32-bit
+    if signature.decode() not in {LAPACK_SIGNATURES[name].format(d=d) for d in DOUBLE_NAMES}:
+        raise ValueError(f"scipy's {name} has the signature {signature.decode()!r}, not the one kernel.c calls")
+    return api.PyCapsule_GetPointer(capsule, signature)
 
 
 #: the compiled functions, or None each (see the module's docstring)

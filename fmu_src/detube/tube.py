@@ -277,6 +277,16 @@ class Linearisation:
         self.phi_col = None  # TubeSolver.phi_column, made once
         self._addr = None  # the address of the compiled kernel's block (from_kernel): none here
 
+    def __copy__(self):
+        return self  # never changed after it is made: a copy may share it (and the kernel's block behind it)
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __reduce__(self):
+        raise TypeError("a Linearisation is not pickled: it belongs to its solver in this process (solve the "
+                        "state again where it is needed)")
+
     @classmethod
     def from_kernel(cls, out, m, f, addr):
         """The Linearisation whose arrays are views of the compiled kernel's output block (``kernel.c``) at
@@ -381,6 +391,8 @@ class TubeSolver:
         m = self.m
         if not y.flags.c_contiguous or y.dtype != np.float64:
             y = np.ascontiguousarray(y, dtype=np.float64)
+        if y.size != 3 * m:
+            raise ValueError(f"a state of {y.size} values, not 3 x {m}")
         out = np.empty(kernel.OUT_BLOCK * m)
         addr = out.ctypes.data
         self._kernel(m, y.ctypes.data, phi, f, self._b, self._jlim, *self._kernel_ptrs, addr)
@@ -481,6 +493,9 @@ class TubeSolver:
             row = np.ascontiguousarray(row, dtype=np.float64)
         if b is not None and not (b.flags.c_contiguous and b.dtype == np.float64):
             b = np.ascontiguousarray(b, dtype=np.float64)
+        if row.size != 3 * m or (b is not None and b.size != 3 * m + 1):
+            raise ValueError(f"a border row of {row.size} values (3 x {m}) or a right-hand side of "
+                             f"{None if b is None else b.size} (3 x {m} + 1)")
         ws = self._work_size
         buf = np.empty(ws + 3 * m + 1)
         addr = buf.ctypes.data
@@ -554,6 +569,8 @@ class TubeSolver:
         x = np.empty(3 * self.m + 1)
         if b is not None and not (b.flags.c_contiguous and b.dtype == np.float64):
             b = np.ascontiguousarray(b, dtype=np.float64)
+        if b is not None and b.size != 3 * self.m + 1:
+            raise ValueError(f"a right-hand side of {b.size} values, not 3 x {self.m} + 1")
         if kernel.bordered_back(self.m, lin._addr, factors[2], None if b is None else b.ctypes.data,
                                 x.ctypes.data) != 0:
             raise SolverError("singular bordered Newton matrix (the extra equation does not fix the voltage here)")
@@ -599,7 +616,7 @@ class TubeSolver:
         """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test):
         I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim (``GentDielectric.gent_fraction`` < 1, written out with the same
         rounding as ``GentDielectric.invariant``: this runs at every Newton trial)."""
-        if self._kernel is not None and y.flags.c_contiguous and y.dtype == np.float64:
+        if self._kernel is not None and y.flags.c_contiguous and y.dtype == np.float64 and y.size == 3 * self.m:
             return bool(kernel.admissible(self.m, y.ctypes.data, self._jlim))
         Y = y.reshape(3, self.m)
         r, l1 = Y[0], Y[2]
@@ -1070,12 +1087,13 @@ class TubeState:
             m, y = solver.m, self.y
             if not y.flags.c_contiguous:
                 y = np.ascontiguousarray(y)
+            if y.size != 3 * m or y.dtype != np.float64:
+                raise ValueError(f"a state of {y.size} values of {y.dtype}, not 3 x {m} floats")
             out = np.empty(kernel.STATE_BLOCK * m)
-            yaddr, addr = y.ctypes.data, out.ctypes.data
-            kernel.state_stresses(m, yaddr, self.voltage, solver._jlim, addr)
+            kernel.state_stresses(m, y.ctypes.data, self.voltage, solver._jlim, out.ctypes.data)
             P = out.reshape(kernel.STATE_BLOCK, m)
             self.__dict__["_hoop_parts"] = P[3], P[4], P[5]
-            self.__dict__["_addrs"] = (yaddr, addr, y)  # for hoop_stress_minimum's compiled common cases
+            self.__dict__["_stress_block"] = out  # for hoop_stress_minimum's compiled common cases
             return P[0], P[1], P[2]
         l1, r = self.lambda1, self.r
         s1, s2, inv = solver.mat.stresses_and_invariant(l1, r, self.voltage)
@@ -1155,11 +1173,13 @@ class TubeState:
         above its value, so that round-off there does not decide loss of tension.""" 
         solver = self.solver
         sig = self.sigma2
-        if "_addrs" in self.__dict__:  # the compiled kernel's state stresses: its common cases too (kernel.c)
-            yaddr, addr, _ = self._addrs
-            m = solver.m
-            work = np.empty(4 * m + 2)
-            if kernel.hoop_min(m, addr + 8 * m, addr + 24 * m, yaddr, max(1e-9, 10.0 * self.resolution_error),
+        blk = self.__dict__.get("_stress_block")
+        if blk is not None:  # the compiled kernel's state stresses: its common cases too (kernel.c)
+            m, y = solver.m, self.y
+            if not y.flags.c_contiguous:
+                y = np.ascontiguousarray(y)
+            addr, work = blk.ctypes.data, np.empty(4 * m + 2)  # (addresses taken now, from the arrays held)
+            if kernel.hoop_min(m, addr + 8 * m, addr + 24 * m, y.ctypes.data, max(1e-9, 10.0 * self.resolution_error),
                                *solver._hoop_addrs, work.ctypes.data) == 0:
                 return 0.5 * self.tube.aspect * float(solver.grid.x[int(work[-1])]), float(work[-2])
         g, mat, phi = solver.grid, solver.mat, self.voltage
@@ -1302,8 +1322,9 @@ class TubeState:
         """Estimate of the discretisation error: the size of the highest Chebyshev coefficients of r and lambda1
         relative to their largest, from the values at the points."""
         solver = self.solver
-        if solver._kernel is not None:
-            y = self.y if self.y.flags.c_contiguous else np.ascontiguousarray(self.y)
+        y = self.y
+        if solver._kernel is not None and y.dtype == np.float64 and y.size == 3 * solver.m:
+            y = y if y.flags.c_contiguous else np.ascontiguousarray(y)
             return kernel.resolution(solver.m, solver._tail.shape[0], solver._tail_addr, y.ctypes.data)
         u = self.y.reshape(3, -1)[::2]  # r and lambda1
         c = abs(self.solver.grid.tail @ u.T).T  # rows r, lambda1

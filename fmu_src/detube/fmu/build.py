@@ -197,7 +197,11 @@ def build_fmu(outdir=".", log=print):
                     data = _model_description(data)
                 elif name == f"binaries/linux64/{MODEL_NAME}.so":
                     name = "binaries/linux64/pythonfmu-export.so"
-                zout.writestr(name, data)
+                # modes a user's unzip keeps: libraries executable, the rest readable (pythonfmu writes 0600)
+                info = zipfile.ZipInfo(name, date_time=item.date_time)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = (0o100755 if name.endswith(".so") else 0o100644) << 16
+                zout.writestr(info, data)
             zout.write(loader, f"binaries/linux64/{MODEL_NAME}.so")
         os.replace(part, target)
     log(f"wrote {target}")
