@@ -20,7 +20,7 @@ NAMES = ("a22", "ac", "cc", "kd", "_snf", "_sn2f")
 def test_the_kernel_is_built_here():
     """This machine has gcc (the FMU's loader needs it too): the solver runs the compiled residual."""
     assert kernel.residual is not None
-    assert TubeSolver(Tube(2.0, 3.0))._kernel is kernel.residual
+    assert TubeSolver(Tube(2.0, 3.0)).compiled and TubeSolver(Tube(2.0, 3.0), compiled=False).compiled is False
 
 
 def _states():
@@ -175,16 +175,30 @@ def test_wrong_sizes_are_refused_before_the_kernel_reads_them():
     with pytest.raises(ValueError, match="border row"):
         s.linear_solve(lin, np.ones(y.size + 1), border=(s.phi_column(lin), np.ones(y.size - 1), 0.0))
     assert s._admissible(y)
-    with pytest.raises(ValueError):  # (the numpy code's reshape refuses it)
+    with pytest.raises(ValueError, match="a state of 65 values, not 3 x 22"):
         s._admissible(y[:-1])
 
 
 def test_detube_kernel_0_switches_it_off():
-    code = "from detube import kernel, tube; print(kernel.residual, tube.TubeSolver(tube.Tube(1.0, 2.0))._kernel)"
+    code = "from detube import kernel, tube; print(kernel.residual, tube.TubeSolver(tube.Tube(1.0, 2.0)).compiled)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env=dict(os.environ, DETUBE_KERNEL="0"))
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["None", "None"]
+    assert out.stdout.split() == ["None", "False"]
+
+
+def test_without_a_compiler_the_numpy_code_runs(tmp_path):
+    """No gcc where the kernel would be built (an empty cache, CC pointing nowhere): the solver runs its numpy
+    code and gives the compiled code's curve."""
+    code = ("from detube import kernel, tube, continuation\n"
+            "s = tube.TubeSolver(tube.Tube(6.0, 3.0))\n"
+            "print(kernel.residual is None, s.compiled, repr(continuation.trace_curve(s, 1.0, points=30).end.voltage))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env=dict(os.environ, CC="/nonexistent/cc", DETUBE_CACHE=str(tmp_path / "cache")))
+    assert out.returncode == 0, out.stderr
+    none, compiled, v = out.stdout.split()
+    assert (none, compiled) == ("True", "False")
+    assert float(v) == pytest.approx(trace_curve(TubeSolver(Tube(6.0, 3.0)), 1.0, points=30).end.voltage, rel=1e-11)
 
 
 def test_the_fmu_ships_its_kernel_and_its_model_runs_it(fmu):

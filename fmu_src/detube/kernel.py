@@ -8,11 +8,11 @@ kernel can be had.
 
 ``residual``, ``state_stresses``, ``bordered``, ``bordered_back``, ``hoop_min`` (the common cases of a state's
 smallest hoop stress), ``admissible`` and ``resolution`` (a state's resolution estimate) are the loaded functions,
-or None each. They
-come from, first found: ``_kernel.so`` next to this module (the FMU ships one, compiled when the FMU is built), or
-``kernel.c`` compiled with gcc (``$CC``) into the cache folder (``$DETUBE_CACHE`` or ``~/.cache/detube``) under
-the hash of its source, once per machine and source. No compiler, a failed build or ``DETUBE_KERNEL=0`` in the
-environment: None, and the solver runs its numpy code (about twice the time a curve point).
+or None each. Where ``kernel.c`` is (a checkout, an installed package) they come from its build with gcc (``$CC``)
+into the cache folder (``$DETUBE_CACHE`` or ``~/.cache/detube``) under the hash of the source, once per machine and
+source; inside the FMU, which ships no source, from the ``_kernel.so`` compiled next to this module when the FMU was
+built. No compiler, a failed build or ``DETUBE_KERNEL=0`` in the environment: None, and the solver runs its numpy
+code (about twice the time a curve point).
 """
 import ctypes
 import hashlib
@@ -88,30 +88,23 @@ def _load():
                 build(path)
         except Exception:  # no compiler, no home, an unwritable cache: the numpy code runs
             return (None,) * 7
-        paths = [path]
-    else:  # inside the FMU, which ships the library compiled with it and not the source
-        paths = [SHIPPED] if SHIPPED.exists() else []
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(str(path))
-            fns = (lib.detube_residual, lib.detube_state_stresses, lib.detube_bordered, lib.detube_bordered_back,
-                   lib.detube_hoop_min, lib.detube_admissible, lib.detube_resolution)
-            lib.detube_set_lapack(ctypes.c_void_p(_lapack("dgetrf")), ctypes.c_void_p(_lapack("dgetrs")))
-        except (OSError, AttributeError, KeyError, ValueError):
-            continue
-        p, d, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
-        fns[0].argtypes = [i, p, d, d, d, d, p, p, p, p]
-        fns[1].argtypes = [i, p, d, d, p]
-        fns[2].argtypes = [i, p, p, p, d, p, d, p, p]
-        fns[3].argtypes = [i, p, p, p, p]
-        fns[4].argtypes = [i, p, p, p, d, p, p, p, p]
-        fns[5].argtypes = [i, p, d]
-        fns[6].argtypes = [i, i, p, p]
-        for fn in fns:
-            fn.restype = ctypes.c_int
-        fns[6].restype = ctypes.c_double
-        return fns
-    return (None,) * 7
+    elif SHIPPED.exists():  # inside the FMU, which ships the library compiled with it and not the source
+        path = SHIPPED
+    else:
+        return (None,) * 7
+    try:
+        lib = ctypes.CDLL(str(path))
+        fns = (lib.detube_residual, lib.detube_state_stresses, lib.detube_bordered, lib.detube_bordered_back,
+               lib.detube_hoop_min, lib.detube_admissible, lib.detube_resolution)
+        lib.detube_set_lapack(ctypes.c_void_p(_lapack("dgetrf")), ctypes.c_void_p(_lapack("dgetrs")))
+    except (OSError, AttributeError, KeyError, ValueError):
+        return (None,) * 7
+    p, d, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
+    for fn, args in zip(fns, ([i, p, d, d, d, d, p, p, p, p], [i, p, d, d, p], [i, p, p, p, d, p, d, p, p],
+                              [i, p, p, p, p], [i, p, p, p, d, p, p, p, p], [i, p, d], [i, i, p, p])):
+        fn.argtypes, fn.restype = args, ctypes.c_int
+    fns[6].restype = ctypes.c_double  # the resolution estimate
+    return fns
 
 
 def _lapack(name):

@@ -340,8 +340,9 @@ def _locked_fmu(log=lambda m: None):
     import fcntl
 
     from .fmu.build import cached_fmu
+    from .kernel import cache_root
 
-    root = Path(os.environ.get("DETUBE_CACHE") or Path.home() / ".cache" / "detube")
+    root = cache_root()
     root.mkdir(parents=True, exist_ok=True)
     with open(root / "build.lock", "w") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
@@ -993,10 +994,10 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     time of a case so far to take about TASK_S (at most MAX_BATCH), but to hold at most half the worker's share
     of the cases not yet done (queued or in flight) less what it holds already, so that the batches shrink
     towards the end and no worker holds the last long one, and not below MIN_TASK_S, where Dask's own cost a task
-    (about 5 ms of CPU here in the scheduler's process and the worker) would begin to count. Simulated with the
+    (5-8 ms of CPU here in the scheduler's process and the worker) would begin to count. Simulated with the
     curves' measured costs scattered by +-50% (2 workers, 200 curves): 4.1% over the ideal time in 17 tasks,
     against 6.1% in 12 with two thirds of the share and 7.8% without counting what a worker holds; measured, the
-    workers are in a case 1.89-1.95 of 2 on average (was 1.71-1.94). CPU time rather than wall time, because
+    workers are in a case 1.79-1.95 of 2 on average (was 1.68-1.94). CPU time rather than wall time, because
     other processes on the machine stretch the wall time. The cases of a batch whose worker died a fourth time are
     sent again one per task, so that only the one that kills its worker is lost."""
     from collections import deque
@@ -1092,8 +1093,8 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
             del meta[f.key], on_worker[f.key]
             if time.perf_counter() - pool["seen"] > WORKERS_EVERY_S:
                 look_at_workers()
-            top_up(next((r["worker"] for r in results if str(r.get("worker")).startswith(("tcp:", "tls:", "inproc:",
-                                                                                          "ucx:"))), None))
+            # the next task for the worker this one ran on (none known for a failure: Dask places it)
+            top_up(next((r["worker"] for r in results if r.get("worker") in pool["threads"]), None))
     except KeyboardInterrupt:
         for f in list(ac.futures):
             f.cancel()

@@ -362,10 +362,9 @@ class TubeSolver:
         self._gaps = (x - np.append(x[1:], 0.0), np.append(0.0, x[:-1] - x[1:]))
         self._minus_outward = -self._gaps[1]
         self._kappa = KAPPA0  # estimate of the quadratic-convergence constant (updated by newton)
-        # the compiled residual (detube.kernel; None: numpy) and the constant arrays it reads, by address
-        # the compiled kernel (detube.kernel) unless asked not to, where there is one, and for Gent's law (its own)
+        # the compiled kernel (detube.kernel) unless asked not to, where there is one, and for Gent's law (its own);
+        # the constant arrays it reads, by address
         self.compiled = bool(compiled and kernel.residual is not None and type(self.mat) is GentDielectric)
-        self._kernel = kernel.residual if self.compiled else None
         self._b, self._jlim = float(tube.prestretch), float(self.mat.jlim)
         self._kernel_ptrs = (self._kD.ctypes.data, self._dE.ctypes.data, self._dO.ctypes.data)
         n = 2 * m + 1
@@ -383,19 +382,24 @@ class TubeSolver:
         m = self.m
         return y[:m], y[m:2 * m], y[2 * m:]
 
+    def _for_kernel(self, y):
+        """``y`` as the compiled kernel reads it: contiguous floats, 3M of them (ValueError otherwise, before any
+        C code reads past its end)."""
+        if not y.flags.c_contiguous or y.dtype != np.float64:
+            y = np.ascontiguousarray(y, dtype=np.float64)
+        if y.size != 3 * self.m:
+            raise ValueError(f"a state of {y.size} values, not 3 x {self.m} (r, theta, lambda1 at {self.m} points)")
+        return y
+
     def residual(self, y, phi, f):
         """Residual of the collocation equations and its Linearisation at (y, phi, f): the compiled kernel's
         (``detube.kernel``) when there is one, else ``residual_numpy``'s (the same arithmetic)."""
-        if self._kernel is None:
+        if not self.compiled:
             return self.residual_numpy(y, phi, f)
-        m = self.m
-        if not y.flags.c_contiguous or y.dtype != np.float64:
-            y = np.ascontiguousarray(y, dtype=np.float64)
-        if y.size != 3 * m:
-            raise ValueError(f"a state of {y.size} values, not 3 x {m}")
+        m, y = self.m, self._for_kernel(y)
         out = np.empty(kernel.OUT_BLOCK * m)
         addr = out.ctypes.data
-        self._kernel(m, y.ctypes.data, phi, f, self._b, self._jlim, *self._kernel_ptrs, addr)
+        kernel.residual(m, y.ctypes.data, phi, f, self._b, self._jlim, *self._kernel_ptrs, addr)
         return out[:3 * m], Linearisation.from_kernel(out, m, f, addr)
 
     def residual_numpy(self, y, phi, f):
@@ -616,8 +620,8 @@ class TubeSolver:
         """Positive stretches, a meridian that does not turn over, inside the Gent limit (NaN fails each test):
         I = l1^2 + r^2 + (l1 r)^-2 < 3 + Jlim (``GentDielectric.gent_fraction`` < 1, written out with the same
         rounding as ``GentDielectric.invariant``: this runs at every Newton trial)."""
-        if self._kernel is not None and y.flags.c_contiguous and y.dtype == np.float64 and y.size == 3 * self.m:
-            return bool(kernel.admissible(self.m, y.ctypes.data, self._jlim))
+        if self.compiled:
+            return bool(kernel.admissible(self.m, self._for_kernel(y).ctypes.data, self._jlim))
         Y = y.reshape(3, self.m)
         r, l1 = Y[0], Y[2]
         at = abs(Y[1])
@@ -1083,12 +1087,8 @@ class TubeState:
         """(sigma1, sigma2, I) at the points, in one pass (``GentDielectric.stresses_and_invariant``; the compiled
         kernel's, which also keeps the hoop stress's derivatives for ``_hoop_parts``, when there is one)."""
         solver = self.solver
-        if solver._kernel is not None:
-            m, y = solver.m, self.y
-            if not y.flags.c_contiguous:
-                y = np.ascontiguousarray(y)
-            if y.size != 3 * m or y.dtype != np.float64:
-                raise ValueError(f"a state of {y.size} values of {y.dtype}, not 3 x {m} floats")
+        if solver.compiled:
+            m, y = solver.m, solver._for_kernel(self.y)
             out = np.empty(kernel.STATE_BLOCK * m)
             kernel.state_stresses(m, y.ctypes.data, self.voltage, solver._jlim, out.ctypes.data)
             P = out.reshape(kernel.STATE_BLOCK, m)
@@ -1175,9 +1175,7 @@ class TubeState:
         sig = self.sigma2
         blk = self.__dict__.get("_stress_block")
         if blk is not None:  # the compiled kernel's state stresses: its common cases too (kernel.c)
-            m, y = solver.m, self.y
-            if not y.flags.c_contiguous:
-                y = np.ascontiguousarray(y)
+            m, y = solver.m, solver._for_kernel(self.y)
             addr, work = blk.ctypes.data, np.empty(4 * m + 2)  # (addresses taken now, from the arrays held)
             if kernel.hoop_min(m, addr + 8 * m, addr + 24 * m, y.ctypes.data, max(1e-9, 10.0 * self.resolution_error),
                                *solver._hoop_addrs, work.ctypes.data) == 0:
@@ -1322,9 +1320,8 @@ class TubeState:
         """Estimate of the discretisation error: the size of the highest Chebyshev coefficients of r and lambda1
         relative to their largest, from the values at the points."""
         solver = self.solver
-        y = self.y
-        if solver._kernel is not None and y.dtype == np.float64 and y.size == 3 * solver.m:
-            y = y if y.flags.c_contiguous else np.ascontiguousarray(y)
+        if solver.compiled:
+            y = solver._for_kernel(self.y)
             return kernel.resolution(solver.m, solver._tail.shape[0], solver._tail_addr, y.ctypes.data)
         u = self.y.reshape(3, -1)[::2]  # r and lambda1
         c = abs(self.solver.grid.tail @ u.T).T  # rows r, lambda1

@@ -29,7 +29,6 @@ from ..params import POSITIVE
 from ..units import si_exponents
 from .. import kernel
 from ..errors import DetubeError
-from ..kernel import CompileError, compile_shared
 from .interface import (CALCULATED, DERIVATIVE_INPUTS, DERIVATIVE_OUTPUTS, HIDDEN, INPUTS, MODEL_NAME, OUTPUTS,
                         PARAMETERS, VARIABLES)
 
@@ -102,10 +101,11 @@ def _compile_loader(dest):
 
     headers = Path(fmpy.__file__).parent / "c-code"
     try:
-        compile_shared([HERE / "wrapper.c"], dest, what="the FMU's loader", libs=["-ldl"],
-                       flags=["-Wl,-z,nodelete", "-I", str(dest.parent), "-I", str(headers),
-                              f'-DDETUBE_LIBPYTHON="{libpython_path()}"', f'-DDETUBE_LIBPYTHON_SONAME="{soname}"'])
-    except CompileError as e:
+        kernel.compile_shared([HERE / "wrapper.c"], dest, what="the FMU's loader", libs=["-ldl"],
+                              flags=["-Wl,-z,nodelete", "-I", str(dest.parent), "-I", str(headers),
+                                     f'-DDETUBE_LIBPYTHON="{libpython_path()}"',
+                                     f'-DDETUBE_LIBPYTHON_SONAME="{soname}"'])
+    except kernel.CompileError as e:
         raise BuildError(str(e)) from None
 
 
@@ -176,7 +176,7 @@ def build_fmu(outdir=".", log=print):
             shutil.copyfile(PACKAGE_DIR / rel, src / SHIPPED_PACKAGE / rel)
         try:  # the solver's compiled kernel, next to its module (detube.kernel loads it from there)
             kernel.build(src / SHIPPED_PACKAGE / kernel.SHIPPED.name)
-        except CompileError as e:
+        except kernel.CompileError as e:
             raise BuildError(str(e)) from None
         script = src / f"{MODEL_NAME}.py"
         text = (HERE / "slave_template.py").read_text()
@@ -227,7 +227,7 @@ def source_hash():
 def cached_fmu(cache_dir=None, log=print):
     """The FMU built from the present sources, built once into a cache folder (``$DETUBE_CACHE`` or
     ``~/.cache/detube``) and reused while the sources do not change."""
-    root = Path(cache_dir or os.environ.get("DETUBE_CACHE") or Path.home() / ".cache" / "detube")
+    root = Path(cache_dir) if cache_dir else kernel.cache_root()
     folder = root / f"fmu-{source_hash()}"
     path = folder / f"{MODEL_NAME}.fmu"
     if not path.exists():
