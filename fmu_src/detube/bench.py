@@ -75,14 +75,14 @@ def curve_bench(quick=False, out=print, points=400):
     out(f"{'L/B':>5}{'method':>13}{'setting':>12}{'points':>8}{'ms/point':>10}{'max error':>11}{'speed-up':>10}")
     for a in aspects:
         tube = Tube(a, 3.0)
-        per, plain, c = [], [], None
+        times, curves = {True: [], False: []}, {}
         for _ in range(1 if quick else 3):  # the compiled kernel and the numpy code, in turn
-            for compiled, times in ((True, per), (False, plain)):
+            for compiled in (True, False):
                 t0 = time.process_time()
-                cc = trace_curve(TubeSolver(tube, compiled=compiled), 1.0, points=points)
-                times.append((time.process_time() - t0) / len(cc.states))
-                c = cc if compiled else c
-        per_point, plain_point = float(np.median(per)), float(np.median(plain))
+                curves[compiled] = trace_curve(TubeSolver(tube, compiled=compiled), 1.0, points=points)
+                times[compiled].append((time.process_time() - t0) / len(curves[compiled].states))
+        c, cn = curves[True], curves[False]
+        per_point, plain_point = float(np.median(times[True])), float(np.median(times[False]))
         volts = np.array([st.voltage for st in c.states])
         pick = np.unique(np.linspace(1, len(volts) - 1, 12).astype(int))
         ref_solver = TubeSolver(tube, nodes=201, xtol=1e-13, max_resolution_error=None)
@@ -101,8 +101,10 @@ def curve_bench(quick=False, out=print, points=400):
         rows.append(row)
         out(f"{a:>5g}{'collocation':>13}{row['setting']:>12}{row['points']:>8d}{row['ms_per_point']:>10.3f}"
             f"{err:>11.1e}" + ("" if row["compiled"] else "   (numpy: no compiled kernel here)"))
-        out(f"{a:>5g}{'collocation':>13}{'numpy code':>12}{row['points']:>8d}{1e3 * plain_point:>10.3f}{'':>11}"
-            f"  (the same states; the compiled kernel is {plain_point / per_point:.2f}x faster)")
+        same = len(cn.states) == len(c.states) and abs(cn.end.voltage / c.end.voltage - 1.0) <= 1e-10
+        out(f"{a:>5g}{'collocation':>13}{'numpy code':>12}{len(cn.states):>8d}{1e3 * plain_point:>10.3f}{'':>11}"
+            f"  ({'the same states' if same else 'NOT the same curve'}; the compiled kernel is "
+            f"{plain_point / per_point:.2f}x faster)")
         bvp_rows = []
         for tol in tols:
             t0 = time.process_time()
