@@ -177,6 +177,21 @@ def test_wrong_sizes_are_refused_before_the_kernel_reads_them():
     assert s._admissible(y)
     with pytest.raises(ValueError, match="a state of 65 values, not 3 x 22"):
         s._admissible(y[:-1])
+    col = s.phi_column(lin)
+    s.linear_solve(lin, np.ones(y.size + 1), border=(col, np.ones(y.size), 0.0))  # factors kept: the next solve
+    with pytest.raises(ValueError, match="a right-hand side of 66 values, not 3 x 22 \\+ 1"):
+        s.linear_solve(lin, np.ones(y.size), border=(col, np.ones(y.size), 0.0))
+
+
+def test_building_the_fmu_without_a_compiler_is_one_clear_error(tmp_path):
+    """A missing tool is a failure of the run (exit 1), not bad input (2): one line that names what is missing."""
+    from detube.cli import EXIT_FAILURE
+
+    out = subprocess.run([sys.executable, "-m", "detube", "build-fmu", str(tmp_path / "fmu")], capture_output=True,
+                         text=True, timeout=300, env=dict(os.environ, CC="/nonexistent/cc"))
+    assert out.returncode == EXIT_FAILURE, out.stderr
+    assert "no C compiler (gcc) found: it is needed to build the solver's kernel" in out.stderr
+    assert "Traceback" not in out.stderr and not (tmp_path / "fmu" / "DielectricTube.fmu").exists()
 
 
 def test_detube_kernel_0_switches_it_off():
