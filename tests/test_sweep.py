@@ -198,19 +198,21 @@ def test_killed_worker_case_runs_again_and_rerun_skips_what_is_done(tmp_path, cl
     pids = client.run(os.getpid)
     killed = {}
 
-    def kill_one(row, c, cases_of):
+    def kill_one(row, c, running):
         if killed:
             return
-        busy = {w: keys for w, keys in c.processing().items() if keys}
-        if not busy:  # both workers between tasks at this result (the first tasks are single cases): a later one
+        busy = {w: hs for w, hs in running().items() if hs}
+        # the worker whose result this is has just begun its next call: killing it, that call is surely cut short
+        # (another worker's call might have ended, its reply on the way)
+        w = row["worker"] if busy.get(row["worker"]) else None
+        if w is None:  # between calls at this result (the first calls are single cases): a later one
             return
-        w = next(iter(busy))
-        killed.update(worker=w, cases={h for k in busy[w] for h in cases_of(k)})
+        killed.update(worker=w, cases=set(busy[w]))
         os.kill(pids[w], signal.SIGKILL)
 
     out = tmp_path / "out"
     res = sw.run_sweep(s, out, client=client, on_result=kill_one, progress=False)
-    assert killed["cases"]
+    assert killed["cases"] and res["resent"] >= len(killed["cases"]), res
     rows = {r["hash"]: r for r in sw.read_results(out)}
     assert len(rows) == 12 and all(r["status"] == "ok" for r in rows.values()), res
     for h in killed["cases"]:  # the cases the dead worker had were finished elsewhere
@@ -235,7 +237,7 @@ def test_a_worker_that_joins_during_the_sweep_gets_cases(tmp_path):
     first = list(c.nthreads())
     grown = []
 
-    def grow(row, client, cases_of):
+    def grow(row, client, running):
         if not grown:  # at the first result: a second worker, up before the sweep goes on
             grown.append(True)
             cluster.scale(2)

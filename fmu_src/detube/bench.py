@@ -675,6 +675,7 @@ def sweep_bench(quick=False, out=print):
     from pathlib import Path
 
     import dask
+    import distributed  # noqa: F401  (its configuration: the nanny's environment for the workers)
 
     from . import sweep
 

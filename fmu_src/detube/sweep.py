@@ -40,7 +40,6 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
-from distributed import WorkerPlugin
 
 from . import __version__, units
 from .errors import DetubeError, check_finite
@@ -825,10 +824,10 @@ def read_results(folder):
 
 # ---------------------------------------------------------------------------------------------------- running
 
-def execute(kind, params, outputs):
+def execute(kind, params, outputs, worker=None):
     """Run one case where this is called (a Dask worker, or this process): a dict with ``outputs`` (the chosen
-    ones, dotted), ``status``, ``error``, ``run_s`` (wall), ``cpu_s`` (CPU time of this thread) and ``worker``.
-    A failure of the case is recorded, not raised."""
+    ones, dotted), ``status``, ``error``, ``run_s`` (wall), ``cpu_s`` (CPU time of this thread) and ``worker``
+    (the address given, else this process's id). A failure of the case is recorded, not raised."""
     t0, c0 = time.perf_counter(), time.thread_time()
     try:
         kind.setup()
@@ -836,25 +835,41 @@ def execute(kind, params, outputs):
         status, error = kind.status(res)
     except Exception as e:  # the case's failure is its result; the sweep goes on
         res, status, error = {}, "failed", _one_line(e)
-    try:
-        from distributed import get_worker
-
-        worker = get_worker().address
-    except (ImportError, ValueError):
-        worker = f"pid {os.getpid()}"
     return {"outputs": {o: _pick(res, o) for o in outputs}, "status": status, "error": error,
-            "run_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0, "worker": worker}
+            "run_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0, "worker": worker or f"pid {os.getpid()}"}
 
 
-class _Setup(WorkerPlugin):
-    """A Dask worker plugin: ``kind.setup()`` on every worker when it starts (also on one restarted after a
-    crash), so the FMU and ngspice are loaded once per worker and not inside the first case's time."""
+class Runner:
+    """The sweep's Dask actor, one on each worker: it holds the case kind (sent once, not with every batch), sets
+    it up when it is made (the FMU loaded, ngspice started: once a worker, also on one restarted after a crash,
+    and not inside a case's time; a failure there is left to the first case, which records it) and runs a batch
+    of cases on the worker's own threads when called.
+
+    Why an actor and not a Dask task a batch: a call goes from this process to the worker and back (measured
+    here with calls that do nothing: 0.9 ms of CPU in this process and 0.5 in the worker), while a task goes
+    through the scheduler (submit, compute, finished, gather from the worker, release: 3.4 ms and 2.2 ms). With
+    4-5 ms curves that was 14% of a case. What the scheduler gave with tasks, the sweep does itself (``_run``):
+    which worker gets which case, and a case whose worker dies is sent again."""
 
     def __init__(self, kind):
-        self.kind = kind
+        from distributed import get_worker
 
-    def setup(self, worker):
-        self.kind.setup()
+        self.kind, self.address = kind, get_worker().address
+        try:
+            kind.setup()
+        except Exception:  # the first case runs setup again and records what it raises
+            pass
+
+    async def run(self, cases, outputs):
+        """``execute`` each of ``cases`` in turn, in a thread of the worker's pool (a worker of n threads runs n
+        calls at once; the worker's event loop stays free to answer the scheduler meanwhile)."""
+        import asyncio
+
+        from distributed import get_worker
+
+        pool = get_worker().executors["default"]
+        return await asyncio.get_running_loop().run_in_executor(
+            pool, lambda: [execute(self.kind, p, outputs, self.address) for p in cases])
 
 
 class Progress:
@@ -936,12 +951,13 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
     """Run the cases of ``sweep`` not yet in ``out`` (by content hash; with ``retry_failed`` also those that failed
     or were lost) on Dask, writing each result as it arrives; then the Parquet table and the figures.
 
-    A worker that dies in a case has it run again by the scheduler on another worker (up to
+    A worker that dies in a case has it run again on another worker (up to
     ``distributed.scheduler.allowed-failures`` times, then the case is ``lost``). Ctrl-C (KeyboardInterrupt) writes
-    the tables and raises SweepInterrupted; a rerun completes them. ``on_result(row, client, cases_of)`` is called
-    after each row is added (the CSV is flushed after a task's last row); ``cases_of(key)`` gives the case hashes
-    of a task (the tests kill a worker with it).
-    Returns a dict: total, done_before, ran, failed, seconds (from the first case submitted to the last result), out.
+    the tables and raises SweepInterrupted; a rerun completes them. ``on_result(row, client, running)`` is called
+    after each row is added (the CSV is flushed after a call's last row); ``running()`` gives the case hashes in
+    flight on each worker, by address (the tests kill a worker with it).
+    Returns a dict: total, done_before, ran, failed, resent (cases sent again after their worker was lost),
+    seconds (from the first case sent to the last result), out.
     """
     log = log or (lambda m: print(m, file=sys.stderr, flush=True))
     types = _column_types(sweep)
@@ -960,7 +976,8 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
                 continue
         todo.append((i, h, p))
     skipped = len(seen) - len(todo)
-    summary = {"total": len(seen), "done_before": skipped, "ran": 0, "failed": 0, "seconds": 0.0, "out": str(out)}
+    summary = {"total": len(seen), "done_before": skipped, "ran": 0, "failed": 0, "resent": 0, "seconds": 0.0,
+               "out": str(out)}
     own = cluster = None
     try:
         if todo:
@@ -979,132 +996,188 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
     return summary
 
 
-def execute_batch(kind, cases, outputs):
-    """``execute`` for each of ``cases`` in turn: one Dask task for several cheap cases."""
-    return [execute(kind, p, outputs) for p in cases]
+def _worker_lost(e):
+    """Whether an actor call's exception says its worker is gone (killed, restarted, retired) rather than that
+    the call failed there: the connection broke (OSError), the actor's worker was lost, or its pool shut down."""
+    return isinstance(e, OSError) or (isinstance(e, RuntimeError) and ("lost" in str(e) or "shutdown" in str(e)))
 
 
 def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
-    """Keep ``2 x threads`` tasks in flight, two a thread on each worker (a single case each at the start), so that
-    a worker always has its next task when it finishes one: a task is sent to the worker whose task just ended
-    (Dask's loose restriction: any other worker if that one is gone); a worker that joins the cluster during the
-    sweep gets two a thread when the sweep next looks (``look_at_workers``). Left to itself, the scheduler gave
-    the next task to a worker still busy with a long one while the other went idle (seen in its task stream: 6%
-    of the sweep's worker time idle, at the start and at the end). A task is a batch of cases sized from the mean CPU
-    time of a case so far to take about TASK_S (at most MAX_BATCH), but to hold at most half the worker's share
-    of the cases not yet done (queued or in flight) less what it holds already, so that the batches shrink
-    towards the end and no worker holds the last long one, and not below MIN_TASK_S, where Dask's own cost a task
-    (5-8 ms of CPU here in the scheduler's process and the worker) would begin to count. Simulated with the
-    curves' measured costs scattered by +-50% (2 workers, 200 curves): 4.1% over the ideal time in 17 tasks,
-    against 6.1% in 12 with two thirds of the share and 7.8% without counting what a worker holds; measured, the
-    workers are in a case 1.79-1.95 of 2 on average (was 1.68-1.94). CPU time rather than wall time, because
-    other processes on the machine stretch the wall time. The cases of a batch whose worker died a fourth time are
-    sent again one per task, so that only the one that kills its worker is lost."""
+    """Run ``todo`` through a ``Runner`` actor on each worker, keeping two calls a thread in flight on each, so
+    that a worker always has its next batch when it finishes one: a worker is sent its next batch when one of
+    its own ends (Dask's scheduler, given tasks, had given the next one to a worker still busy with a long task
+    while the other idled: 6% of the sweep's worker time, seen in its task stream). A call is a batch of cases
+    sized from the mean CPU time of a case so far to take about TASK_S (at most MAX_BATCH), but to hold at most
+    half the worker's share of the cases not yet done (queued or in flight) less what it holds already, so that the
+    batches shrink towards the end and no worker holds the last long one, and not below MIN_TASK_S, where the cost
+    of a call (1.4 ms of CPU here) would begin to count; the first two calls a thread are single cases (nothing is
+    known of the cost yet). Simulated with the curves' measured costs scattered by +-50% (2 workers, 200 curves):
+    4.1% over the ideal time in 17 calls, against 6.1% in 12 with two thirds of the share and 7.8% without counting
+    what a worker holds. CPU time rather than wall time, because other processes on the machine stretch the wall
+    time.
+
+    The cluster is looked at (``client.nthreads()``, one call to the scheduler) after a result at most every
+    WORKERS_EVERY_S, and every WORKERS_EVERY_S while no result comes: a worker that joined gets an actor and its
+    calls; one that left no longer counts in the shares. When a worker dies (a call's connection breaks), the cases
+    of its calls are sent again, one a call: a case is ``lost`` when its worker has died while running it (it was
+    in one of the first ``threads`` calls sent to the worker and not returned) more than
+    ``distributed.scheduler.allowed-failures`` times (3), as Dask's scheduler counts for a task; the others go on."""
+    import asyncio
+    import queue as queues
+    import uuid
     from collections import deque
 
-    from distributed import as_completed
-    from distributed.scheduler import KilledWorker
+    import dask
 
-    client.register_plugin(_Setup(sweep.kind), name=f"detube-sweep-setup-{sweep.kind._digest}")
+    allowed = int(dask.config.get("distributed.scheduler.allowed-failures", 3))
     bar = Progress(len(todo), skipped) if progress else None
-    pool = {"threads": {}, "n": 1, "seen": 0.0}  # the workers (address: threads), their threads, when looked at
-    queue, singles, meta, on_worker = deque(todo), deque(), {}, {}
-    stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0}
-    ac = as_completed()
-    t0 = time.perf_counter()
+    # filled from the client's event loop: ("actor", address, future) when an actor is made or failed,
+    # ("done", key, results or the exception) when a call returns
+    events = queues.Queue()
+    loop = client.loop.asyncio_loop
+    workers = {}  # address: threads, the actor's future, the actor (None until made), keys of its calls in flight
+    gone = {}  # address of a worker lost: the keys of the calls that were running on it when it went
+    calls = {}  # key: (address, [(case number, hash, parameters)])
+    queue, singles, deaths = deque(todo), deque(), {}
+    stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0, "resent": 0, "t0": None, "looked": 0.0}
+    keys = itertools.count()
+
+    def threads():
+        return sum(w["threads"] for w in workers.values()) or 1
 
     def batch_size(where):
         if not stats["n"]:
             return 1
         mean = max(stats["s"] / stats["n"], 1e-6)
         # the worker's share of the cases not yet done (queued or in flight), less what it holds already
-        left = len(queue) + sum(len(b) for b in meta.values())
-        held = sum(len(meta[k]) for k, w in on_worker.items() if w == where)
-        share = left * pool["threads"].get(where, 1) / (2 * pool["n"]) - held
+        left = len(queue) + len(singles) + sum(len(b) for _, b in calls.values())
+        held = sum(len(calls[k][1]) for k in workers[where]["calls"])
+        share = left * workers[where]["threads"] / (2 * threads()) - held
         b = min(int(TASK_S / mean), MAX_BATCH, int(share))
         return max(1, b, min(int(MIN_TASK_S / mean), MAX_BATCH))
 
-    def submit(where=None):
+    async def call(key, actor, cases):
+        try:
+            out = await actor.run(cases, sweep.outputs)
+        except BaseException as e:  # every call ends in an event, or the sweep would wait for it forever
+            out = e
+        events.put(("done", key, out))
+
+    def submit(where):
+        w = workers[where]
+        if len(w["calls"]) >= 2 * w["threads"]:
+            return False
         if singles:
             batch = [singles.popleft()]
         elif queue:
             batch = [queue.popleft() for _ in range(min(batch_size(where), len(queue)))]
         else:
-            return
-        on = {"workers": [where], "allow_other_workers": True} if where else {}
-        f = client.submit(execute_batch, sweep.kind, [p for _, _, p in batch], sweep.outputs,
-                          key=f"cases-{batch[0][1]}-{len(batch)}", pure=False, **on)
-        meta[f.key] = batch
-        on_worker[f.key] = where
-        ac.add(f)
+            return False
+        key = next(keys)
+        calls[key] = (where, batch)
+        w["calls"].append(key)
+        if stats["t0"] is None:
+            stats["t0"] = time.perf_counter()
+        asyncio.run_coroutine_threadsafe(call(key, w["actor"], [p for _, _, p in batch]), loop)
+        return True
 
-    def cases_of(key):
-        return [h for _, h, _ in meta.get(key, ())]
-
-    def top_up(where=None):
-        while len(meta) < 2 * pool["n"] and (queue or singles):
-            submit(where)
+    def lose(where):
+        w = workers.pop(where, None)
+        if w is not None:
+            gone[where] = set(w["calls"][:w["threads"]])
+            w["future"].release()
 
     def look_at_workers():
-        """Workers that joined since the last look (an adaptive cluster, a job queue's workers arriving) get two
-        tasks a thread of their own, as every worker at the start; those that left no longer count in the shares.
-        Looked at after a result at most every WORKERS_EVERY_S (one call to the scheduler)."""
         now = dict(client.nthreads())
-        new = [a for a in now if a not in pool["threads"]]
-        pool.update(threads=now, n=sum(now.values()) or 1, seen=time.perf_counter())
-        for addr in new:
-            for _ in range(2 * now[addr]):
-                submit(addr)
+        stats["looked"] = time.perf_counter()
+        for addr in [a for a in workers if a not in now]:
+            lose(addr)  # its calls in flight end in errors, and their cases are sent again
+        for addr, n in now.items():
+            if addr in workers or addr in gone:
+                continue
+            f = client.submit(Runner, sweep.kind, actor=True, workers=[addr], allow_other_workers=False, pure=False,
+                              key=f"detube-sweep-runner-{uuid.uuid4().hex}")
+            workers[addr] = {"threads": n, "future": f, "actor": None, "calls": []}
+            f.add_done_callback(lambda f, addr=addr: events.put(("actor", addr, f)))
 
-    # two single cases a thread first (nothing is known of their cost): the second runs while the first's result
-    # sizes the batch that follows it
+    def running():
+        """The case hashes of each worker's calls in flight, in the order sent (the first ``threads`` run)."""
+        return {a: [h for k in w["calls"] for _, h, _ in calls[k][1]] for a, w in workers.items()}
+
+    def finish(key, out):
+        where, batch = calls.pop(key)
+        lost = isinstance(out, BaseException) and _worker_lost(out)
+        if lost:
+            lose(where)  # (first) what was running there, this call included
+        elif where in workers:
+            workers[where]["calls"].remove(key)
+        if not isinstance(out, BaseException):
+            return out
+        if not lost:
+            return [{"outputs": {}, "status": "failed", "error": _one_line(out), "run_s": None,
+                     "worker": where}] * len(batch)
+        ran = key in gone[where]
+        stats["resent"] += len(batch)
+        if len(batch) > 1:
+            singles.extend(batch)
+            return []
+        h = batch[0][1]
+        deaths[h] = deaths.get(h, 0) + ran
+        if deaths[h] <= allowed:
+            singles.appendleft(batch[0])
+            return []
+        return [{"outputs": {}, "status": "lost", "error": f"its worker died {deaths[h]} times while running it "
+                 f"(the last: {_one_line(out)})", "run_s": None, "worker": where}]
+
     look_at_workers()
-    top_up()
     try:
-        for f in ac:
-            batch = meta[f.key]
+        while queue or singles or calls:
             try:
-                results = f.result()
-            except KilledWorker as e:
-                if len(batch) > 1:
-                    singles.extend(batch)
-                    results = []
-                else:
-                    results = [{"outputs": {}, "status": "lost", "error": _one_line(e), "run_s": None,
-                                "worker": None}]
-            except Exception as e:
-                results = [{"outputs": {}, "status": "failed", "error": _one_line(e), "run_s": None,
-                            "worker": None}] * len(batch)
-            f.release()
-            for (i, h, p), r in zip(batch, results):
-                row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
-                       **{k: r.get(k) for k in TAIL}}
-                table.add(row)
-                stats["ran"] += 1
-                stats["failed"] += r["status"] != "ok"
-                if r.get("cpu_s") is not None:
-                    stats["n"] += 1
-                    stats["s"] += r["cpu_s"]
-                if bar:
-                    bar.update(r["status"])
-                if on_result:
-                    on_result(row, client, cases_of)
-            table.flush()
-            del meta[f.key], on_worker[f.key]
-            if time.perf_counter() - pool["seen"] > WORKERS_EVERY_S:
+                ev = events.get(timeout=WORKERS_EVERY_S)
+            except queues.Empty:
                 look_at_workers()
-            # the next task for the worker this one ran on (none known for a failure: Dask places it)
-            top_up(next((r["worker"] for r in results if r.get("worker") in pool["threads"]), None))
+                continue
+            if ev[0] == "actor":
+                _, where, f = ev
+                if where in workers and workers[where]["future"] is f:
+                    if f.status == "finished":
+                        workers[where]["actor"] = f.result()
+                    else:  # the worker went before its actor was made
+                        lose(where)
+            else:
+                batch = calls[ev[1]][1]
+                for (i, h, p), r in zip(batch, finish(ev[1], ev[2])):
+                    row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
+                           **{k: r.get(k) for k in TAIL}}
+                    table.add(row)
+                    stats["ran"] += 1
+                    stats["failed"] += r["status"] != "ok"
+                    if r.get("cpu_s") is not None:
+                        stats["n"] += 1
+                        stats["s"] += r["cpu_s"]
+                    if bar:
+                        bar.update(r["status"])
+                    if on_result:
+                        on_result(row, client, running)
+                table.flush()
+                if time.perf_counter() - stats["looked"] > WORKERS_EVERY_S:
+                    look_at_workers()
+            for where in list(workers):
+                if workers[where]["actor"] is not None:
+                    while submit(where):
+                        pass
     except KeyboardInterrupt:
-        for f in list(ac.futures):
-            f.cancel()
         if bar:
             bar.update(None, final=True)
         raise SweepInterrupted(f"interrupted: {stats['ran']} of {len(todo)} cases run, {skipped} done before; the "
                                f"table is written; run the same command again to finish") from None
+    finally:
+        for w in workers.values():  # the actors go with their futures (a call running finishes on its worker)
+            w["future"].release()
     if bar:
         bar.update(None, final=True)
-    return {"ran": stats["ran"], "failed": stats["failed"], "seconds": time.perf_counter() - t0}
+    return {"ran": stats["ran"], "failed": stats["failed"], "resent": stats["resent"],
+            "seconds": time.perf_counter() - (stats["t0"] or time.perf_counter())}
 
 
 # ---------------------------------------------------------------------------------------------------- figures
