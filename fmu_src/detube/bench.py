@@ -652,6 +652,51 @@ def _plain_processes(path, env, m):
     return max(d["t1"] for d in ds) - min(d["t0"] for d in ds), sum(d["cpu"] for d in ds)
 
 
+def _nothing():
+    """A Dask task that does nothing (``_round_trips``)."""
+    return None
+
+
+def _round_trips(kind, n):
+    """What one round trip to a worker costs, without a case: a call of the sweep's actor with no cases
+    (``Runner.run([])``, how the sweep sends its batches) against a Dask task that does nothing (submit, result,
+    release: how it sent them before), ``n`` of each in turn, one at a time, alternating between the 2 workers of
+    a new LocalCluster. Returns {"actor": (ms of CPU in this process, in the workers, wall ms), "task": (...)}."""
+    from . import sweep
+
+    client, cluster = sweep.connect(workers=2)
+    try:
+        addrs = list(client.nthreads())
+        runners = [client.submit(sweep.Runner, kind, actor=True, workers=[a], allow_other_workers=False,
+                                 pure=False) for a in addrs]
+        actors = [f.result() for f in runners]
+        for a in actors:
+            a.run([], []).result()
+
+        def actor(i):
+            actors[i % 2].run([], []).result()
+
+        def task(i):
+            f = client.submit(_nothing, pure=False, workers=[addrs[i % 2]])
+            f.result()
+            f.release()
+
+        res = {}
+        for name, go in (("actor", actor), ("task", task), ("actor", actor), ("task", task)):
+            w0, c0, t0 = client.run(time.process_time), time.process_time(), time.perf_counter()
+            for i in range(n):
+                go(i)
+            t1, c1, w1 = time.perf_counter(), time.process_time(), client.run(time.process_time)
+            x = (1e3 * (c1 - c0) / n, 1e3 * sum(w1[a] - w0[a] for a in w0) / n, 1e3 * (t1 - t0) / n)
+            res[name] = min(res.get(name, x), x, key=sum)  # the second round of each: the quieter one
+        for f in runners:
+            f.release()
+    finally:
+        client.close()
+        cluster.close()
+    return res
+
+
 def sweep_bench(quick=False, out=print):
     """``detube sweep`` on Dask against the same cases in one process: 200 cheap curves (L/B 1 to 6, b/B 1.5 to 3,
     f = 1; 40 with --quick).
@@ -661,14 +706,15 @@ def sweep_bench(quick=False, out=print):
     other case, started together: what two busy cores of this machine give without any engine (on a virtual
     machine two busy cores are often slower each than one alone). Then the sweep on a LocalCluster of 1 and of 2
     worker processes, each started for its run and closed after it (an idle cluster beside the measured one slows
-    it), timed from the first case submitted to the last result written (starting the cluster is timed apart).
+    it), timed from the first case sent to the last result written (starting the cluster is timed apart).
     Every process first runs one case (imports, caches). The four are run in turn, seven times (once with
     --quick), and the fastest of each is kept: on a shared machine the fastest is the one least slowed by other
     processes (on this virtual machine, idle but for the bench, the same 2-second run varied by up to 1.7 times
     between repeats, so three repeats were too few). Wall-clock figures depend on that load; CPU times much less:
     the CPU overhead per case is what the workers spend besides the cases' own threads (``cpu_s``) plus what this
     process (scheduler, client, table) spends, over the cases; the speed-up 2 workers give on 2 otherwise idle
-    cores is estimated as 2 x (the cases' CPU) / (all the sweep's CPU).
+    cores is estimated as 2 x (the cases' CPU) / (all the sweep's CPU). Last, what one round trip to a worker costs
+    without a case: a call of the sweep's actor against a Dask task (``_round_trips``), the reason for the actor.
     """
     import os
     import tempfile
@@ -723,6 +769,7 @@ def sweep_bench(quick=False, out=print):
                 split[k].append((cases, sum(wcpu) - cases, parent))
                 busy[k].append(sum(row["run_s"] for row in rows) / s["seconds"])
         start = {k: float(np.median(v)) for k, v in start.items()}
+        trips = _round_trips(sw.kind, 50 if quick else 200)
     one, two, w1, w2 = (min(x[0] for x in runs[k]) for k in ("one", "two", 1, 2))
     cpu_one = float(np.median([x[1] for x in runs["one"]]))
     # per run: (the workers' and this process's CPU besides the cases) per case, and the speed-up that 2 workers
@@ -733,7 +780,8 @@ def sweep_bench(quick=False, out=print):
            "cluster_start_s": start, "overhead_ms": 1e3 * (w1 - one) / n, "speedup": one / w2,
            "cpu_one_process_s": cpu_one, "cpu_overhead_ms_1": 1e3 * over[1], "cpu_overhead_ms_2": 1e3 * over[2],
            "speedup_idle_estimate": idle, "busy_workers": busy, "load_average": os.getloadavg(),
-           "two_processes_s": two, "speedup_two_processes": one / two, "dask_over_two_processes": w2 / two}
+           "two_processes_s": two, "speedup_two_processes": one / two, "dask_over_two_processes": w2 / two,
+           "round_trip_ms": trips}
     names = {"one": "one process", "two": "two plain processes", 1: "1 worker", 2: "2 workers"}
     out(f"{n} curves, {repeat} run(s) of each, wall s / CPU s: " + "; ".join(
         f"{names[k]}: {', '.join(f'{x[0]:.2f}/{x[1]:.2f}' for x in v)}" for k, v in runs.items()))
@@ -743,6 +791,10 @@ def sweep_bench(quick=False, out=print):
     out(f"sweep, 1 worker  {w1:.2f} s  (cluster start {start[1]:.1f} s)")
     out(f"sweep, 2 workers {w2:.2f} s  (cluster start {start[2]:.1f} s)")
     out(f"overhead per case, wall (fastest 1-worker sweep against fastest one process): {res['overhead_ms']:.2f} ms")
+    for name, what in (("actor", "a call of the sweep's actor with no case (how the sweep sends a batch)"),
+                       ("task", "a Dask task that does nothing (submit, result, release)")):
+        a, b, c = trips[name]
+        out(f"one round trip, {what}: {a:.2f} ms of CPU in this process + {b:.2f} ms in the worker, {c:.2f} ms wall")
     for k in (1, 2):
         c, w, p = split[k][int(np.argsort([sum(x) for x in split[k]])[len(split[k]) // 2])]
         out(f"CPU with {k} worker(s), per case: {1e3 * c / n:.1f} ms in the cases, {1e3 * w / n:.2f} ms in the rest of "

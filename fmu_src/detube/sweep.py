@@ -15,7 +15,7 @@ A value may carry its unit ("10 mm"); it must fit the parameter (normalised curv
 scenario keys have the units of the scenario file). A case kind (``KINDS``) says what its parameters and outputs are
 called and runs one case; adding a kind is one class and one entry.
 
-Results go to ``results.csv`` (the rows of each Dask task appended and flushed when its results arrive) and
+Results go to ``results.csv`` (the rows of each batch appended and flushed when its results arrive) and
 ``results.parquet`` (rewritten whole, atomically, every few seconds and at the end): the case's inputs, outputs,
 ``status`` (ok, failed, lost: its worker died a fourth time running it), ``error``, ``run_s`` and ``cpu_s`` (wall
 and CPU time of the case on its worker: their ratio shows how much other processes slowed it) and ``worker``.
@@ -49,10 +49,11 @@ SWEEP_KEYS = ("name", "description", "case", "scenario", "outputs")
 #: the last columns: status (ok, failed, lost), error message, run time and CPU time of the case on its worker
 TAIL = {"status": "str", "error": "str", "run_s": "float", "cpu_s": "float", "worker": "str"}
 PARQUET_EVERY_S = 5.0
-TASK_S = 1.0  # aim for the CPU time of one Dask task (a batch of cheap cases)
-#: the least CPU time of a task towards the end of a sweep: Dask costs about 5 ms of CPU a task (scheduler, client
-#: and worker together, measured here with tasks that do nothing), so a task of 50 ms keeps that under a tenth,
-#: while the last task, the one the other workers may wait for, stays short
+TASK_S = 1.0  # aim for the CPU time of one call of a worker's actor (a batch of cheap cases)
+#: the least CPU time of a call towards the end of a sweep: a call costs about 1.4 ms of CPU (this process and the
+#: worker together, measured here with calls that do nothing), so a call of 50 ms keeps that under 3%, while the
+#: last call, the one the other workers may wait for, stays short (25, 50 and 100 ms: the same 2-worker time, within
+#: this machine's noise, in an interleaved A/B of ten rounds of the 200-curve bench sweep)
 MIN_TASK_S = 0.05
 MAX_BATCH = 100
 WORKERS_EVERY_S = 1.0  # how often a sweep looks for workers that joined the cluster (after a result)
@@ -715,7 +716,7 @@ def _uncell(s, t):
 
 
 class ResultTable:
-    """``results.csv`` (appended, a line a case, flushed a task at a time: the journal a rerun reads) and
+    """``results.csv`` (appended, a line a case, flushed a batch at a time: the journal a rerun reads) and
     ``results.parquet`` (rewritten from all rows, through a temporary file and a rename, so a reader never sees
     half a file)."""
 
