@@ -229,6 +229,67 @@ def test_killed_worker_case_runs_again_and_rerun_skips_what_is_done(tmp_path, cl
     assert sorted(r["case"] for r in csv_rows(out / "results.csv")) == sorted(str(i) for i in range(12))
 
 
+def test_a_case_that_kills_every_worker_is_lost_and_the_others_finish(tmp_path, monkeypatch):
+    """The case at 2 kV kills each worker that runs it (the nanny restarts them): it is sent again alone until its
+    worker has died running it a fourth time (Dask's allowed-failures, 3), then recorded as lost."""
+    import sweep_helpers
+
+    monkeypatch.setitem(sw.KINDS, "crash", lambda path, table: sw.FunctionCase(
+        "crash", sweep_helpers.crash_at_2kv, units={"u": "V"}, outputs={"u": "float"}, required=("u",)))
+    s = sw.load_sweep(write(tmp_path, "[sweep]\ncase = 'crash'\n[vary]\nu = { from = '1 kV', to = '6 kV', n = 6 }\n"))
+    c, cluster = sw.connect(workers=2)
+    try:
+        res = sw.run_sweep(s, tmp_path / "out", client=c, progress=False)
+    finally:
+        c.close()
+        cluster.close()
+    rows = sorted(sw.read_results(tmp_path / "out"), key=lambda r: r["case"])
+    assert [r["status"] for r in rows] == ["ok", "lost", "ok", "ok", "ok", "ok"], rows
+    assert "its worker died 4 times while running it" in rows[1]["error"]
+    assert [r["out.u"] for r in rows if r["status"] == "ok"] == [1000.0, 3000.0, 4000.0, 5000.0, 6000.0]
+    assert res["failed"] == 1 and res["resent"] >= 4
+
+
+def test_workers_that_cannot_import_the_kind_fail_its_cases_and_the_sweep_ends(tmp_path, client, monkeypatch):
+    """A kind whose function the workers cannot import (here a module only this process has; on a cluster, a
+    machine without the user's code): no worker can make the sweep's actor, and rather than wait for one that
+    can, every case fails with the reason."""
+    import threading
+
+    (tmp_path / "late_kind.py").write_text("def echo(params):\n    return dict(params)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))  # here only: the workers were started before
+    import late_kind
+
+    monkeypatch.setitem(sw.KINDS, "late", lambda path, table: sw.FunctionCase(
+        "late", late_kind.echo, units={"u": "V"}, outputs={"u": "float"}, required=("u",)))
+    s = sw.load_sweep(write(tmp_path, "[sweep]\ncase = 'late'\n[vary]\nu = ['1 kV', '2 kV', '3 kV']\n"))
+    done = {}
+    t = threading.Thread(target=lambda: done.update(sw.run_sweep(s, tmp_path / "out", client=client, progress=False,
+                                                                 plot=False)), daemon=True)
+    t.start()
+    t.join(120)
+    assert not t.is_alive(), "the sweep waits for a worker that can run its cases"
+    rows = sw.read_results(tmp_path / "out")
+    assert done["failed"] == 3 and len(rows) == 3
+    assert all(r["status"] == "failed" and "No module named 'late_kind'" in r["error"] for r in rows), rows
+    ok = sw.run_sweep(sw.load_sweep(write(tmp_path, CURVES.format(points=10, aspects="[1.0]"), "ok.toml")),
+                      tmp_path / "ok", client=client, progress=False, plot=False)
+    assert ok["ran"] == 2 and ok["failed"] == 0  # the same workers run the next sweep's cases
+
+
+def test_workers_that_run_other_detube_sources_get_no_case(tmp_path, client, monkeypatch):
+    """The content hash says which code made a result: a worker whose detube differs from this process's (here
+    this process pretends to run other sources) would put its results under the wrong hash, so it gets no case."""
+    monkeypatch.setattr(sw, "worker_code", lambda: "detube 0.0, sources edited")
+    s = sw.load_sweep(write(tmp_path, CURVES.format(points=10, aspects="[1.0]")))
+    res = sw.run_sweep(s, tmp_path / "out", client=client, progress=False, plot=False)
+    rows = sw.read_results(tmp_path / "out")
+    assert res["failed"] == 2 and len(rows) == 2
+    for r in rows:
+        assert r["status"] == "failed" and r["max_actuation_strain"] is None
+        assert "this sweep detube 0.0, sources edited: install the same detube on every worker" in r["error"]
+
+
 def test_a_worker_that_joins_during_the_sweep_gets_cases(tmp_path):
     """A cluster that grows while a sweep runs (an adaptive cluster, a job queue's workers arriving late): the sweep
     sends each task to the worker whose task ended, so it must look for new workers too, or the newcomer idles."""

@@ -751,7 +751,7 @@ class ResultTable:
         self._last_parquet, self._parquet_s = time.monotonic(), 0.0  # the first snapshot after PARQUET_EVERY_S
 
     def add(self, row):
-        """Append ``row``; it reaches the file at the next ``flush()`` (the rows of one task in one system call)."""
+        """Append ``row``; it reaches the file at the next ``flush()`` (the rows of one batch in one system call)."""
         self.writer.writerow([_cell(row.get(k), t) for k, t in self.types.items()])
         self.rows[row["hash"]] = row
         if time.monotonic() - self._last_parquet > max(PARQUET_EVERY_S, 20 * self._parquet_s):
@@ -840,6 +840,24 @@ def execute(kind, params, outputs, worker=None):
             "run_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0, "worker": worker or f"pid {os.getpid()}"}
 
 
+def worker_code():
+    """The detube that runs cases here: its version and a digest of its sources."""
+    from .fmu.build import package_digest
+
+    return f"detube {__version__}, sources {package_digest()}"
+
+
+def worker_check(kind_blob):
+    """Run on each worker before the sweep sends it cases, through ``client.run`` (which answers an exception and
+    leaves the worker as it was, where the arguments of a task or actor that do not unpickle on the worker break its
+    connection to the scheduler, and the nanny's restart of it breaks again): the case kind unpickled (a kind's
+    function from a module the worker lacks fails here) and ``worker_code()``, which must be the sweep's own."""
+    import pickle
+
+    pickle.loads(kind_blob)
+    return worker_code()
+
+
 class Runner:
     """The sweep's Dask actor, one on each worker: it holds the case kind (sent once, not with every batch), sets
     it up when it is made (the FMU loaded, ngspice started: once a worker, also on one restarted after a crash,
@@ -852,10 +870,12 @@ class Runner:
     4-5 ms curves that was 14% of a case. What the scheduler gave with tasks, the sweep does itself (``_run``):
     which worker gets which case, and a case whose worker dies is sent again."""
 
-    def __init__(self, kind):
+    def __init__(self, kind_blob):
+        import pickle
+
         from distributed import get_worker
 
-        self.kind, self.address = kind, get_worker().address
+        self.kind, self.address = pickle.loads(kind_blob), get_worker().address
         try:
             kind.setup()
         except Exception:  # the first case runs setup again and records what it raises
@@ -1028,6 +1048,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     import uuid
     from collections import deque
 
+    import cloudpickle
     import dask
 
     allowed = int(dask.config.get("distributed.scheduler.allowed-failures", 3))
@@ -1038,10 +1059,12 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     loop = client.loop.asyncio_loop
     workers = {}  # address: threads, the actor's future, the actor (None until made), keys of its calls in flight
     gone = {}  # address of a worker lost: the keys of the calls that were running on it when it went
+    broken = {}  # address of a worker that could not make the actor (e.g. it cannot import the case's kind): why
     calls = {}  # key: (address, [(case number, hash, parameters)])
     queue, singles, deaths = deque(todo), deque(), {}
     stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0, "resent": 0, "t0": None, "looked": 0.0}
     keys = itertools.count()
+    blob, mine = cloudpickle.dumps(sweep.kind), worker_code()
 
     def threads():
         return sum(w["threads"] for w in workers.values()) or 1
@@ -1093,10 +1116,16 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
         stats["looked"] = time.perf_counter()
         for addr in [a for a in workers if a not in now]:
             lose(addr)  # its calls in flight end in errors, and their cases are sent again
-        for addr, n in now.items():
-            if addr in workers or addr in gone:
+        new = {a: n for a, n in now.items() if a not in workers and a not in gone}
+        answers = client.run(worker_check, blob, workers=list(new), on_error="return") if new else {}
+        for addr, n in new.items():
+            code = answers.get(addr, "no answer")
+            if code != mine:
+                broken[addr] = (f"worker {addr} runs {code}, this sweep {mine}: install the same detube on every "
+                                "worker" if isinstance(code, str) else f"worker {addr}: {_one_line(code)}")
+                gone[addr] = set()
                 continue
-            f = client.submit(Runner, sweep.kind, actor=True, workers=[addr], allow_other_workers=False, pure=False,
+            f = client.submit(Runner, blob, actor=True, workers=[addr], allow_other_workers=False, pure=False,
                               key=f"detube-sweep-runner-{uuid.uuid4().hex}")
             workers[addr] = {"threads": n, "future": f, "actor": None, "calls": []}
             f.add_done_callback(lambda f, addr=addr: events.put(("actor", addr, f)))
@@ -1133,6 +1162,19 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     look_at_workers()
     try:
         while queue or singles or calls:
+            if broken and not workers and not calls:
+                # no worker left that can run a case (each one that came could not): every case not yet run fails
+                # with the reason, rather than the sweep waiting for a worker that never comes
+                why = next(reversed(broken.values()))
+                for i, h, p in [*singles, *queue]:
+                    table.add({"case": i, "hash": h, **p, "status": "failed", "error": f"no worker could run the "
+                               f"case: {why}"})
+                    stats["ran"] += 1
+                    stats["failed"] += 1
+                    if bar:
+                        bar.update("failed")
+                table.flush()
+                break
             try:
                 ev = events.get(timeout=WORKERS_EVERY_S)
             except queues.Empty:
@@ -1143,7 +1185,9 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
                 if where in workers and workers[where]["future"] is f:
                     if f.status == "finished":
                         workers[where]["actor"] = f.result()
-                    else:  # the worker went before its actor was made
+                    else:  # the worker is there but cannot run these cases: no case goes to it
+                        broken[where] = (f"worker {where}, making the sweep's actor: "
+                                         f"{_one_line(f.exception()) if f.status == 'error' else f.status}")
                         lose(where)
             else:
                 batch = calls[ev[1]][1]

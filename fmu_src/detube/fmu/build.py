@@ -208,17 +208,25 @@ def build_fmu(outdir=".", log=print):
     return target
 
 
-def source_hash():
-    """A digest of everything that goes into the FMU (this package, pythonfmu's version, the libpython)."""
+def package_digest():
+    """A digest of this package's sources (its .py and .c files, by path and content)."""
     import hashlib
-
-    import pythonfmu
 
     h = hashlib.sha256()
     for p in sorted(PACKAGE_DIR.rglob("*")):
         if p.suffix in (".py", ".c") and "__pycache__" not in p.parts:
             h.update(str(p.relative_to(PACKAGE_DIR)).encode())
             h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def source_hash():
+    """A digest of everything that goes into the FMU (this package, pythonfmu's version, the libpython)."""
+    import hashlib
+
+    import pythonfmu
+
+    h = hashlib.sha256(package_digest().encode())
     h.update(pythonfmu.__version__.encode())
     h.update(libpython_path().encode())
     return h.hexdigest()[:16]
