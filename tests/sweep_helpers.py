@@ -3,6 +3,8 @@ this process's ``sys.path``, which holds the tests' folder)."""
 import os
 import signal
 
+from detube.sweep import FunctionCase
+
 
 def crash_at_2kv(params):
     """Echo the parameters, except for u = 2 kV, where it kills the process that runs it (the worker): a case that
@@ -10,3 +12,21 @@ def crash_at_2kv(params):
     if params["u"] == 2000.0:
         os.kill(os.getpid(), signal.SIGKILL)
     return dict(params)
+
+
+SETUPS = 0  # setup() calls in this process (a worker)
+
+
+def count_setups(params):
+    return {"setups": SETUPS}
+
+
+class Counting(FunctionCase):
+    """A kind whose setup counts its calls in the worker and whose case reports the count."""
+
+    def __init__(self, path=".", table=None):
+        super().__init__("counting", count_setups, units={"u": "V"}, outputs={"setups": "int"}, required=("u",))
+
+    def setup(self):
+        global SETUPS
+        SETUPS += 1

@@ -250,28 +250,35 @@ def test_a_case_that_kills_every_worker_is_lost_and_the_others_finish(tmp_path, 
     assert res["failed"] == 1 and res["resent"] >= 4
 
 
-def test_workers_that_cannot_import_the_kind_fail_its_cases_and_the_sweep_ends(tmp_path, client, monkeypatch):
+def test_workers_that_cannot_import_the_kind_stop_the_sweep_with_the_reason(tmp_path, client, monkeypatch):
     """A kind whose function the workers cannot import (here a module only this process has; on a cluster, a
-    machine without the user's code): no worker can make the sweep's actor, and rather than wait for one that
-    can, every case fails with the reason."""
+    machine without the user's code): no worker gets a case, and rather than wait for one that can, the sweep
+    stops with the reason (after GIVE_UP_S, shortened here); no case is recorded, so a rerun runs them all."""
     import threading
 
     (tmp_path / "late_kind.py").write_text("def echo(params):\n    return dict(params)\n")
     monkeypatch.syspath_prepend(str(tmp_path))  # here only: the workers were started before
     import late_kind
 
+    monkeypatch.setattr(sw, "GIVE_UP_S", 1.0)
     monkeypatch.setitem(sw.KINDS, "late", lambda path, table: sw.FunctionCase(
         "late", late_kind.echo, units={"u": "V"}, outputs={"u": "float"}, required=("u",)))
     s = sw.load_sweep(write(tmp_path, "[sweep]\ncase = 'late'\n[vary]\nu = ['1 kV', '2 kV', '3 kV']\n"))
-    done = {}
-    t = threading.Thread(target=lambda: done.update(sw.run_sweep(s, tmp_path / "out", client=client, progress=False,
-                                                                 plot=False)), daemon=True)
+    raised = []
+
+    def run():
+        try:
+            sw.run_sweep(s, tmp_path / "out", client=client, progress=False, plot=False)
+        except sw.SweepError as e:
+            raised.append(str(e))
+
+    t = threading.Thread(target=run, daemon=True)
     t.start()
     t.join(120)
     assert not t.is_alive(), "the sweep waits for a worker that can run its cases"
-    rows = sw.read_results(tmp_path / "out")
-    assert done["failed"] == 3 and len(rows) == 3
-    assert all(r["status"] == "failed" and "No module named 'late_kind'" in r["error"] for r in rows), rows
+    assert raised and "no worker of the cluster can run the cases" in raised[0], raised
+    assert "No module named 'late_kind'" in raised[0] and "0 of 3 cases run" in raised[0]
+    assert len(csv_rows(tmp_path / "out" / "results.csv")) == 0
     ok = sw.run_sweep(sw.load_sweep(write(tmp_path, CURVES.format(points=10, aspects="[1.0]"), "ok.toml")),
                       tmp_path / "ok", client=client, progress=False, plot=False)
     assert ok["ran"] == 2 and ok["failed"] == 0  # the same workers run the next sweep's cases
@@ -279,15 +286,29 @@ def test_workers_that_cannot_import_the_kind_fail_its_cases_and_the_sweep_ends(t
 
 def test_workers_that_run_other_detube_sources_get_no_case(tmp_path, client, monkeypatch):
     """The content hash says which code made a result: a worker whose detube differs from this process's (here
-    this process pretends to run other sources) would put its results under the wrong hash, so it gets no case."""
+    this process pretends to run other sources) would put its results under the wrong hash, so it gets no case;
+    on the command line, one line and exit status 2."""
     monkeypatch.setattr(sw, "worker_code", lambda: "detube 0.0, sources edited")
+    monkeypatch.setattr(sw, "GIVE_UP_S", 1.0)
     s = sw.load_sweep(write(tmp_path, CURVES.format(points=10, aspects="[1.0]")))
-    res = sw.run_sweep(s, tmp_path / "out", client=client, progress=False, plot=False)
+    with pytest.raises(sw.SweepError, match="this sweep detube 0.0, sources edited: install the same detube on "
+                                            "every worker"):
+        sw.run_sweep(s, tmp_path / "out", client=client, progress=False, plot=False)
+    assert len(csv_rows(tmp_path / "out" / "results.csv")) == 0
+
+
+def test_each_worker_is_set_up_before_its_first_case(tmp_path, client, monkeypatch):
+    """The actor sets its worker up when it is made (for a scenario: the FMU loaded, ngspice started), not inside
+    the first case's time: every case, the first on each worker included, finds setup() called before the one
+    that ``execute`` makes for it."""
+    import sweep_helpers
+
+    monkeypatch.setitem(sw.KINDS, "counting", sweep_helpers.Counting)
+    s = sw.load_sweep(write(tmp_path, "[sweep]\ncase = 'counting'\n[vary]\nu = { from = '1 kV', to = '8 kV', n = 8 }\n"))
+    sw.run_sweep(s, tmp_path / "out", client=client, progress=False, plot=False)
     rows = sw.read_results(tmp_path / "out")
-    assert res["failed"] == 2 and len(rows) == 2
-    for r in rows:
-        assert r["status"] == "failed" and r["max_actuation_strain"] is None
-        assert "this sweep detube 0.0, sources edited: install the same detube on every worker" in r["error"]
+    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
+    assert min(r["setups"] for r in rows) >= 2, rows
 
 
 def test_a_worker_that_joins_during_the_sweep_gets_cases(tmp_path):

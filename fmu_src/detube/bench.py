@@ -691,7 +691,7 @@ def _round_trips(kind, n):
                 go(i)
             t1, c1, w1 = time.perf_counter(), time.process_time(), client.run(time.process_time)
             x = (1e3 * (c1 - c0) / n, 1e3 * sum(w1[a] - w0[a] for a in w0) / n, 1e3 * (t1 - t0) / n)
-            res[name] = min(res.get(name, x), x, key=sum)  # the second round of each: the quieter one
+            res[name] = min(res.get(name, x), x, key=sum)  # of the two rounds of each, the quieter one
         for f in runners:
             f.release()
     finally:

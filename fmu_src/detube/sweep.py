@@ -57,6 +57,7 @@ TASK_S = 1.0  # aim for the CPU time of one call of a worker's actor (a batch of
 MIN_TASK_S = 0.05
 MAX_BATCH = 100
 WORKERS_EVERY_S = 1.0  # how often a sweep looks for workers that joined the cluster (after a result)
+GIVE_UP_S = 10.0  # how long a sweep waits when every worker listed is unable to run its cases
 
 
 class SweepError(DetubeError, ValueError):
@@ -864,11 +865,12 @@ class Runner:
     and not inside a case's time; a failure there is left to the first case, which records it) and runs a batch
     of cases on the worker's own threads when called.
 
-    Why an actor and not a Dask task a batch: a call goes from this process to the worker and back (measured
-    here with calls that do nothing: 0.9 ms of CPU in this process and 0.5 in the worker), while a task goes
-    through the scheduler (submit, compute, finished, gather from the worker, release: 3.4 ms and 2.2 ms). With
-    4-5 ms curves that was 14% of a case. What the scheduler gave with tasks, the sweep does itself (``_run``):
-    which worker gets which case, and a case whose worker dies is sent again."""
+    Why an actor and not a Dask task a batch: a call goes from this process to the worker and back (straight on
+    the LocalCluster, through the scheduler by Dask's default on a cluster of one's own), while a task goes through
+    the scheduler (submit, compute, finished, gather from the worker, release); ``detube bench sweep`` measures
+    both with calls that do nothing: about 1 ms of CPU against 6-7 here, which against 4-5 ms curves was 14% of a
+    case. What the scheduler gave with tasks, the sweep does itself (``_run``): which worker gets which case, and a
+    case whose worker dies is sent again."""
 
     def __init__(self, kind_blob):
         import pickle
@@ -877,7 +879,7 @@ class Runner:
 
         self.kind, self.address = pickle.loads(kind_blob), get_worker().address
         try:
-            kind.setup()
+            self.kind.setup()
         except Exception:  # the first case runs setup again and records what it raises
             pass
 
@@ -953,7 +955,10 @@ def connect(scheduler=None, workers=None, timeout=10.0):
     # it as an error with a traceback (seen once in nine bench runs), while what a case raises is in its row
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.CRITICAL, preload=[__name__])
-    return Client(cluster), cluster
+    # the client calls the workers' actors straight (not through the scheduler: 0.5 ms of CPU a call here instead
+    # of 0.85, measured); on a cluster of its own (--scheduler) it keeps Dask's default, which works wherever
+    # the scheduler is reachable
+    return Client(cluster, direct_to_workers=True), cluster
 
 
 def dask_setup(worker):
@@ -1031,18 +1036,21 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     sized from the mean CPU time of a case so far to take about TASK_S (at most MAX_BATCH), but to hold at most
     half the worker's share of the cases not yet done (queued or in flight) less what it holds already, so that the
     batches shrink towards the end and no worker holds the last long one, and not below MIN_TASK_S, where the cost
-    of a call (1.4 ms of CPU here) would begin to count; the first two calls a thread are single cases (nothing is
-    known of the cost yet). Simulated with the curves' measured costs scattered by +-50% (2 workers, 200 curves):
-    4.1% over the ideal time in 17 calls, against 6.1% in 12 with two thirds of the share and 7.8% without counting
-    what a worker holds. CPU time rather than wall time, because other processes on the machine stretch the wall
-    time.
+    of a call would begin to count; the first two calls a thread are single cases (nothing is known of the cost
+    yet). Simulated with the curves' measured costs scattered by +-50% (2 workers, 200 curves): 4.1% over the ideal
+    time in 17 calls, against 6.1% in 12 with two thirds of the share and 7.8% without counting what a worker
+    holds. CPU time rather than wall time, because other processes on the machine stretch the wall time.
 
     The cluster is looked at (``client.nthreads()``, one call to the scheduler) after a result at most every
-    WORKERS_EVERY_S, and every WORKERS_EVERY_S while no result comes: a worker that joined gets an actor and its
-    calls; one that left no longer counts in the shares. When a worker dies (a call's connection breaks), the cases
-    of its calls are sent again, one a call: a case is ``lost`` when its worker has died while running it (it was
-    in one of the first ``threads`` calls sent to the worker and not returned) more than
-    ``distributed.scheduler.allowed-failures`` times (3), as Dask's scheduler counts for a task; the others go on."""
+    WORKERS_EVERY_S, and every WORKERS_EVERY_S while no result comes. A worker that joined is checked
+    (``worker_check``) and gets an actor and its calls; one the scheduler no longer lists, or whose call's
+    connection broke, is lost: the cases of its calls in flight are taken back at once (a reply that still comes
+    is dropped, so no case is recorded twice) and become suspects. A suspect is sent alone to a worker with nothing
+    else in flight, which gets nothing more until it returns: if that worker dies, the suspect is what killed it
+    (or was running when it went), and it is charged; a case charged more than
+    ``distributed.scheduler.allowed-failures`` times (3) is ``lost``, the others go on. When every worker the
+    scheduler lists has been found unable to run the cases for GIVE_UP_S, the sweep raises SweepError with the
+    reason (what ran is in the table)."""
     import asyncio
     import queue as queues
     import uuid
@@ -1057,12 +1065,15 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     # ("done", key, results or the exception) when a call returns
     events = queues.Queue()
     loop = client.loop.asyncio_loop
-    workers = {}  # address: threads, the actor's future, the actor (None until made), keys of its calls in flight
-    gone = {}  # address of a worker lost: the keys of the calls that were running on it when it went
-    broken = {}  # address of a worker that could not make the actor (e.g. it cannot import the case's kind): why
+    # address: threads, the actor's future, the actor (None until made), keys of its calls in flight (in the order
+    # sent), the key of the suspect it runs alone (or None)
+    workers = {}
+    gone = set()  # addresses lost or unable, not used again while the scheduler lists them
+    broken = {}  # address of a worker that cannot run the cases (its check failed): why
     calls = {}  # key: (address, [(case number, hash, parameters)])
-    queue, singles, deaths = deque(todo), deque(), {}
-    stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0, "resent": 0, "t0": None, "looked": 0.0}
+    abandoned = set()  # keys of calls taken back from a lost worker: a reply that still comes is dropped
+    queue, suspects, deaths = deque(todo), deque(), {}
+    stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0, "resent": 0, "t0": None, "looked": 0.0, "unable": None}
     keys = itertools.count()
     blob, mine = cloudpickle.dumps(sweep.kind), worker_code()
 
@@ -1074,7 +1085,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
             return 1
         mean = max(stats["s"] / stats["n"], 1e-6)
         # the worker's share of the cases not yet done (queued or in flight), less what it holds already
-        left = len(queue) + len(singles) + sum(len(b) for _, b in calls.values())
+        left = len(queue) + len(suspects) + sum(len(b) for _, b in calls.values())
         held = sum(len(calls[k][1]) for k in workers[where]["calls"])
         share = left * workers[where]["threads"] / (2 * threads()) - held
         b = min(int(TASK_S / mean), MAX_BATCH, int(share))
@@ -1089,15 +1100,17 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
 
     def submit(where):
         w = workers[where]
-        if len(w["calls"]) >= 2 * w["threads"]:
+        if w["actor"] is None or w["alone"] is not None or len(w["calls"]) >= 2 * w["threads"]:
             return False
-        if singles:
-            batch = [singles.popleft()]
+        key = next(keys)
+        if suspects:
+            if w["calls"]:
+                return False  # it takes a suspect alone once its calls are done
+            batch, w["alone"] = [suspects.popleft()], key
         elif queue:
             batch = [queue.popleft() for _ in range(min(batch_size(where), len(queue)))]
         else:
             return False
-        key = next(keys)
         calls[key] = (where, batch)
         w["calls"].append(key)
         if stats["t0"] is None:
@@ -1105,120 +1118,141 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
         asyncio.run_coroutine_threadsafe(call(key, w["actor"], [p for _, _, p in batch]), loop)
         return True
 
-    def lose(where):
+    def record(batch, results):
+        for (i, h, p), r in zip(batch, results):
+            row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
+                   **{k: r.get(k) for k in TAIL}}
+            table.add(row)
+            stats["ran"] += 1
+            stats["failed"] += r["status"] != "ok"
+            if r.get("cpu_s") is not None:
+                stats["n"] += 1
+                stats["s"] += r["cpu_s"]
+            if bar:
+                bar.update(r["status"])
+            if on_result:
+                on_result(row, client, running)
+        table.flush()
+
+    def lose(where, why):
+        """The worker at ``where`` is gone (or unable): its calls' cases back, the one it ran alone charged."""
         w = workers.pop(where, None)
-        if w is not None:
-            gone[where] = set(w["calls"][:w["threads"]])
-            w["future"].release()
+        gone.add(where)
+        if w is None:
+            return
+        w["future"].release()
+        for k in w["calls"]:
+            _, batch = calls.pop(k)
+            abandoned.add(k)
+            stats["resent"] += len(batch)
+            if k == w["alone"]:
+                h = batch[0][1]
+                deaths[h] += 1
+                if deaths[h] > allowed:
+                    record(batch, [{"outputs": {}, "status": "lost", "worker": where, "error": f"its worker died "
+                                    f"{deaths[h]} times while running it alone (the last: {why})"}])
+                    continue
+            for c in batch:
+                deaths.setdefault(c[1], 0)  # a suspect from now on: it runs alone
+                suspects.append(c)
 
     def look_at_workers():
         now = dict(client.nthreads())
         stats["looked"] = time.perf_counter()
         for addr in [a for a in workers if a not in now]:
-            lose(addr)  # its calls in flight end in errors, and their cases are sent again
+            lose(addr, "its worker left the cluster")
+        gone.intersection_update(now)  # an address the scheduler dropped may come back (a fixed port): a new worker
+        for addr in [a for a in broken if a not in now]:
+            del broken[addr]
         new = {a: n for a, n in now.items() if a not in workers and a not in gone}
         answers = client.run(worker_check, blob, workers=list(new), on_error="return") if new else {}
         for addr, n in new.items():
-            code = answers.get(addr, "no answer")
+            code = answers.get(addr)
+            if code is None or _worker_lost(code):
+                continue  # gone while asked: the scheduler will drop it, or it answers at the next look
             if code != mine:
                 broken[addr] = (f"worker {addr} runs {code}, this sweep {mine}: install the same detube on every "
                                 "worker" if isinstance(code, str) else f"worker {addr}: {_one_line(code)}")
-                gone[addr] = set()
+                gone.add(addr)
                 continue
             f = client.submit(Runner, blob, actor=True, workers=[addr], allow_other_workers=False, pure=False,
                               key=f"detube-sweep-runner-{uuid.uuid4().hex}")
-            workers[addr] = {"threads": n, "future": f, "actor": None, "calls": []}
+            workers[addr] = {"threads": n, "future": f, "actor": None, "calls": [], "alone": None}
             f.add_done_callback(lambda f, addr=addr: events.put(("actor", addr, f)))
+        # no worker that can run the cases, though the scheduler lists some: give up after GIVE_UP_S
+        unable = bool(now) and not workers and all(a in broken for a in now)
+        stats["unable"] = (stats["unable"] or stats["looked"]) if unable else None
 
     def running():
         """The case hashes of each worker's calls in flight, in the order sent (the first ``threads`` run)."""
         return {a: [h for k in w["calls"] for _, h, _ in calls[k][1]] for a, w in workers.items()}
 
-    def finish(key, out):
-        where, batch = calls.pop(key)
-        lost = isinstance(out, BaseException) and _worker_lost(out)
-        if lost:
-            lose(where)  # (first) what was running there, this call included
-        elif where in workers:
-            workers[where]["calls"].remove(key)
-        if not isinstance(out, BaseException):
-            return out
-        if not lost:
-            return [{"outputs": {}, "status": "failed", "error": _one_line(out), "run_s": None,
-                     "worker": where}] * len(batch)
-        ran = key in gone[where]
-        stats["resent"] += len(batch)
-        if len(batch) > 1:
-            singles.extend(batch)
-            return []
-        h = batch[0][1]
-        deaths[h] = deaths.get(h, 0) + ran
-        if deaths[h] <= allowed:
-            singles.appendleft(batch[0])
-            return []
-        return [{"outputs": {}, "status": "lost", "error": f"its worker died {deaths[h]} times while running it "
-                 f"(the last: {_one_line(out)})", "run_s": None, "worker": where}]
+    def made(where, f):
+        w = workers.get(where)
+        if w is None or w["future"] is not f:
+            return
+        if f.status == "finished":
+            try:
+                with client.as_current():  # the actor calls through this client (it binds the current one)
+                    w["actor"] = f.result()
+                return
+            except Exception as e:  # its worker went in the meantime
+                lose(where, _one_line(e))
+                return
+        e = f.exception() if f.status == "error" else None
+        if e is not None and not _worker_lost(e) and where in client.nthreads():
+            broken[where] = f"worker {where}, making the sweep's actor: {_one_line(e)}"
+        lose(where, f.status if e is None else _one_line(e))
 
-    look_at_workers()
+    def finish(key, out):
+        if key in abandoned:  # taken back from a lost worker: its cases are sent again
+            abandoned.discard(key)
+            return
+        where, batch = calls[key]
+        if isinstance(out, BaseException) and _worker_lost(out):
+            lose(where, _one_line(out))
+            abandoned.discard(key)
+            return
+        del calls[key]
+        w = workers.get(where)
+        if w is not None:
+            w["calls"].remove(key)
+            if w["alone"] == key:
+                w["alone"] = None
+        if isinstance(out, BaseException):
+            out = [{"outputs": {}, "status": "failed", "error": _one_line(out), "worker": where}] * len(batch)
+        record(batch, out)
+        if time.perf_counter() - stats["looked"] > WORKERS_EVERY_S:
+            look_at_workers()
+
     try:
-        while queue or singles or calls:
-            if broken and not workers and not calls:
-                # no worker left that can run a case (each one that came could not): every case not yet run fails
-                # with the reason, rather than the sweep waiting for a worker that never comes
+        look_at_workers()
+        while queue or suspects or calls:
+            if stats["unable"] is not None and time.perf_counter() - stats["unable"] > GIVE_UP_S:
                 why = next(reversed(broken.values()))
-                for i, h, p in [*singles, *queue]:
-                    table.add({"case": i, "hash": h, **p, "status": "failed", "error": f"no worker could run the "
-                               f"case: {why}"})
-                    stats["ran"] += 1
-                    stats["failed"] += 1
-                    if bar:
-                        bar.update("failed")
-                table.flush()
-                break
+                raise SweepError(f"no worker of the cluster can run the cases: {why} ({stats['ran']} of "
+                                 f"{len(todo)} cases run; the table is written)")
             try:
                 ev = events.get(timeout=WORKERS_EVERY_S)
             except queues.Empty:
                 look_at_workers()
                 continue
             if ev[0] == "actor":
-                _, where, f = ev
-                if where in workers and workers[where]["future"] is f:
-                    if f.status == "finished":
-                        workers[where]["actor"] = f.result()
-                    else:  # the worker is there but cannot run these cases: no case goes to it
-                        broken[where] = (f"worker {where}, making the sweep's actor: "
-                                         f"{_one_line(f.exception()) if f.status == 'error' else f.status}")
-                        lose(where)
+                made(ev[1], ev[2])
             else:
-                batch = calls[ev[1]][1]
-                for (i, h, p), r in zip(batch, finish(ev[1], ev[2])):
-                    row = {"case": i, "hash": h, **p, **{renames[o]: v for o, v in r["outputs"].items()},
-                           **{k: r.get(k) for k in TAIL}}
-                    table.add(row)
-                    stats["ran"] += 1
-                    stats["failed"] += r["status"] != "ok"
-                    if r.get("cpu_s") is not None:
-                        stats["n"] += 1
-                        stats["s"] += r["cpu_s"]
-                    if bar:
-                        bar.update(r["status"])
-                    if on_result:
-                        on_result(row, client, running)
-                table.flush()
-                if time.perf_counter() - stats["looked"] > WORKERS_EVERY_S:
-                    look_at_workers()
+                finish(ev[1], ev[2])
             for where in list(workers):
-                if workers[where]["actor"] is not None:
-                    while submit(where):
-                        pass
+                while where in workers and submit(where):
+                    pass
     except KeyboardInterrupt:
         if bar:
             bar.update(None, final=True)
         raise SweepInterrupted(f"interrupted: {stats['ran']} of {len(todo)} cases run, {skipped} done before; the "
                                f"table is written; run the same command again to finish") from None
     finally:
-        for w in workers.values():  # the actors go with their futures (a call running finishes on its worker)
+        for w in workers.values():  # the actors go with their futures and handles (a call running finishes)
             w["future"].release()
+        workers.clear()
     if bar:
         bar.update(None, final=True)
     return {"ran": stats["ran"], "failed": stats["failed"], "resent": stats["resent"],

@@ -15,6 +15,7 @@ Layout of the FMU::
     resources/pythonfmu/                     pythonfmu itself
 """
 import ast
+import functools
 import os
 import shutil
 import sysconfig
@@ -208,8 +209,10 @@ def build_fmu(outdir=".", log=print):
     return target
 
 
+@functools.lru_cache(maxsize=None)
 def package_digest():
-    """A digest of this package's sources (its .py and .c files, by path and content)."""
+    """A digest of this package's sources (its .py and .c files, by path and content), read once a process: what
+    the process runs is what it imported (a sweep's workers report it; ``source_hash`` builds on it)."""
     import hashlib
 
     h = hashlib.sha256()
