@@ -30,3 +30,13 @@ class Counting(FunctionCase):
     def setup(self):
         global SETUPS
         SETUPS += 1
+
+
+class KillingSetup(FunctionCase):
+    """A kind whose setup kills the worker process it runs in (as a crashing FMU or ngspice load would)."""
+
+    def __init__(self, path=".", table=None):
+        super().__init__("killing", dict, units={"u": "V"}, outputs={"u": "float"}, required=("u",))
+
+    def setup(self):
+        os.kill(os.getpid(), signal.SIGKILL)

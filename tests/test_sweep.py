@@ -311,6 +311,23 @@ def test_each_worker_is_set_up_before_its_first_case(tmp_path, client, monkeypat
     assert min(r["setups"] for r in rows) >= 2, rows
 
 
+def test_a_setup_that_kills_its_worker_stops_the_sweep(tmp_path, monkeypatch):
+    """A kind whose setup kills each worker it is made on (the nanny restarts them, and they die again): after four
+    such deaths in a row the sweep stops with the reason, instead of making actors forever."""
+    import sweep_helpers
+
+    monkeypatch.setitem(sw.KINDS, "killing", sweep_helpers.KillingSetup)
+    s = sw.load_sweep(write(tmp_path, "[sweep]\ncase = 'killing'\n[vary]\nu = ['1 kV', '2 kV']\n"))
+    c, cluster = sw.connect(workers=2)
+    try:
+        with pytest.raises(sw.SweepError, match="workers in a row were lost while the case kind was being set up"):
+            sw.run_sweep(s, tmp_path / "out", client=c, progress=False, plot=False)
+    finally:
+        c.close()
+        cluster.close()
+    assert len(csv_rows(tmp_path / "out" / "results.csv")) == 0
+
+
 def test_a_worker_that_joins_during_the_sweep_gets_cases(tmp_path):
     """A cluster that grows while a sweep runs (an adaptive cluster, a job queue's workers arriving late): the sweep
     sends each task to the worker whose task ended, so it must look for new workers too, or the newcomer idles."""

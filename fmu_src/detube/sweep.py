@@ -57,6 +57,7 @@ TASK_S = 1.0  # aim for the CPU time of one call of a worker's actor (a batch of
 MIN_TASK_S = 0.05
 MAX_BATCH = 100
 WORKERS_EVERY_S = 1.0  # how often a sweep looks for workers that joined the cluster (after a result)
+READMIT_S = 5.0  # a worker lost while the scheduler still lists it is checked again after this
 GIVE_UP_S = 10.0  # how long a sweep waits when every worker listed is unable to run its cases
 
 
@@ -862,7 +863,8 @@ def worker_check(kind_blob):
 class Runner:
     """The sweep's Dask actor, one on each worker: it holds the case kind (sent once, not with every batch), sets
     it up when it is made (the FMU loaded, ngspice started: once a worker, also on one restarted after a crash,
-    and not inside a case's time; a failure there is left to the first case, which records it) and runs a batch
+    and not inside a case's time; an exception there is left to the first case, which records it; a setup that
+    kills its worker stops the sweep after four in a row, see ``_run``) and runs a batch
     of cases on the worker's own threads when called.
 
     Why an actor and not a Dask task a batch: a call goes from this process to the worker and back (straight on
@@ -1048,9 +1050,12 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     is dropped, so no case is recorded twice) and become suspects. A suspect is sent alone to a worker with nothing
     else in flight, which gets nothing more until it returns: if that worker dies, the suspect is what killed it
     (or was running when it went), and it is charged; a case charged more than
-    ``distributed.scheduler.allowed-failures`` times (3) is ``lost``, the others go on. When every worker the
-    scheduler lists has been found unable to run the cases for GIVE_UP_S, the sweep raises SweepError with the
-    reason (what ran is in the table)."""
+    ``distributed.scheduler.allowed-failures`` times (3) is ``lost``, the others go on. While suspects wait, the
+    other workers get no new batch (each drains, then takes a suspect alone: on a worker of several threads the
+    others idle meanwhile). A worker lost while the scheduler still lists it (a broken connection, a restart at
+    the same address) is checked again after READMIT_S. When every worker the scheduler lists has been found unable
+    to run the cases for GIVE_UP_S, or more than allowed-failures workers in a row die while their actor is being
+    made (the kind's setup kills them), the sweep raises SweepError with the reason (what ran is in the table)."""
     import asyncio
     import queue as queues
     import uuid
@@ -1068,12 +1073,13 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     # address: threads, the actor's future, the actor (None until made), keys of its calls in flight (in the order
     # sent), the key of the suspect it runs alone (or None)
     workers = {}
-    gone = set()  # addresses lost or unable, not used again while the scheduler lists them
+    gone = {}  # address lost or unable: when (checked again READMIT_S later if not broken, as new once dropped)
     broken = {}  # address of a worker that cannot run the cases (its check failed): why
     calls = {}  # key: (address, [(case number, hash, parameters)])
     abandoned = set()  # keys of calls taken back from a lost worker: a reply that still comes is dropped
     queue, suspects, deaths = deque(todo), deque(), {}
-    stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0, "resent": 0, "t0": None, "looked": 0.0, "unable": None}
+    stats = {"n": 0, "s": 0.0, "ran": 0, "failed": 0, "resent": 0, "t0": None, "looked": 0.0, "unable": None,
+             "unmade": 0}  # workers lost in a row while their actor was being made (a setup that kills them)
     keys = itertools.count()
     blob, mine = cloudpickle.dumps(sweep.kind), worker_code()
 
@@ -1101,6 +1107,9 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     def submit(where):
         w = workers[where]
         if w["actor"] is None or w["alone"] is not None or len(w["calls"]) >= 2 * w["threads"]:
+            return False
+        if w["future"].status != "finished":  # its actor is gone (its worker died): nothing to send it
+            lose(where, f"its actor is {w['future'].status}")
             return False
         key = next(keys)
         if suspects:
@@ -1137,10 +1146,15 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     def lose(where, why):
         """The worker at ``where`` is gone (or unable): its calls' cases back, the one it ran alone charged."""
         w = workers.pop(where, None)
-        gone.add(where)
+        gone[where] = time.perf_counter()
         if w is None:
             return
         w["future"].release()
+        if w["actor"] is None and where not in broken:
+            stats["unmade"] += 1
+            if stats["unmade"] > allowed:
+                raise SweepError(f"{stats['unmade']} workers in a row were lost while the case kind was being set up "
+                                 f"on them (the last: {why}); the setup kills its worker")
         for k in w["calls"]:
             _, batch = calls.pop(k)
             abandoned.add(k)
@@ -1159,21 +1173,26 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     def look_at_workers():
         now = dict(client.nthreads())
         stats["looked"] = time.perf_counter()
-        for addr in [a for a in workers if a not in now]:
-            lose(addr, "its worker left the cluster")
-        gone.intersection_update(now)  # an address the scheduler dropped may come back (a fixed port): a new worker
-        for addr in [a for a in broken if a not in now]:
-            del broken[addr]
-        new = {a: n for a, n in now.items() if a not in workers and a not in gone}
+        for addr in [a for a in workers if a not in now or workers[a]["future"].status in ("error", "lost",
+                                                                                              "cancelled")]:
+            # dropped by the scheduler, or its actor gone: its calls may never answer, so they are taken back now
+            lose(addr, "its worker left the cluster" if addr not in now else "its actor was lost")
+        for addr in [a for a in gone if a not in now]:
+            del gone[addr]  # an address the scheduler dropped may come back (a fixed port): a new worker then
+            broken.pop(addr, None)
+        # a worker lost while still listed (a broken connection, a restart at the same address) is checked again
+        new = {a: n for a, n in now.items() if a not in workers and (a not in gone or (
+            a not in broken and stats["looked"] - gone[a] > READMIT_S))}
         answers = client.run(worker_check, blob, workers=list(new), on_error="return") if new else {}
         for addr, n in new.items():
             code = answers.get(addr)
-            if code is None or _worker_lost(code):
+            if code is None or isinstance(code, OSError):
                 continue  # gone while asked: the scheduler will drop it, or it answers at the next look
+            gone.pop(addr, None)
             if code != mine:
                 broken[addr] = (f"worker {addr} runs {code}, this sweep {mine}: install the same detube on every "
                                 "worker" if isinstance(code, str) else f"worker {addr}: {_one_line(code)}")
-                gone.add(addr)
+                gone[addr] = stats["looked"]
                 continue
             f = client.submit(Runner, blob, actor=True, workers=[addr], allow_other_workers=False, pure=False,
                               key=f"detube-sweep-runner-{uuid.uuid4().hex}")
@@ -1195,6 +1214,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
             try:
                 with client.as_current():  # the actor calls through this client (it binds the current one)
                     w["actor"] = f.result()
+                stats["unmade"] = 0
                 return
             except Exception as e:  # its worker went in the meantime
                 lose(where, _one_line(e))
