@@ -16,12 +16,28 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from .continuation import Curve, trace_curve  # noqa: E402
-from .errors import DetubeError, LimitExceeded, ParameterError, SolverError  # noqa: E402
-from .material import GentDielectric  # noqa: E402
-from .params import TubeDesign  # noqa: E402
-from .tube import Tube, TubeSolver, TubeState  # noqa: E402
-
 __version__ = "0.1.0"
-__all__ = ["Curve", "trace_curve", "DetubeError", "LimitExceeded", "ParameterError", "SolverError",
-           "GentDielectric", "TubeDesign", "Tube", "TubeSolver", "TubeState"]
+
+# The names of the common case, each imported from its module when first used (PEP 562): ``import detube`` and
+# the command line stay light (a command that stops at bad input answers in a tenth of the time the solver's
+# imports, scipy's among them, took: 0.56 s here), while ``from detube import Tube`` works as ever.
+_EXPORTS = {"Curve": "continuation", "trace_curve": "continuation", "DetubeError": "errors",
+            "LimitExceeded": "errors", "ParameterError": "errors", "SolverError": "errors",
+            "GentDielectric": "material", "TubeDesign": "params", "Tube": "tube", "TubeSolver": "tube",
+            "TubeState": "tube"}
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'detube' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -93,3 +93,17 @@ def read_text(path, what, error, max_bytes=1_000_000, where=""):
         return data.decode("utf-8-sig")  # a byte-order mark, which some editors write, is not part of the text
     except UnicodeDecodeError as e:
         raise error(f"{pre}{what} {path} is not UTF-8 text (byte {e.start})") from None
+
+
+def read_toml(path, what, error, max_bytes=1_000_000):
+    """The parsed TOML of a ``what`` file a user brought (a scenario, a sweep), read by ``read_text``; ``error``
+    names the file if it cannot be read or is not TOML. Data only: TOML has no way to run code."""
+    import tomllib
+
+    text = read_text(path, f"{what} file", error, max_bytes)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise error(f"{path}: arrays or tables nested too deeply; not a {what} file") from None

@@ -27,13 +27,12 @@ section and key, and the value (exit status 2 from the command line).
 import difflib
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .cosim.loads import SHAPES, MassSpring, Waveform
 from .cosim.netlist import CIRCUITS, NetlistError, check_interface, load_netlist
-from .errors import DetubeError, ParameterError, check_finite, read_text
+from .errors import DetubeError, ParameterError, check_finite, read_toml
 from .params import TubeDesign
 from .paths import data_dir
 from . import units
@@ -201,18 +200,6 @@ def sweep_steps(sweep, step):
     return sum(sweep["max_cycles"] * steps_per_cycle(f, step) for f in sweep["frequencies"])
 
 
-def read_toml(path, what="scenario", error=ScenarioError):
-    """The parsed TOML of a ``what`` file (a scenario, a sweep), read by ``errors.read_text``; ``error`` names the
-    file if it cannot be read or is not TOML."""
-    text = read_text(path, f"{what} file", error, MAX_BYTES)
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise error(f"{path}: not valid TOML: {e}") from None
-    except RecursionError:
-        raise error(f"{path}: arrays or tables nested too deeply; not a {what} file") from None
-
-
 def load_scenario(path, edit=None):
     """Read and check a scenario file; return a Scenario. Nothing in the file is run: it is TOML data, each value
     checked against its key (unit, range, type), the tube's parameters by the same checks as the FMU's
@@ -220,7 +207,7 @@ def load_scenario(path, edit=None):
     Raises ScenarioError naming the file, the key and the value of the first problem. ``edit``, if given, maps the
     file's parsed TOML to the data to check and use instead (``detube sweep`` overrides values this way)."""
     path = Path(path)
-    data = read_toml(path)
+    data = read_toml(path, "scenario", ScenarioError, MAX_BYTES)
     if edit is not None:
         data = edit(data)
     for sec in data:

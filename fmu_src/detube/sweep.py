@@ -42,7 +42,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from . import __version__, units
-from .errors import DetubeError, check_finite
+from .errors import DetubeError, check_finite, read_toml
 
 SECTIONS = ("sweep", "fixed", "vary", "zip", "sample", "plot")
 SWEEP_KEYS = ("name", "description", "case", "scenario", "outputs")
@@ -359,7 +359,7 @@ class ScenarioCase(CaseKind):
 
     def __init__(self, sweep_path, table):
         from .cli import _scenario_path
-        from .scenario import TUBE_UNITS, load_scenario, read_toml
+        from .scenario import TUBE_UNITS, load_scenario
 
         super().__init__(sweep_path, table)
         if "scenario" not in table:
@@ -556,7 +556,6 @@ def _lhs(fail, kind, table):
 def load_sweep(path):
     """Read and check a sweep file: every name, unit and value, and every case (``kind.check``), before anything
     runs. Raises SweepError (or the kind's DetubeError, e.g. a ScenarioError) naming the file, section and key."""
-    from .scenario import read_toml
 
     path = Path(path)
     data = read_toml(path, "sweep", SweepError)
