@@ -278,6 +278,7 @@ def test_workers_that_cannot_import_the_kind_stop_the_sweep_with_the_reason(tmp_
     assert not t.is_alive(), "the sweep waits for a worker that can run its cases"
     assert raised and "no worker of the cluster can run the cases" in raised[0], raised
     assert "No module named 'late_kind'" in raised[0] and "0 of 3 cases run" in raised[0]
+    assert "(every worker listed, for 1 s;" in raised[0]
     assert len(csv_rows(tmp_path / "out" / "results.csv")) == 0
     ok = sw.run_sweep(sw.load_sweep(write(tmp_path, CURVES.format(points=10, aspects="[1.0]"), "ok.toml")),
                       tmp_path / "ok", client=client, progress=False, plot=False)
@@ -304,7 +305,8 @@ def test_each_worker_is_set_up_before_its_first_case(tmp_path, client, monkeypat
     import sweep_helpers
 
     monkeypatch.setitem(sw.KINDS, "counting", sweep_helpers.Counting)
-    s = sw.load_sweep(write(tmp_path, "[sweep]\ncase = 'counting'\n[vary]\nu = { from = '1 kV', to = '8 kV', n = 8 }\n"))
+    s = sw.load_sweep(write(tmp_path, "[sweep]\ncase = 'counting'\n[vary]\n"
+                                      "u = { from = '1 kV', to = '8 kV', n = 8 }\n"))
     sw.run_sweep(s, tmp_path / "out", client=client, progress=False, plot=False)
     rows = sw.read_results(tmp_path / "out")
     assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
@@ -320,7 +322,8 @@ def test_a_setup_that_kills_its_worker_stops_the_sweep(tmp_path, monkeypatch):
     s = sw.load_sweep(write(tmp_path, "[sweep]\ncase = 'killing'\n[vary]\nu = ['1 kV', '2 kV']\n"))
     c, cluster = sw.connect(workers=2)
     try:
-        with pytest.raises(sw.SweepError, match="workers in a row were lost while the case kind was being set up"):
+        with pytest.raises(sw.SweepError, match="workers in a row were lost while the case kind was being set up on "
+                                                "them, more than distributed.scheduler.allowed-failures = 3"):
             sw.run_sweep(s, tmp_path / "out", client=c, progress=False, plot=False)
     finally:
         c.close()

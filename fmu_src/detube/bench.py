@@ -666,12 +666,10 @@ def _round_trips(kind, n):
 
     client, cluster = sweep.connect(workers=2)
     try:
-        addrs = list(client.nthreads())
         import cloudpickle
 
-        blob = cloudpickle.dumps(kind)
-        runners = [client.submit(sweep.Runner, blob, actor=True, workers=[a], allow_other_workers=False,
-                                 pure=False) for a in addrs]
+        addrs, blob = list(client.nthreads()), cloudpickle.dumps(kind)
+        runners = [sweep.start_runner(client, blob, a) for a in addrs]
         actors = [f.result() for f in runners]
         for a in actors:
             a.run([], []).result()

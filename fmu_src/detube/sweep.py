@@ -50,8 +50,9 @@ SWEEP_KEYS = ("name", "description", "case", "scenario", "outputs")
 TAIL = {"status": "str", "error": "str", "run_s": "float", "cpu_s": "float", "worker": "str"}
 PARQUET_EVERY_S = 5.0
 TASK_S = 1.0  # aim for the CPU time of one call of a worker's actor (a batch of cheap cases)
-#: the least CPU time of a call towards the end of a sweep: a call costs about 1.4 ms of CPU (this process and the
-#: worker together, measured here with calls that do nothing), so a call of 50 ms keeps that under 3%, while the
+#: the least CPU time of a call towards the end of a sweep: a call costs about 1 ms of CPU (this process and the
+#: worker together, measured by ``detube bench sweep`` with calls that do nothing; 1.4 ms through the scheduler),
+#: so a call of 50 ms keeps that under 3%, while the
 #: last call, the one the other workers may wait for, stays short (25, 50 and 100 ms: the same 2-worker time, within
 #: this machine's noise, in an interleaved A/B of ten rounds of the 200-curve bench sweep)
 MIN_TASK_S = 0.05
@@ -359,7 +360,7 @@ class ScenarioCase(CaseKind):
 
     def __init__(self, sweep_path, table):
         from .cli import _scenario_path
-        from .scenario import TUBE_UNITS, load_scenario
+        from .scenario import MAX_BYTES, TUBE_UNITS, load_scenario
 
         super().__init__(sweep_path, table)
         if "scenario" not in table:
@@ -369,7 +370,7 @@ class ScenarioCase(CaseKind):
         self.path = p if p.is_file() else _scenario_path(table["scenario"])
         self.base = load_scenario(self.path)  # a bad scenario is a ScenarioError (exit 2) here
         self.path = self.path.resolve()
-        self.data = read_toml(self.path, "scenario", SweepError)
+        self.data = read_toml(self.path, "scenario", SweepError, MAX_BYTES)
         self.names = {k: "any" for k in _flatten(self.data)}
         self.names.update({f"tube.{k}": "any" for k in TUBE_UNITS})
         self.fmu = None
@@ -838,7 +839,8 @@ def execute(kind, params, outputs, worker=None):
     except Exception as e:  # the case's failure is its result; the sweep goes on
         res, status, error = {}, "failed", _one_line(e)
     return {"outputs": {o: _pick(res, o) for o in outputs}, "status": status, "error": error,
-            "run_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0, "worker": worker or f"pid {os.getpid()}"}
+            "run_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0,
+            "worker": worker or f"pid {os.getpid()}"}
 
 
 def worker_code():
@@ -859,6 +861,14 @@ def worker_check(kind_blob):
     return worker_code()
 
 
+def start_runner(client, kind_blob, address):
+    """The future of a ``Runner`` actor made on the worker at ``address`` (and nowhere else) for the pickled kind."""
+    import uuid
+
+    return client.submit(Runner, kind_blob, actor=True, workers=[address], allow_other_workers=False, pure=False,
+                         key=f"detube-sweep-runner-{uuid.uuid4().hex}")
+
+
 class Runner:
     """The sweep's Dask actor, one on each worker: it holds the case kind (sent once, not with every batch), sets
     it up when it is made (the FMU loaded, ngspice started: once a worker, also on one restarted after a crash,
@@ -869,7 +879,7 @@ class Runner:
     Why an actor and not a Dask task a batch: a call goes from this process to the worker and back (straight on
     the LocalCluster, through the scheduler by Dask's default on a cluster of one's own), while a task goes through
     the scheduler (submit, compute, finished, gather from the worker, release); ``detube bench sweep`` measures
-    both with calls that do nothing: about 1 ms of CPU against 6-7 here, which against 4-5 ms curves was 14% of a
+    both with calls that do nothing: about 1 ms of CPU against 6-8 here, which against 4-5 ms curves was 14% of a
     case. What the scheduler gave with tasks, the sweep does itself (``_run``): which worker gets which case, and a
     case whose worker dies is sent again."""
 
@@ -1057,7 +1067,6 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
     made (the kind's setup kills them), the sweep raises SweepError with the reason (what ran is in the table)."""
     import asyncio
     import queue as queues
-    import uuid
     from collections import deque
 
     import cloudpickle
@@ -1110,13 +1119,13 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
         if w["future"].status != "finished":  # its actor is gone (its worker died): nothing to send it
             lose(where, f"its actor is {w['future'].status}")
             return False
-        key = next(keys)
         if suspects:
             if w["calls"]:
                 return False  # it takes a suspect alone once its calls are done
-            batch, w["alone"] = [suspects.popleft()], key
+            key = w["alone"] = next(keys)
+            batch = [suspects.popleft()]
         elif queue:
-            batch = [queue.popleft() for _ in range(min(batch_size(where), len(queue)))]
+            key, batch = next(keys), [queue.popleft() for _ in range(min(batch_size(where), len(queue)))]
         else:
             return False
         calls[key] = (where, batch)
@@ -1153,7 +1162,8 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
             stats["unmade"] += 1
             if stats["unmade"] > allowed:
                 raise SweepError(f"{stats['unmade']} workers in a row were lost while the case kind was being set up "
-                                 f"on them (the last: {why}); the setup kills its worker")
+                                 f"on them, more than distributed.scheduler.allowed-failures = {allowed} (the last: "
+                                 f"{why}); the setup kills its worker")
         for k in w["calls"]:
             _, batch = calls.pop(k)
             abandoned.add(k)
@@ -1193,8 +1203,7 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
                                 "worker" if isinstance(code, str) else f"worker {addr}: {_one_line(code)}")
                 gone[addr] = stats["looked"]
                 continue
-            f = client.submit(Runner, blob, actor=True, workers=[addr], allow_other_workers=False, pure=False,
-                              key=f"detube-sweep-runner-{uuid.uuid4().hex}")
+            f = start_runner(client, blob, addr)
             workers[addr] = {"threads": n, "future": f, "actor": None, "calls": [], "alone": None}
             f.add_done_callback(lambda f, addr=addr: events.put(("actor", addr, f)))
         # no worker that can run the cases, though the scheduler lists some: give up after GIVE_UP_S
@@ -1249,8 +1258,8 @@ def _run(sweep, table, todo, skipped, client, renames, on_result, progress):
         while queue or suspects or calls:
             if stats["unable"] is not None and time.perf_counter() - stats["unable"] > GIVE_UP_S:
                 why = next(reversed(broken.values()))
-                raise SweepError(f"no worker of the cluster can run the cases: {why} ({stats['ran']} of "
-                                 f"{len(todo)} cases run; the table is written)")
+                raise SweepError(f"no worker of the cluster can run the cases: {why} (every worker listed, for "
+                                 f"{GIVE_UP_S:g} s; {stats['ran']} of {len(todo)} cases run; the table is written)")
             try:
                 ev = events.get(timeout=WORKERS_EVERY_S)
             except queues.Empty:
