@@ -27,9 +27,11 @@ def _extension(package, name):
     full = f"scipy.{package}.{name}"
     if full in sys.modules:
         return sys.modules[full]
-    import scipy   # its own __init__ is light: the subpackages load lazily
-
-    folder = os.path.join(os.path.dirname(scipy.__file__), package)
+    # where scipy is, without running its __init__ (version checks and helpers the compiled modules do not need)
+    spec = importlib.util.find_spec("scipy")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    folder = os.path.join(list(spec.submodule_search_locations)[0], package)
     for suffix in importlib.machinery.EXTENSION_SUFFIXES:
         path = os.path.join(folder, name + suffix)
         if not os.path.isfile(path):
