@@ -35,6 +35,12 @@ setup() {
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' 2>&1 | grep -v "is ignored" || true
     "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, pythonfmu, fmpy, PySpice, libcosimpy, distributed, pyarrow" && touch "$stamp"
   fi
+  # detube's compiled modules, hash-checked: a process started with PYTHONDONTWRITEBYTECODE (as many machines set)
+  # would otherwise compile them all again at every start; done again only when a source is newer
+  code="$VENV/.detube-bytecode"
+  if [ ! -f "$code" ] || [ -n "$(find fmu_src -name '*.py' -newer "$code" -print -quit)" ]; then
+    "$VENV/bin/python" -m compileall -q --invalidation-mode checked-hash fmu_src/detube && touch "$code"
+  fi
 }
 
 cmd="${1:-main}"; shift || true
