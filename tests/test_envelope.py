@@ -223,7 +223,7 @@ def test_a_force_range_partly_past_a_limit_at_rest_names_the_edge():
 def cycles():
     from detube.cosim.cycles import CYCLES, fmu_cycle
     from detube.envelope import design_envelope
-    from detube.fmu.build import cached_fmu
+    from detube.fmu.cache import cached_fmu
     from detube.params import TubeDesign
 
     d = TubeDesign()      # the default film and tube: L/B = 2, b/B = 3, 200 MV/m
@@ -339,7 +339,7 @@ def test_metered_charge_pump_balance_closes_and_its_load_meter_matches_the_serie
 
     from detube.cosim.runner import run_scenario
     from detube.envelope import circuit_balance
-    from detube.fmu.build import cached_fmu
+    from detube.fmu.cache import cached_fmu
     from detube.params import VHB4910_TUBE, TubeDesign
     from detube.scenario import load_scenario
 

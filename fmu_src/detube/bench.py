@@ -542,17 +542,20 @@ COSIM_SCHEMES = ("implicit-restart", "implicit", "explicit")
 _RUN_SCRIPT = """
 import json, sys
 from detube.cosim.runner import run_transient
+from detube.fmu.cache import cached_fmu
 from detube.scenario import load_scenario
-r = run_transient(load_scenario(sys.argv[1]), sys.argv[2])
+sc = load_scenario(sys.argv[1])
+fmu = sys.argv[2] if sys.argv[2] != "cached" else cached_fmu(log=lambda m: None)
+r = run_transient(sc, fmu)
 print(json.dumps({"stepping": sum(r.step_s), "steps": r.steps}))
 """
 
 
-def scenario_setup(scenario, fmu_path):
+def scenario_setup(scenario, fmu_path=None):
     """A scenario's run in a fresh Python process, as ``detube run`` pays it (results not written): (wall time
-    of the process, the stepping part of it, steps) in s; the rest is set-up (interpreter, imports, the FMU
-    loaded and initialised, ngspice started)."""
-    r, wall = _fresh_process(_RUN_SCRIPT, scenario, fmu_path)
+    of the process, the stepping part of it, steps) in s; the rest is set-up (interpreter, imports, the cached
+    FMU looked up unless ``fmu_path`` is given, the FMU loaded and initialised, ngspice started)."""
+    r, wall = _fresh_process(_RUN_SCRIPT, scenario, str(fmu_path) if fmu_path else "cached")
     return wall, r["stepping"], r["steps"]
 
 
@@ -564,12 +567,12 @@ def cosim_speed(quick=False, out=print, fmu=None):
     and a step in ngspice (the rest is the master)."""
     import numpy as np
     from .cosim.runner import generator_energy, run_transient
-    from .fmu.build import cached_fmu
+    from .fmu.cache import cached_fmu
     from .scenario import load_scenario
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2] / "scenarios"
-    fmu = fmu or cached_fmu(log=lambda *a: None)
+    given, fmu = fmu, fmu or cached_fmu(log=lambda *a: None)
     rows = []
     out(f"{'scenario':<15}{'coupling':<18}{'steps':>6}{'wall ms':>9}{'cpu ms':>8}{'solves':>8}{'passes':>8}"
         f"{'max resid':>11}{'energy bal':>11}{'FMU ms':>8}{'/solve':>8}{'ngspice':>8}")
@@ -602,7 +605,7 @@ def cosim_speed(quick=False, out=print, fmu=None):
                 f"peak): stroke {d['stroke']:.1e}, charge {d['charge']:.1e}; step cost ratio (wall) "
                 f"{a.median_step_ms() / b.median_step_ms():.1f}, (cpu) "
                 f"{a.median_step_ms(True) / b.median_step_ms(True):.1f}")
-    wall, stepping, steps = scenario_setup(root / "actuator-step" / "scenario.toml", fmu)
+    wall, stepping, steps = scenario_setup(root / "actuator-step" / "scenario.toml", given)
     out(f"actuator-step in a fresh process (as `detube run`, results not written): {1e3 * wall:.0f} ms, of which "
         f"set-up {1e3 * (wall - stepping):.0f} ms and stepping {1e3 * stepping:.0f} ms ({steps} steps); set-up "
         f"{(wall - stepping) / wall:.2f} of the run (target <= 1/3)")
@@ -635,7 +638,7 @@ def cosim_bench(quick=False, out=print, outdir="out/bench-cosim", parts=("speed"
 
     from .cosim.monolithic import MonolithicActuator
     from .cosim.runner import generator_energy, run_transient
-    from .fmu.build import cached_fmu
+    from .fmu.cache import cached_fmu
     from .scenario import SCENARIOS as root, load_scenario
 
     fmu = cached_fmu(log=lambda *a: None)

@@ -157,7 +157,7 @@ def _check_reference_target(sc):
 def cmd_run(args):
     from .cosim.fmu_driver import check_fmu
     from .cosim.runner import run_scenario
-    from .fmu.build import cached_fmu
+    from .fmu.cache import cached_fmu
     from .report import write
     from .scenario import check_step, find_scenario, load_scenario
 
@@ -228,7 +228,7 @@ def _pair(text, option):
 def cmd_harvest(args):
     """``detube harvest SCENARIO``: the run of ``detube run`` plus the harvest's figures (detube.harvest)."""
     from .cosim.fmu_driver import check_fmu
-    from .fmu.build import cached_fmu
+    from .fmu.cache import cached_fmu
     from .harvest import describe, run_harvest, write_harvest
     from .report import write
     from .scenario import check_step, find_scenario, load_scenario
@@ -260,7 +260,7 @@ def cmd_harvest(args):
 
 def cmd_check(args):
     from .check import run_checks
-    from .fmu.build import cached_fmu
+    from .fmu.cache import cached_fmu
 
     if args.doc is not None:
         from . import docpage

@@ -101,7 +101,7 @@ def run_cycles(env, tube, bd, design, args, n=24):
     import dataclasses
 
     from .cosim.cycles import CYCLES, fmu_cycle
-    from .fmu.build import cached_fmu
+    from .fmu.cache import cached_fmu
     from .params import TubeDesign
 
     _check_cycle_args(args)

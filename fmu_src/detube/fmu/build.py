@@ -16,11 +16,9 @@ Layout of the FMU::
     resources/pythonfmu/                     pythonfmu itself
 """
 import ast
-import functools
 import os
 import shutil
 import sys
-import sysconfig
 import tempfile
 import zipfile
 from pathlib import Path
@@ -42,14 +40,6 @@ SHIPPED_PACKAGE = "_detube_" + __version__.replace(".", "_")
 
 class BuildError(DetubeError):
     pass
-
-
-def libpython_path():
-    """The shared libpython of the running interpreter (part of the FMU's source hash)."""
-    libdir = sysconfig.get_config_var("LIBDIR") or ""
-    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
-    path = os.path.join(libdir, name)
-    return path if os.path.exists(path) else name
 
 
 def model_modules():
@@ -290,6 +280,8 @@ def build_fmu(outdir=".", log=print):
                 data = zin.read(name)
                 if name == "modelDescription.xml":
                     data = _model_description(data)
+                elif name == "resources/pythonfmu/__init__.py":
+                    data = _lazy_builder(data)
                 elif name == f"binaries/linux64/{MODEL_NAME}.so":
                     name = "binaries/linux64/pythonfmu-export.so"
                 # modes a user's unzip keeps: libraries executable, the rest readable (pythonfmu writes 0600)
@@ -297,10 +289,54 @@ def build_fmu(outdir=".", log=print):
                 info.compress_type = zipfile.ZIP_DEFLATED
                 info.external_attr = (0o100755 if name.endswith(".so") else 0o100644) << 16
                 zout.writestr(info, data)
+                if name.startswith("resources/") and name.endswith(".py") and name != f"resources/{MODEL_NAME}.py":
+                    _add_bytecode(zout, name, data, tmp / "pyc")
             zout.write(loader, f"binaries/linux64/{MODEL_NAME}.so")
         os.replace(part, target)
     log(f"wrote {target}")
     return target
+
+
+#: the import in pythonfmu's __init__ of its FMU builder (argparse, xml.dom, zipfile, ...), which a running FMU never
+#: uses; in the FMU's own copy of pythonfmu the name is kept and imported on first use
+_BUILDER_IMPORT = b"from .builder import FmuBuilder\n"
+_LAZY_BUILDER = b"""
+
+def __getattr__(name):  # detube.fmu.build: the builder is imported when asked for, not by a running FMU
+    if name == "FmuBuilder":
+        from .builder import FmuBuilder
+        return FmuBuilder
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+"""
+
+
+def _lazy_builder(init):
+    """pythonfmu's ``__init__`` source without its eager import of the builder (``_BUILDER_IMPORT``); unchanged
+    if another pythonfmu does not have that line."""
+    if init.count(_BUILDER_IMPORT) != 1:
+        return init
+    return init.replace(_BUILDER_IMPORT, b"") + _LAZY_BUILDER
+
+
+def _add_bytecode(zout, name, source, scratch):
+    """Add the compiled form of the module ``name`` (its source bytes) to the FMU, beside it in __pycache__.
+    A host extracts the FMU to a fresh folder on every load and hosts often run with PYTHONDONTWRITEBYTECODE, so
+    without it every process compiles the model's modules again. Hash-checked: valid whatever the extracted files'
+    times; an interpreter of another version ignores it and compiles as before."""
+    import importlib.util
+    import py_compile
+
+    src = scratch / name
+    src.parent.mkdir(parents=True, exist_ok=True)
+    src.write_bytes(source)
+    pyc = Path(importlib.util.cache_from_source(str(src)))
+    py_compile.compile(str(src), cfile=str(pyc), doraise=True,
+                       invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+    arc = str(Path(name).parent / "__pycache__" / pyc.name)
+    info = zipfile.ZipInfo(arc, date_time=(1980, 1, 1, 0, 0, 0))
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = 0o100644 << 16
+    zout.writestr(info, pyc.read_bytes())
 
 
 def docs_tables():
@@ -316,40 +352,3 @@ def docs_tables():
     phases = ["| call | " + " | ".join(PHASES) + " |", "| --- |" + " --- |" * len(PHASES)]
     phases += [f"| {fn} | " + " | ".join("yes" if p in ok else "" for p in PHASES) + " |" for fn, ok in ALLOWED.items()]
     return {"variables": "\n".join(rows), "phases": "\n".join(phases)}
-
-
-@functools.lru_cache(maxsize=None)
-def package_digest():
-    """A digest of this package's sources (its .py and .c files, by path and content), read once a process: what
-    the process runs is what it imported (a sweep's workers report it; ``source_hash`` builds on it)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for p in sorted(PACKAGE_DIR.rglob("*")):
-        if p.suffix in (".py", ".c") and "__pycache__" not in p.parts:
-            h.update(str(p.relative_to(PACKAGE_DIR)).encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def source_hash():
-    """A digest of everything that goes into the FMU (this package, pythonfmu's version, the libpython)."""
-    import hashlib
-
-    import pythonfmu
-
-    h = hashlib.sha256(package_digest().encode())
-    h.update(pythonfmu.__version__.encode())
-    h.update(libpython_path().encode())
-    return h.hexdigest()[:16]
-
-
-def cached_fmu(cache_dir=None, log=print):
-    """The FMU built from the present sources, built once into a cache folder (``$DETUBE_CACHE`` or
-    ``~/.cache/detube``) and reused while the sources do not change."""
-    root = Path(cache_dir) if cache_dir else kernel.cache_root()
-    folder = root / f"fmu-{source_hash()}"
-    path = folder / f"{MODEL_NAME}.fmu"
-    if not path.exists():
-        build_fmu(folder, log=log)
-    return path

@@ -252,7 +252,7 @@ def locked_fmu(log=lambda m: None):
     file system) build the FMU one at a time, and the later ones find it built."""
     import fcntl
 
-    from ..fmu.build import cached_fmu
+    from ..fmu.cache import cached_fmu
     from ..kernel import cache_root
 
     root = cache_root()

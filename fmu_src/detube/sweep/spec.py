@@ -40,9 +40,9 @@ class Sweep:
         self._digest = None
 
     def case_hash(self, params):
-        """The content hash of a case: detube's version and sources (``fmu.build.source_hash``), the kind, its
+        """The content hash of a case: detube's version and sources (``fmu.cache.source_hash``), the kind, its
         identity (a scenario's and netlist's text) and the parameters."""
-        from ..fmu.build import source_hash
+        from ..fmu.cache import source_hash
 
         if self._digest is None:
             self._digest = hashlib.sha256((source_hash() + self.kind.identity()).encode()).hexdigest()

@@ -11,7 +11,7 @@ from .kinds import execute
 
 def worker_code():
     """The detube that runs cases here: its version and a digest of its sources."""
-    from ..fmu.build import package_digest
+    from ..fmu.cache import package_digest
 
     return f"detube {__version__}, sources {package_digest()}"
 

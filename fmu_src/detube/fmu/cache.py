@@ -1,0 +1,63 @@
+"""Where the FMU built from the present sources is kept, and whether it is there: the one call every command makes
+before a run (``cached_fmu``). Light on purpose: it imports the builder (xml, pythonfmu's builder, gcc) only when
+it has to build, so a run that finds its FMU pays only a digest of the sources."""
+import functools
+import hashlib
+import importlib.util
+import os
+import sysconfig
+from pathlib import Path
+
+from ..kernel import cache_root
+from .interface import MODEL_NAME
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
+
+
+def libpython_path():
+    """The shared libpython of the running interpreter (part of the FMU's source hash)."""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
+    path = os.path.join(libdir, name)
+    return path if os.path.exists(path) else name
+
+
+def _digest_files(h, root, suffixes):
+    for p in sorted(root.rglob("*")):
+        if p.suffix in suffixes and "__pycache__" not in p.parts:
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+
+
+@functools.lru_cache(maxsize=None)
+def package_digest():
+    """A digest of this package's sources (its .py and .c files, by path and content), read once a process: what
+    the process runs is what it imported (a sweep's workers report it; ``source_hash`` builds on it)."""
+    h = hashlib.sha256()
+    _digest_files(h, PACKAGE_DIR, (".py", ".c"))
+    return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=None)
+def source_hash():
+    """A digest of everything that goes into the FMU: this package, pythonfmu's files (its modules and export
+    library, read without importing it: its ``__init__`` imports the builder) and the libpython."""
+    h = hashlib.sha256(package_digest().encode())
+    spec = importlib.util.find_spec("pythonfmu")
+    if spec is not None and spec.submodule_search_locations:
+        _digest_files(h, Path(list(spec.submodule_search_locations)[0]), (".py", ".so"))
+    h.update(libpython_path().encode())
+    return h.hexdigest()[:16]
+
+
+def cached_fmu(cache_dir=None, log=print):
+    """The path of the FMU built from the present sources: built once into a cache folder (``cache_dir``, else
+    ``$DETUBE_CACHE`` or ``~/.cache/detube``) and reused while the sources do not change. ``log`` gets the
+    builder's messages. Raises ``build.BuildError`` when it has to build and cannot."""
+    root = Path(cache_dir) if cache_dir else cache_root()
+    path = root / f"fmu-{source_hash()}" / f"{MODEL_NAME}.fmu"
+    if not path.exists():
+        from .build import build_fmu
+
+        build_fmu(path.parent, log=log)
+    return path
