@@ -32,8 +32,9 @@ class FmuRefused(DetubeError, ValueError):
     """The FMU refused to initialise with the given parameters and start inputs; the message is the FMU's own."""
 
 
-def check_fmu(path):
-    """The model description of the FMU at ``path``; raises FmuFileError naming the file and what is wrong."""
+def check_fmu(path, validate=True):
+    """The model description of the FMU at ``path`` (checked against the FMI schema when ``validate``); raises
+    FmuFileError naming the file and what is wrong."""
     import os
 
     p = str(path)
@@ -51,7 +52,7 @@ def check_fmu(path):
     if "modelDescription.xml" not in names:
         raise FmuFileError(f"FMU {p}: no modelDescription.xml in the archive: not an FMU")
     try:
-        md = read_model_description(p)
+        md = read_model_description(p, validate=validate)
     except Exception as e:  # FMPy raises plain exceptions of several kinds for a malformed description
         raise FmuFileError(f"FMU {p}: its modelDescription.xml cannot be read: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     if md.coSimulation is None:
@@ -105,7 +106,9 @@ class FmuTube:
     inputs too. ``init_error`` holds the exception if initialisation failed (the messages say why)."""
 
     def __init__(self, path, name="tube", params=None, start=None, unzip=None):
-        self.md = check_fmu(path)
+        # the schema check is the command line's, on a file a user names (check_fmu); an instance needs the
+        # variables it uses, which are checked all the same, and skips the schema's load (most of the first read)
+        self.md = check_fmu(path, validate=False)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.kind = {v.name: v.type for v in self.md.modelVariables}
         self.unzip = unzip or extract(str(path))
