@@ -135,6 +135,31 @@ def test_with_no_python_that_can_run_it_instantiate_says_why_and_how_to_fix_it(h
     assert p.returncode == 0, p.stderr[-2000:]
 
 
+def _older_python():
+    """An interpreter older than the FMU needs (pyproject's requires-python), if this machine has one."""
+    import glob
+
+    for exe in sorted(glob.glob(os.path.expanduser("~/.pyenv/versions/3.*/bin/python3"))) + [
+            shutil.which(f"python3.{m}") for m in range(6, 11)]:
+        if exe and os.path.isfile(exe):
+            out = subprocess.run([exe, "-c", "import sys; print(sys.version_info[:2] < (3, 11))"],
+                                 capture_output=True, text=True)
+            if out.stdout.strip() == "True":
+                return exe
+    return None
+
+
+def test_a_python_too_old_is_named_with_its_version_and_the_one_needed(host, fmu, tmp_path):
+    old = _older_python()
+    if old is None:
+        pytest.skip("no Python older than 3.11 on this machine to offer the FMU")
+    d = _copy(fmu, tmp_path, python="/nonexistent/python3")
+    p = run_host(host, fmu, [d], steps=1, env=host_env(PATH=PLAIN_PATH, DETUBE_PYTHON=old))
+    assert p.returncode == 1 and "instantiate failed" in p.stderr
+    assert f"{old} ($DETUBE_PYTHON): its version is 3." in p.stderr and "older than 3.11" in p.stderr, p.stderr
+    assert "logStatusError" in p.stderr and "DETUBE_PYTHON to an interpreter that has them" in p.stderr, p.stderr
+
+
 def test_missing_resources_are_named_at_instantiation(host, fmu, tmp_path):
     d = _copy(fmu, tmp_path)
     shutil.rmtree(os.path.join(d, "resources"))
