@@ -427,7 +427,7 @@ def test_ctrl_c_leaves_a_table_that_a_rerun_completes(tmp_path):
     assert r.returncode == 0, r.stderr
     assert f"{16 - len(first)} cases run" in r.stdout and f"{len(first)} done before" in r.stdout
     # before the cases: how many and how long, roughly (16 - n curves at the curve kind's 10 ms, on 2 workers)
-    assert f"{16 - len(first)} cases to run ({len(first)} done before) on 2 worker thread(s): about " in r.stderr
+    assert f"{16 - len(first)} cases to run ({len(first)} done before) on 2 workers: about " in r.stderr
     rows = csv_rows(out / "results.csv")
     assert sorted(int(x["case"]) for x in rows) == list(range(16)) and len({x["hash"] for x in rows}) == 16
 

@@ -21,6 +21,10 @@ TASK_S = 1.0  # a task costs the engine about 10 ms (``detube bench sweep`` prin
 MAX_BATCH = 100
 
 
+def _count(n, what):
+    return f"{n} {what}" + ("" if n == 1 else "s")
+
+
 def run_tasks(client, kind, todo, outputs, record):
     """Run ``todo`` ([(case number, hash, parameters)]) on ``client``'s cluster; ``record(batch, results, running)``
     is called with each batch's results as they arrive (``running()``: the case hashes each worker holds, by
@@ -143,9 +147,11 @@ def run_sweep(sweep, out, scheduler=None, workers=None, timeout=10.0, retry_fail
         if todo:
             if client is None:
                 client, cluster = own = connect(scheduler, workers, timeout)
-            threads = sum(client.nthreads().values()) or 1
+            nthreads = client.nthreads()
+            threads = sum(nthreads.values()) or 1
             one = sweep.kind.estimate_s(todo[0][2])
-            log(f"{len(todo)} cases to run ({skipped} done before) on {threads} worker thread(s)" +
+            log(f"{len(todo)} cases to run ({skipped} done before) on {_count(len(nthreads), 'worker')}"
+                f"{'' if threads == len(nthreads) else ', ' + _count(threads, 'thread')}" +
                 (f": about {_duration(one * len(todo) / threads)} ({_duration(one)} a case, the kind's estimate)"
                  if one else ""))
             sweep.kind.prepare(log)  # e.g. the FMU, built here; a worker on another machine builds its own
