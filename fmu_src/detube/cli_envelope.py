@@ -45,9 +45,9 @@ def plot(env, path, cycles=(), title=None):
         i = len(p.q) // 2
         if p.kind != "rest":
             a1.annotate(LABELS.get(p.kind, p.kind), (p.q[i], p.phi[i]), fontsize=7, color=c,
-                        xytext=(4, 4), textcoords="offset points")
+                        **_outside(p.q, p.phi, i, qs, ph))
         a2.annotate(LABELS.get(p.kind, p.kind), (p.l[i], p.f[i]), fontsize=7, color=c,
-                    xytext=(4, -10), textcoords="offset points")
+                    **_outside(p.l, p.f, i, ls, fs))
     for k, cyc in enumerate(cycles):
         style = dict(ls=("--", "-.", ":", (0, (6, 2)))[k % 4], lw=1.3,
                      color=("black", "tab:orange", "tab:cyan", "magenta")[k % 4], label=cyc.get("label"))
@@ -68,6 +68,23 @@ def plot(env, path, cycles=(), title=None):
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _outside(xp, yp, i, xs, ys, gap=6):
+    """Where the label of the boundary (xp, yp) goes: off its point i along the boundary's normal, on the side
+    outside the region (the polygon xs, ys), so that the labels of boundaries that run close together fall on
+    either side of it (the normal in axes-scaled units, as the eye sees the plot)."""
+    sx, sy = (np.ptp(xs) or 1.0), (np.ptp(ys) or 1.0)
+    j0, j1 = max(i - 1, 0), min(i + 1, len(xp) - 1)
+    tx, ty = (xp[j1] - xp[j0]) / sx, (yp[j1] - yp[j0]) / sy
+    from matplotlib.path import Path
+
+    norm = float(np.hypot(tx, ty)) or 1.0
+    nx, ny = -ty / norm, tx / norm
+    if Path(np.column_stack([xs, ys])).contains_point((xp[i] + 0.02 * nx * sx, yp[i] + 0.02 * ny * sy)):
+        nx, ny = -nx, -ny   # that side is the region's
+    return dict(xytext=(gap * nx, gap * ny), textcoords="offset points", ha="left" if nx > 0.3 else
+                "right" if nx < -0.3 else "center", va="bottom" if ny > 0.3 else "top" if ny < -0.3 else "center")
 
 
 def _breakdown_arg(args, design):
