@@ -1,4 +1,5 @@
 """DielectricTube.fmu, built for real and loaded through FMPy: standards, state, modes, bad input."""
+import json
 import math
 import os
 import subprocess
@@ -273,6 +274,20 @@ def test_many_fmu_copies_in_a_python_host_exit_cleanly(fmu, tmp_path):
     for _ in range(6):
         p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
         assert p.returncode == 0 and "done" in p.stdout, p.stderr[-500:]
+
+
+def test_instances_of_one_fmu_share_one_extracted_folder_removed_at_exit(fmu, tmp_path):
+    # a folder per instance was left behind: a sweep's worker filled /tmp with a copy of the FMU a case
+    script = tmp_path / "share.py"
+    script.write_text(
+        "import json, sys\nfrom detube.cosim.fmu_driver import FmuTube\n"
+        "ts = [FmuTube(sys.argv[1], name=f't{i}') for i in range(3)]\n"
+        "print(json.dumps(sorted({str(t.unzip) for t in ts})))\nassert all(t.step(voltage=500.0) == 0 for t in ts)\n"
+        "for t in ts:\n    t.close()\n")
+    p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-1000:]
+    folders = json.loads(p.stdout.strip().splitlines()[-1])
+    assert len(folders) == 1 and not os.path.exists(folders[0]), folders
 
 
 def test_charge_control_continues_a_short_tube_continuously_into_the_wrinkled_state(fmu):

@@ -362,12 +362,14 @@ def instance_cycles(path, cycles, warmup):
     Prints one JSON line: the peak RSS in MB after ``warmup`` cycles and after all, and the seconds a cycle took."""
     import resource
 
-    from fmpy import extract, read_model_description
+    from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave
+
+    from .cosim.fmu_driver import extracted
 
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}["voltage"]
-    unzip = extract(str(path))
+    unzip = extracted(str(path))
     peak = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # noqa: E731  (KB on Linux)
     warm, t0 = None, time.perf_counter()
     for i in range(cycles):

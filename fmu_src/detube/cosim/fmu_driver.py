@@ -3,8 +3,12 @@
 Every message the FMU logs is kept with its status and category (``log``); when the FMU refuses (initialisation
 or a step), ``refusal()`` is its own explanation, not the generic text of the pythonfmu wrapper that follows it.
 """
+import atexit
 from ctypes import byref
 import itertools
+import os
+import shutil
+import tempfile
 import time
 import weakref
 import zipfile
@@ -22,6 +26,30 @@ _WRAPPER = ("Fatal py exception encountered", "Py exception encountered")
 #: the variables the master uses: an FMU without them is not a DielectricTube
 NEEDED = ("force", "voltage", "charge_in", "stroke", "charge", "capacitance", "terminal_voltage", "separation",
           "compliance", "solver_status", "solver_message")
+
+
+#: the folder each FMU file (by path, size and time) is extracted to, once a process: its instances share it, and
+#: it is removed at exit (an extraction per instance left a folder of the FMU's size behind for every one)
+_EXTRACTED = {}
+
+
+def _remove_extracted():
+    for folder in _EXTRACTED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+    _EXTRACTED.clear()
+
+
+def extracted(path):
+    """The folder the FMU at ``path`` is extracted to in this process (extracted on first use, removed at the
+    process's exit)."""
+    st = os.stat(path)
+    key = (os.path.realpath(path), st.st_size, st.st_mtime_ns)
+    folder = _EXTRACTED.get(key)
+    if folder is None or not os.path.isdir(folder):
+        if not _EXTRACTED:
+            atexit.register(_remove_extracted)
+        folder = _EXTRACTED[key] = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="detube-fmu-"))
+    return folder
 
 
 class FmuFileError(DetubeError, ValueError):
@@ -111,7 +139,7 @@ class FmuTube:
         self.md = check_fmu(path, validate=False)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.kind = {v.name: v.type for v in self.md.modelVariables}
-        self.unzip = unzip or extract(str(path))
+        self.unzip = unzip or extracted(str(path))
         self.messages = []
         self.log = []  # (status, category, message) of every message the FMU logged
         cb = fmi2CallbackFunctions()
