@@ -542,23 +542,31 @@ COSIM_SCHEMES = ("implicit-restart", "implicit", "explicit")
 
 
 _RUN_SCRIPT = """
+import time
+t0 = time.perf_counter()
 import json, sys
+import numpy, fmpy
+t1 = time.perf_counter()
 from detube.cosim.runner import run_transient
 from detube.fmu.cache import cached_fmu
 from detube.scenario import load_scenario
 sc = load_scenario(sys.argv[1])
 fmu = sys.argv[2] if sys.argv[2] != "cached" else cached_fmu(log=lambda m: None)
 r = run_transient(sc, fmu)
-print(json.dumps({"stepping": sum(r.step_s), "steps": r.steps}))
+print(json.dumps({"stepping": sum(r.step_s), "steps": r.steps, "libraries": t1 - t0,
+                  "in_process": time.perf_counter() - t0}))
 """
 
 
 def scenario_setup(scenario, fmu_path=None):
-    """A scenario's run in a fresh Python process, as ``detube run`` pays it (results not written): (wall time
-    of the process, the stepping part of it, steps) in s; the rest is set-up (interpreter, imports, the cached
-    FMU looked up unless ``fmu_path`` is given, the FMU loaded and initialised, ngspice started)."""
+    """A scenario's run in a fresh Python process, as ``detube run`` pays it (results not written), in s:
+    {"wall", "stepping", "steps", "start", "libraries", "detube"}: the process's wall time, the stepping part of
+    it and the steps; the set-up (the rest) as the interpreter's start, numpy's and fmpy's imports, and detube's
+    part (its modules, the scenario, the cached FMU looked up unless ``fmu_path`` is given, PySpice and ngspice
+    started, the FMU loaded and initialised)."""
     r, wall = _fresh_process(_RUN_SCRIPT, scenario, str(fmu_path) if fmu_path else "cached")
-    return wall, r["stepping"], r["steps"]
+    return dict(wall=wall, stepping=r["stepping"], steps=r["steps"], start=wall - r["in_process"],
+                libraries=r["libraries"], detube=r["in_process"] - r["libraries"] - r["stepping"])
 
 
 def cosim_speed(quick=False, out=print, fmu=None):
@@ -607,11 +615,16 @@ def cosim_speed(quick=False, out=print, fmu=None):
                 f"peak): stroke {d['stroke']:.1e}, charge {d['charge']:.1e}; step cost ratio (wall) "
                 f"{a.median_step_ms() / b.median_step_ms():.1f}, (cpu) "
                 f"{a.median_step_ms(True) / b.median_step_ms(True):.1f}")
-    wall, stepping, steps = scenario_setup(root / "actuator-step" / "scenario.toml", given)
+    r = scenario_setup(root / "actuator-step" / "scenario.toml", given)
+    wall, stepping = r["wall"], r["stepping"]
     out(f"actuator-step in a fresh process (as `detube run`, results not written): {1e3 * wall:.0f} ms, of which "
-        f"set-up {1e3 * (wall - stepping):.0f} ms and stepping {1e3 * stepping:.0f} ms ({steps} steps); set-up "
+        f"set-up {1e3 * (wall - stepping):.0f} ms and stepping {1e3 * stepping:.0f} ms ({r['steps']} steps); set-up "
         f"{(wall - stepping) / wall:.2f} of the run (target <= 1/3)")
-    rows.append(dict(scenario="actuator-step", coupling="fresh process", setup_s=wall - stepping, stepping_s=stepping))
+    out(f"  set-up: Python's start {1e3 * r['start']:.0f} ms, numpy and fmpy imported {1e3 * r['libraries']:.0f} ms, "
+        f"detube's part {1e3 * r['detube']:.0f} ms (its modules, the scenario, PySpice and ngspice started, the FMU "
+        f"loaded and initialised)")
+    rows.append(dict(scenario="actuator-step", coupling="fresh process", setup_s=wall - stepping, stepping_s=stepping,
+                     python_start_s=r["start"], libraries_s=r["libraries"], detube_setup_s=r["detube"]))
     return rows
 
 
