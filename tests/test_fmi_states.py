@@ -2,12 +2,9 @@
 machine (standard, section 4.2.4), driven from the table the loader is built from; bad arguments; a refused step;
 directional derivatives against finite differences; FMU states; many instances in one process leave it healthy."""
 from ctypes import byref, c_char, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
-import json
 import math
 import os
 import shutil
-import subprocess
-import sys
 
 import pytest
 from fmpy import extract, read_model_description
@@ -17,7 +14,7 @@ from fmpy.fmi2 import FMU2Slave
 from detube.fmu.interface import ALLOWED, PHASES, STATUSES
 from detube.params import TubeDesign
 
-from fmu_helpers import Tube
+from fmu_helpers import Tube, run_script
 
 OK, DISCARD, ERROR, FATAL = (STATUSES.index(s) for s in ("ok", "discard", "error", "fatal"))
 F0 = TubeDesign().force_scale
@@ -394,11 +391,7 @@ print(json.dumps({"clean": clean, "again": again, "statuses": sorted(seen)}))
 
 
 def test_fifty_instances_with_bad_inputs_interleaved_leave_the_process_healthy(fmu, tmp_path):
-    script = tmp_path / "cycles.py"
-    script.write_text(_CYCLES)
-    p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr[-2000:]
-    r = json.loads(p.stdout.strip().splitlines()[-1])
+    r = run_script(tmp_path, _CYCLES, fmu, timeout=600)
     assert r["again"] == r["clean"]                      # to the last bit, after 50 instances
     assert FATAL not in r["statuses"] and {DISCARD, ERROR} <= set(r["statuses"])
     assert all(math.isfinite(x) for row in r["clean"][0] for x in row)

@@ -1,5 +1,4 @@
 """DielectricTube.fmu, built for real and loaded through FMPy: standards, state, modes, bad input."""
-import json
 import math
 import os
 import subprocess
@@ -11,7 +10,7 @@ import pytest
 from fmpy import simulate_fmu
 
 from detube.params import TubeDesign
-from fmu_helpers import Tube
+from fmu_helpers import Tube, run_script
 
 def _loss_of_tension_voltage():
     """The default tube's loss of tension under the default force, from the solver's own continuation (the FMU
@@ -266,27 +265,20 @@ def test_bad_parameter_fails_initialisation_with_its_name(fmu):
 def test_many_fmu_copies_in_a_python_host_exit_cleanly(fmu, tmp_path):
     # pythonfmu's unload destructor writes into freed memory at exit, which can corrupt the heap when many copies of
     # the FMU share a process; the loader finalises pythonfmu's state from an exit handler first
-    script = tmp_path / "many.py"
-    script.write_text(
-        "import sys\nfrom detube.cosim.fmu_driver import FmuTube\nts = []\n"
-        "for i in range(30):\n    t = FmuTube(sys.argv[1], name=f't{i}')\n    t.step(voltage=1000.0 + 10 * i)\n"
-        "    ts.append(t)\nfor t in ts[::2]:\n    t.close()\nprint('done')\n")
+    code = ("import sys\nfrom detube.cosim.fmu_driver import FmuTube\nts = []\n"
+            "for i in range(30):\n    t = FmuTube(sys.argv[1], name=f't{i}')\n    t.step(voltage=1000.0 + 10 * i)\n"
+            "    ts.append(t)\nfor t in ts[::2]:\n    t.close()\nprint('\"done\"')\n")
     for _ in range(6):
-        p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
-        assert p.returncode == 0 and "done" in p.stdout, p.stderr[-500:]
+        assert run_script(tmp_path, code, fmu) == "done"
 
 
 def test_instances_of_one_fmu_share_one_extracted_folder_removed_at_exit(fmu, tmp_path):
     # a folder per instance was left behind: a sweep's worker filled /tmp with a copy of the FMU a case
-    script = tmp_path / "share.py"
-    script.write_text(
+    folders = run_script(tmp_path, (
         "import json, sys\nfrom detube.cosim.fmu_driver import FmuTube\n"
         "ts = [FmuTube(sys.argv[1], name=f't{i}') for i in range(3)]\n"
-        "print(json.dumps(sorted({str(t.unzip) for t in ts})))\nassert all(t.step(voltage=500.0) == 0 for t in ts)\n"
-        "for t in ts:\n    t.close()\n")
-    p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-1000:]
-    folders = json.loads(p.stdout.strip().splitlines()[-1])
+        "assert all(t.step(voltage=500.0) == 0 for t in ts)\nfor t in ts:\n    t.close()\n"
+        "print(json.dumps(sorted({str(t.unzip) for t in ts})))\n"), fmu)
     assert len(folders) == 1 and not os.path.exists(folders[0]), folders
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from detube.params import TubeDesign
-from fmu_helpers import Tube
+from fmu_helpers import Tube, run_script
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 MASTER = os.path.join(HERE, "masters", "libcosim_master.py")
@@ -78,17 +78,13 @@ def test_libcosim_couples_the_tube_to_a_mass_on_a_spring(fmu, load_fmu):
 
 
 def test_simulate_fmu_with_an_input_signal_in_its_own_process(fmu, tmp_path):
-    script = tmp_path / "sim.py"
-    script.write_text(
+    r = run_script(tmp_path, (
         "import json, sys\nimport numpy as np\nfrom fmpy import simulate_fmu\n"
         "inp = np.array([(0.0, 0.0, 1.5707963267948966), (0.5, 3000.0, 1.5707963267948966),"
         " (1.0, 3000.0, 2.0)], dtype=[('time', float), ('voltage', float), ('force', float)])\n"
         "r = simulate_fmu(sys.argv[1], stop_time=1.0, output_interval=0.05, input=inp,"
         " output=['stroke', 'charge', 'terminal_voltage'])\n"
-        "print(json.dumps({k: r[k].tolist() for k in r.dtype.names}))\n")
-    p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    r = json.loads(p.stdout.strip().splitlines()[-1])
+        "print(json.dumps({k: r[k].tolist() for k in r.dtype.names}))\n"), fmu)
     assert np.all(np.isfinite(r["stroke"])) and max(r["terminal_voltage"]) > 2900.0
     # FMPy applies the input interpolated at the start of each step; the tube is quasi-static, so each recorded
     # output is the tube at the input of the step before: compare one point with the low-level API
