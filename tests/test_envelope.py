@@ -176,13 +176,60 @@ def test_short_tube_approaches_the_clamped_membrane():
 
 
 def test_envelope_converges_in_boundary_and_grid_resolution():
+    # at fixed resolutions (rtol=None: no refinement from the error estimate)
     tube = Tube(2.0, 3.0)
-    ref = tube_envelope(tube, 0.5, 2.0, nodes=41, n_curve=40, n_limit=20, n_rest=20).area
-    errs = [abs(tube_envelope(tube, 0.5, 2.0, n_curve=n, n_limit=n, n_rest=n).area / ref - 1) for n in (4, 8, 16)]
+    ref = tube_envelope(tube, 0.5, 2.0, nodes=41, n_curve=40, n_limit=20, n_rest=20, rtol=None).area
+    errs = [abs(tube_envelope(tube, 0.5, 2.0, n_curve=n, n_limit=n, n_rest=n, rtol=None).area / ref - 1)
+            for n in (4, 8, 16)]
     assert errs[0] > errs[1] > errs[2]
     assert errs[2] < 1e-7
-    coarse = tube_envelope(tube, 0.5, 2.0, nodes=15, n_curve=40, n_limit=20, n_rest=20).area
+    coarse = tube_envelope(tube, 0.5, 2.0, nodes=15, n_curve=40, n_limit=20, n_rest=20, rtol=None).area
     assert abs(coarse / ref - 1) < 1e-4  # coarser tube grid (15 intervals): still within its resolution
+
+
+def cylinder_critical_length(f, h=1e-6):
+    """L/B below which the taut tube reaches the uniform cylinder at the clamped membrane's loss of tension
+    (l2 = b, s1 = f, s2 = 0): linearised about that cylinder the taut equations give r'' = -k^2 r, k^2 =
+    -l1c det(ds/dl) / (ds1/dl1 f), whose first solution with theta(0) = pi/2, r(L/2) = b is at L/B = pi / k.
+    The stress derivatives at fixed voltage by central differences of the law above."""
+    l1, phi = clamped_lot(f), clamped_phi(clamped_lot(f), f)
+    d = [[(si(l1 + h * (j == 0), B + h * (j == 1), phi) - si(l1 - h * (j == 0), B - h * (j == 1), phi)) / (2 * h)
+          for j in (0, 1)] for si in (s1, s2)]
+    det = d[0][0] * d[1][1] - d[0][1] * d[1][0]
+    return np.pi / np.sqrt(-l1 * det / (d[0][0] * f))
+
+
+def test_tube_whose_loss_of_tension_moves_from_the_ring_to_the_cylinder_against_its_strip_integral():
+    """L/B = 1, b/B = 3, f from 0.25 to 2: below f* the ring loses tension first; above it (where L/B is below
+    the cylinder's critical length) the whole tube reaches the uniform cylinder at the clamped membrane's loss of
+    tension, its hoop stress zero everywhere at once, and the limit curve has a corner at f*. The expected area is
+    int (l_lim - l_rest) df by quad: on [f*, 2] l_lim = L l1 at the clamped membrane's loss of tension (closed
+    form above), on [0.25, f*] the separation where the traced curve ends (the ring's loss of tension); f* from the
+    linearised cylinder here. The envelope's area is within its error estimate of it, and the estimate small;
+    with a coarse fixed resolution (rtol=None) the estimate still bounds the error."""
+    from detube.continuation import trace_curve
+
+    a, fmin, fmax = 1.0, 0.25, 2.0
+    fstar = brentq(lambda f: cylinder_critical_length(f) - a, 1.0, 2.0, xtol=1e-13)
+    s = TubeSolver(Tube(a, B))
+    # the two states of the limit on either side of f*: the ring's below, the cylinder's above
+    assert trace_curve(s, fstar - 0.01).end.separation < a * clamped_lot(fstar - 0.01) * (1 - 1e-3)
+    assert trace_curve(s, fstar + 0.01).end.separation == pytest.approx(a * clamped_lot(fstar + 0.01), rel=1e-8)
+
+    def rest(f):
+        return s.solve_resolved(0.0, f)[0].separation
+
+    ring = quad(lambda f: trace_curve(s, f).end.separation - rest(f), fmin, fstar, epsabs=1e-10, epsrel=1e-10)[0]
+    cyl = quad(lambda f: a * clamped_lot(f) - rest(f), fstar, fmax, epsabs=1e-11, epsrel=1e-11)[0]
+    expected = ring + cyl
+
+    e = tube_envelope(Tube(a, B), fmin, fmax)
+    assert [x["where"] for x in e.summary()["limits"]] == ["cylinder", "ring"]
+    assert e.limits[0][1] == pytest.approx(fstar, abs=1e-6)   # the corner (cut beside the bifurcation)
+    assert abs(e.area - expected) <= e.area_error
+    assert e.area_rel_error < 1e-6
+    coarse = tube_envelope(Tube(a, B), fmin, fmax, n_curve=16, n_limit=8, n_rest=8, rtol=None)
+    assert 1e-7 < abs(coarse.area - expected) <= coarse.area_error
 
 
 # ------------------------------------------------------------------ bad input

@@ -937,40 +937,44 @@ def sweep_bench(quick=False, out=print):
 
 def envelope_bench(quick=False, out=print):
     """The envelope's area (``detube.envelope``): relative error against a fine reference (61 tube intervals, 48
-    Chebyshev intervals along the force curves, 24 along the limit and rest curves) and run time, first in the
-    boundary resolution at the default tube grid, then in the tube grid at a fine boundary; for L/B = 2 (limit:
-    loss of tension) and L/B = 0.5 with the Koh 2011 breakdown law (the limit switches to breakdown: a corner)."""
+    Chebyshev intervals along the force curves, 24 along each part of the limit curve and the rest curve), the
+    error estimate and run time: first in the boundary resolution at the default tube grid (fixed: no
+    refinement), then ``detube envelope``'s default (32, refined from the estimate to 1e-6 of the area), then in
+    the tube grid at a fine boundary. For L/B = 2 (limit: loss of tension at the ring), L/B = 0.5 with the Koh
+    2011 breakdown law (the limit switches to breakdown: a corner) and L/B = 1 (loss of tension at the ring
+    below a force, as the uniform cylinder above it: a corner)."""
     from .tube import Tube
     from .breakdown import KOH_2011
-    from .envelope import tube_envelope
+    from .envelope import AREA_RTOL, resolution, tube_envelope
     from .params import TubeDesign
 
     koh = KOH_2011.scaled(TubeDesign().field_scale)
-    cases = [("L/B = 2, b/B = 3, f in [0.5, 2]", Tube(2.0, 3.0), None)]
+    cases = [("L/B = 2, b/B = 3, f in [0.5, 2]", Tube(2.0, 3.0), None, (0.5, 2.0))]
     if not quick:
-        cases.append(("L/B = 0.5, b/B = 3, f in [0.5, 2], Koh 2011 breakdown", Tube(0.5, 3.0), koh))
+        cases.append(("L/B = 0.5, b/B = 3, f in [0.5, 2], Koh 2011 breakdown", Tube(0.5, 3.0), koh, (0.5, 2.0)))
+        cases.append(("L/B = 1, b/B = 3, f in [0.25, 2]", Tube(1.0, 3.0), None, (0.25, 2.0)))
     rows = []
-    for label, tube, bd in cases:
-        def area(nodes=None, n=32):
+    for label, tube, bd, (f0, f1) in cases:
+        def area(nodes=None, n=32, rtol=None):
             t0 = time.perf_counter()
-            e = tube_envelope(tube, 0.5, 2.0, breakdown=bd, nodes=nodes, n_curve=n, n_limit=max(4, n // 2),
-                              n_rest=max(4, n // 2))
+            e = tube_envelope(tube, f0, f1, breakdown=bd, nodes=nodes, rtol=rtol, **resolution(n))
             return e, time.perf_counter() - t0
 
+        def row(varied, setting, e, dt):
+            rows.append(dict(case=label, varied=varied, setting=setting, err=abs(e.area / ref.area - 1),
+                             estimate=e.area_rel_error, gap=e.quadrature_gap, seconds=dt))
+            out(f"{varied:<10}{setting:>9}{rows[-1]['err']:>11.1e}{e.area_rel_error:>11.1e}"
+                f"{e.quadrature_gap:>11.1e}{dt:>8.2f}")
+
         ref, _ = area(nodes=61, n=48)
-        out(f"\n{label}: reference area {ref.area:.12f} (2 pi mu B^2 H), limits "
-            + ", ".join(r for _, _, r in ref.limits))
-        out(f"{'varied':<10}{'setting':>9}{'rel err':>11}{'loop gap':>11}{'run s':>8}")
+        out(f"\n{label}: reference area {ref.area:.12f} (2 pi mu B^2 H), limit curve "
+            + ", ".join(p.mode for p in ref.pieces if p.mode))
+        out(f"{'varied':<10}{'setting':>9}{'rel err':>11}{'estimate':>11}{'loop gap':>11}{'run s':>8}")
         for n in ((4, 8, 16) if quick else (4, 8, 16, 24, 32)):
-            e, dt = area(n=n)
-            rows.append(dict(case=label, varied="boundary", setting=n, err=abs(e.area / ref.area - 1),
-                             gap=e.quadrature_gap, seconds=dt))
-            out(f"{'boundary':<10}{n:>9d}{rows[-1]['err']:>11.1e}{e.quadrature_gap:>11.1e}{dt:>8.2f}")
+            row("boundary", n, *area(n=n))
+        row("default", "32+", *area(rtol=AREA_RTOL))
         for nodes in ((15, 21) if quick else (11, 15, 21, 31, 41)):
-            e, dt = area(nodes=nodes, n=48)
-            rows.append(dict(case=label, varied="tube grid", setting=nodes, err=abs(e.area / ref.area - 1),
-                             gap=e.quadrature_gap, seconds=dt))
-            out(f"{'tube grid':<10}{nodes:>9d}{rows[-1]['err']:>11.1e}{e.quadrature_gap:>11.1e}{dt:>8.2f}")
+            row("tube grid", nodes, *area(nodes=nodes, n=48))
     out(f"machine: {machine()}")
     return rows
 

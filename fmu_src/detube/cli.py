@@ -435,7 +435,8 @@ def build_parser():
                    "(detube.params; the buoy's roll: --scenario buoy-roll)")
     e.add_argument("--ring-mass", type=_finite, default=None, help="mass of both rings, kg (J/g with rings)")
     e.add_argument("--boundary-points", type=_positive_int, default=32,
-                   help="Chebyshev intervals along each force curve (half as many along the limit and rest curves)")
+                   help="Chebyshev intervals along each force curve (half as many along the limit and rest curves) "
+                   "to start from: a piece whose error estimate is too large for 1e-6 of the area gets more")
     e.add_argument("--nodes", type=_positive_int, default=None, help="Chebyshev intervals of the tube (odd)")
     e.add_argument("--cycles", action="store_true",
                    help="also run the ideal cycles (constant charge, voltage, field; the boundary) through the FMU")

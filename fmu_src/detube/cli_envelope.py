@@ -2,8 +2,8 @@
 files. The numerics are ``detube.envelope``'s, the FMU cycles ``detube.cosim.cycles``'."""
 import numpy as np
 
-from .envelope import (LABELS, MAP_FORCE_RATIO, MAP_FORCES, METERS, TubeFamily, circuit_balance, design_map,
-                       envelope)
+from .envelope import (AREA_RTOL, LABELS, MAP_FORCE_RATIO, MAP_FORCES, METERS, WHERE, TubeFamily, circuit_balance,
+                       design_map, envelope, resolution)
 from .errors import ParameterError
 from .material import GENT_MARGIN
 
@@ -227,8 +227,7 @@ def cli_run(args, scenario_path=None):
         raise ParameterError("--force-max is required")
     f_min = args.force_min if args.force_min is not None else 0.05
     fam = TubeFamily(TubeSolver(tube, nodes=args.nodes), bd, args.gent_margin, args.past_loss_of_tension)
-    env = envelope(fam, f_min, args.force_max, n_curve=args.boundary_points, n_limit=max(4, args.boundary_points // 2),
-                   n_rest=max(4, args.boundary_points // 2))
+    env = envelope(fam, f_min, args.force_max, **resolution(args.boundary_points))
     out = {"aspect": tube.aspect, "prestretch": tube.prestretch, "jlim": tube.jlim,
            "breakdown": None if bd is None else {"reference": bd.reference, "exponent": bd.exponent},
            "gent_margin": args.gent_margin, "relaxed": bool(args.past_loss_of_tension), **env.summary()}
@@ -249,17 +248,23 @@ def cli_run(args, scenario_path=None):
     print(f"L/B = {tube.aspect:g}, b/B = {tube.prestretch:g}, Jlim = {tube.jlim:g}, forces P/(2 pi mu B H) in "
           f"[{env.f_min:.6g}, {env.f_max:.6g}]" + (f"; {note}" if note else ""))
     print(f"breakdown                        {'none' if bd is None else bd.describe('sqrt(mu/eps)')}")
-    print(f"largest energy per cycle / (2 pi mu B^2 H)   {env.area:.10g}   (loop of V dQ)")
-    print(f"                                             {env.area_lf:.10g}   (loop of P dl; gap "
+    print(f"largest energy per cycle / (2 pi mu B^2 H)   {env.area:.10g}   (loop of V dQ; error estimate "
+          f"{env.area_rel_error:.1e} relative)")
+    print(f"                                             {env.area_lf:.10g}   (loop of P dl; consistency gap "
           f"{env.quadrature_gap:.1e})")
-    print("limit curve: " + "; ".join(f"{LABELS[r]} from f = {a:.6g} to {b:.6g}" for a, b, r in env.limits))
+    print("limit curve: " + "; ".join(f"{LABELS[x['reason']]}" + (f" {WHERE[x['where']]}" if x["where"] else "")
+                                      + f" from f = {x['force_from']:.6g} to {x['force_to']:.6g}"
+                                      for x in out["limits"]))
     for k, lab in (("force_max", "at the largest force"), ("force_min", "at the smallest force")):
         c = out["corners"][k]
         print(f"corner {lab:<22} charge {c['charge']:.6g}, voltage {c['voltage']:.6g}, separation "
               f"{c['separation']:.6g}")
-    if env.quadrature_gap > 1e-6:
-        print(f"warning: the two loop integrals differ by {env.quadrature_gap:.1e} (steep curves near a limit): "
-              "raise --boundary-points")
+    if env.area_rel_error > AREA_RTOL:
+        print(f"warning: the area's error estimate is {env.area_rel_error:.1e} after refining each boundary piece "
+              "(a piece not smooth, or steep near a limit): raise --boundary-points")
+    if env.quadrature_gap > max(1e-6, 2 * env.area_rel_error):
+        print(f"warning: the two loop integrals differ by {env.quadrature_gap:.1e}, more than the quadrature error "
+              "estimate: a state along the boundary is off (the tube grid: --nodes), or the construction fails")
     if not env.injective:
         print("warning: the construction's one-to-one check failed (see the module docstring): the area may "
               "count part of the region twice")

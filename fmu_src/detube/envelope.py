@@ -93,6 +93,8 @@ from . import membranes
 LABELS = {"force_max": "largest force", "force_min": "smallest force", "rest": "no charge (rest)",
           "loss_of_tension": "loss of tension", "breakdown": "electrical breakdown", "gent_limit": "Gent limit",
           "breakdown_wrinkled": "electrical breakdown, wrinkled", "gent_limit_wrinkled": "Gent limit, wrinkled"}
+#: where the taut tube loses tension (``_Limit.where``), as the CLI names it
+WHERE = {"ring": "at the ring", "cylinder": "everywhere at once, as the uniform cylinder", "inside": "inside"}
 
 
 class NoEquilibrium(ParameterError):
@@ -244,6 +246,14 @@ class _Limit:
     state: object
     switch_charge: float = None   # charge where a relaxed curve passes from taut to wrinkled (continuously)
     branch: object = None
+    where: str = None             # how a tube loses tension: at the ring, or the whole tube as the cylinder
+
+    @property
+    def mode(self):
+        """What ends the curve, as far as it matters for the smoothness of the limit curve: the limit and, for
+        the taut tube's loss of tension, where (``TubeFamily.limit``). The limit curve is smooth between forces
+        of one mode and has a corner where the mode changes."""
+        return self.reason if self.where is None else f"{self.reason} ({self.where})"
 
 
 class TubeFamily:
@@ -290,12 +300,42 @@ class TubeFamily:
                 # met while taut (the curve has a corner between them): named apart
                 out = _Limit(c.end_reason + "_wrinkled", c.end, switch_charge=lot.charge,
                              branch=CylinderBranch(self.solver.tube, f, self.gent_margin))
+        elif c.end_reason == "loss_of_tension":
+            from .wrinkling import onset
+
+            # two different states: the ring's hoop stress reaches zero first (the rest of the tube still taut),
+            # or the whole tube becomes the uniform cylinder at the clamped membrane's loss of tension, its hoop
+            # stress zero everywhere at once (L/B below ``wrinkling.critical_aspect``, which grows with the force)
+            o = onset(c.end)
+            out = _Limit(c.end_reason, c.end, where="cylinder" if o.cylinder else "ring" if o.at_ring else "inside")
         else:
             out = _Limit(c.end_reason, c.end)
         if c.end_reason == "snap_through":  # cannot happen without stop_at_snap_through; guard the contract
             raise SolverError(f"the curve at force {f:g} ended at a snap-through")
         self._limits[f] = out
         return out
+
+    def switch_quantity(self, mode_a, mode_b):
+        """A function of the force, positive where the first limit is ``mode_a``, negative where it is
+        ``mode_b`` and smooth across the switch, for a switch that the limits' margins cannot locate; None for
+        the others (``_switch``). Between the ring's loss of tension and the cylinder's the margins all vanish
+        on the cylinder's side; the switch is where the tube's L/B equals ``wrinkling.critical_aspect`` (the
+        length at which the cylinder's linearised equations first have a non-uniform solution; ValueError where
+        there is none)."""
+        pair = {mode_a, mode_b}
+        if pair != {"loss_of_tension (ring)", "loss_of_tension (cylinder)"}:
+            return None
+        from .wrinkling import critical_aspect
+
+        tube, sign = self.solver.tube, 1.0 if mode_a == "loss_of_tension (ring)" else -1.0
+
+        def h(f):
+            la = critical_aspect(self.solver.mat, tube.prestretch, f)
+            if la is None:
+                raise ValueError(f"no critical length at force {f:g}")
+            return sign * (tube.aspect - la)
+
+        return h
 
     def at_charge(self, f, q, guess=None, upper=None):
         """The state holding charge q at force f on the curve below its first limit: ``solve_charge`` (warm from
@@ -327,7 +367,10 @@ class TubeFamily:
 @dataclass
 class Piece:
     """One piece of the boundary: ``kind`` (force_max, force_min, rest, or the limit that bounds it), the force
-    interval (limit and rest pieces) or the charge interval (force pieces), and the states at the points."""
+    interval (limit and rest pieces) or the charge interval (force pieces), and the states at the points.
+    ``mode`` is the limit's mode on a limit piece (``_Limit.mode``: the limit and ``where`` the tube meets it);
+    ``work_err`` the error estimate of ``work_qphi`` (``line_integral_and_error``); ``n`` its Chebyshev
+    intervals (per part)."""
 
     kind: str
     f: np.ndarray
@@ -336,6 +379,10 @@ class Piece:
     l: np.ndarray
     work_qphi: float = 0.0   # int phi dq along the piece, in the cycle's direction
     work_lf: float = 0.0     # int f dl along the piece, in the cycle's direction
+    work_err: float = 0.0    # estimate of the error of work_qphi
+    n: int = 0
+    mode: str = None
+    where: str = None
 
     def as_dict(self):
         return {"kind": self.kind, "label": LABELS.get(self.kind, self.kind), "force": self.f.tolist(),
@@ -345,9 +392,11 @@ class Piece:
 @dataclass
 class Envelope:
     """The result of ``envelope``. ``area`` is the largest electrical energy per cycle in units of
-    2 pi mu B^2 H (= -loop(phi dq) around the boundary in the generating direction); ``area_lf`` the same from
-    loop(f dl); ``pieces`` the boundary in cycle order (f_max curve up, limit curve, f_min curve down, rest curve);
-    ``limits`` the (f_from, f_to, reason) parts of the limit curve; ``injective`` whether the checks of the
+    2 pi mu B^2 H (= -loop(phi dq) around the boundary in the generating direction); ``area_error`` an estimate
+    of its quadrature error that bounds it (the sum over the pieces of the change from half their points);
+    ``area_lf`` the same area from loop(f dl), a consistency check (``quadrature_gap``); ``pieces`` the
+    boundary in cycle order (f_max curve up, limit curve, f_min curve down, rest curve); ``limits`` the
+    (f_from, f_to, reason) parts of the limit curve, each smooth; ``injective`` whether the checks of the
     construction held (None where not checked), with ``max_dphi_df`` the largest d phi/d f|_q seen (< 0 needed)."""
 
     f_min: float
@@ -360,11 +409,19 @@ class Envelope:
     max_dphi_df: float
     runtime_s: float
     resolution: dict = field(default_factory=dict)
+    area_error: float = None
 
     @property
     def quadrature_gap(self):
-        """|area - area_lf| / area: the two loop integrals' disagreement."""
+        """|area - area_lf| / area: the two loop integrals' disagreement, a consistency check of the construction
+        and of the states (both loops integrate the same sampled boundary, so it is no error estimate: see
+        ``area_error``)."""
         return abs(self.area - self.area_lf) / abs(self.area)
+
+    @property
+    def area_rel_error(self):
+        """``area_error`` relative to the area."""
+        return self.area_error / abs(self.area)
 
     def piece(self, kind):
         return [p for p in self.pieces if p.kind == kind][0]
@@ -394,9 +451,12 @@ class Envelope:
         return out
 
     def summary(self):
-        return {"force_min": self.f_min, "force_max": self.f_max, "area": self.area, "area_from_l_f": self.area_lf,
+        lim = [p for p in self.pieces if p.kind not in ("force_max", "force_min", "rest")]
+        return {"force_min": self.f_min, "force_max": self.f_max, "area": self.area,
+                "area_error_estimate": self.area_error, "area_from_l_f": self.area_lf,
                 "quadrature_gap": self.quadrature_gap,
-                "limits": [{"force_from": a, "force_to": b, "reason": r} for a, b, r in self.limits],
+                "limits": [{"force_from": a, "force_to": b, "reason": r, "where": p.where}
+                           for (a, b, r), p in zip(self.limits, lim)],
                 "corners": {k: {"charge": float(self.piece(k).q[-1 if k == "force_max" else 0]),
                                 "voltage": float(self.piece(k).phi[-1 if k == "force_max" else 0]),
                                 "separation": float(self.piece(k).l[-1 if k == "force_max" else 0])}
@@ -416,12 +476,30 @@ def _check_rest(family, f, name):
     return st
 
 
-def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
+#: the relative error of the area that ``envelope`` refines its boundary pieces to by default
+AREA_RTOL = 1e-6
+#: at most this many doublings of a piece's points when refining
+MAX_DOUBLINGS = 4
+
+
+def resolution(boundary_points):
+    """``envelope``'s resolution keywords for ``boundary_points`` Chebyshev intervals along the force curves and
+    half as many (at least 4) along the limit and rest curves, each made even (``line_integral_and_error``)."""
+    n = int(boundary_points)
+    half = max(4, n // 2)
+    return {"n_curve": n + n % 2, "n_limit": half + half % 2, "n_rest": half + half % 2}
+
+
+def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_RTOL):
     """The envelope of allowable states of ``family`` (a ``TubeFamily`` or a flat membrane) for forces in
     [f_min, f_max] (normalised). ``n_curve`` Chebyshev intervals along each force curve (in charge), ``n_limit``
-    along each smooth part of the limit curve and ``n_rest`` along the rest curve (in force). Returns an
-    ``Envelope``; raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that has no allowable
-    state, SolverError when the solver fails inside it. See the module docstring for the construction."""
+    along each smooth part of the limit curve and ``n_rest`` along the rest curve (in force), all even. With
+    ``rtol`` (None: off) a piece whose error estimate exceeds its share of ``rtol`` times the area is computed
+    again on twice the points (the old ones kept), up to ``MAX_DOUBLINGS`` times. Returns an ``Envelope`` (with
+    ``area_error``, which bounds the quadrature error; ``resolution`` the intervals each piece ended with);
+    raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that has no allowable state or an
+    odd or too small resolution, SolverError when the solver fails inside it. See the module docstring for the
+    construction."""
     t0 = time.perf_counter()
     f_min = check_range("force-min P/(2 pi mu B H)", f_min, lo=0.0, lo_open=True)
     f_max = check_range("force-max P/(2 pi mu B H)", f_max, lo=0.0, lo_open=True)
@@ -432,8 +510,10 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
         check_range("force-min P/(2 pi mu B H)", f_min, *rng)
         check_range("force-max P/(2 pi mu B H)", f_max, *rng)
     for n, name in ((n_curve, "n_curve"), (n_limit, "n_limit"), (n_rest, "n_rest")):
-        if int(n) != n or n < 2:
-            raise ParameterError(f"{name} = {n!r} is out of range: it must be a whole number >= 2")
+        if int(n) != n or n < 2 or n % 2:
+            raise ParameterError(f"{name} = {n!r} is out of range: it must be an even whole number >= 2")
+    if rtol is not None:
+        check_range("rtol", rtol, lo=0.0, lo_open=True)
 
     # the ends of the force range: a taut rest state inside every limit
     bad = {}
@@ -452,71 +532,116 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
         raise ParameterError(f"{name} = {f:g} is out of range: the rest state there is past the {why} limit; "
                              f"it must be {'>' if name == 'force-min' else '<'} {edge:.8g}")
 
-    # the limit curve, split where its limit changes
+    # the limit curve, split where its mode changes (the limit, or where the tube meets it): a corner
     nodes = cheb_points(f_min, f_max, n_limit)
-    reasons = [family.limit(f).reason for f in nodes]
+    modes = [family.limit(f).mode for f in nodes]
     cuts = [f_min]
     for i in range(n_limit):
-        if reasons[i] != reasons[i + 1]:
-            # a corner of the limit curve: an error delta in its force costs O(delta^2) in the area
-            fs = _switch(family, nodes[i], nodes[i + 1], reasons[i], tol=1e-7 * (f_max - f_min))
-            qa, qb = (family.limit(fs + d * 1e-7 * (f_max - f_min)).state.charge for d in (-1, 1))
+        if modes[i] != modes[i + 1]:
+            # an error delta in the corner's force costs O(delta^2) in the area
+            tol = 1e-7 * (f_max - f_min)
+            fs, singular = _switch(family, nodes[i], nodes[i + 1], modes[i], modes[i + 1], tol=tol)
+            if singular:
+                # both modes meet there in one state (a bifurcation of the taut states, where no curve
+                # converges): cut beside it, at an error O(tol^2)
+                cuts.append(fs + 0.5 * tol)
+                continue
+            qa, qb = (family.limit(fs + d * tol).state.charge for d in (-1, 1))
             if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
+                what = (f"{modes[i]} below it, {modes[i + 1]} above" if modes[i].split()[0] == "loss_of_tension"
+                        and modes[i + 1].split()[0] == "loss_of_tension" else
+                        "the relaxed region changes there between a continuous passage into the wrinkled "
+                        "cylinder and a snap")
                 raise SolverError(f"the limit curve is discontinuous at force {fs:.8g} (charge {qa:.6g} against "
-                                  f"{qb:.6g}): the relaxed region changes there between a continuous passage into "
-                                  "the wrinkled cylinder and a snap; compute the envelope on each side of it",
-                                  value=fs)
+                                  f"{qb:.6g}: {what}); compute the envelope on each side of it", value=fs)
             cuts.append(fs)
     cuts.append(f_max)
-    parts = []
-    for a, b in zip(cuts[:-1], cuts[1:]):
-        fs = cheb_points(a, b, n_limit)[::-1]     # in the cycle's direction, f_max -> f_min
-        lims = [family.limit(f) for f in fs]
-        kinds = {x.reason for x in lims[1:-1]} or {lims[0].reason}
-        if len(kinds) > 1:
-            raise SolverError(f"the limit changes more than once between forces {a:.6g} and {b:.6g}: "
-                              f"{sorted(kinds)}; use more points (n_limit)")
-        st = [x.state for x in lims]
-        parts.append(_piece(kinds.pop(), fs, st))
-    pieces_lim = parts[::-1]  # f_max first
 
-    # the force curves, in charge, and the rest curve, in force
-    legs = {}
-    for kind, f in (("force_max", f_max), ("force_min", f_min)):
-        legs[kind] = _force_curve(family, f, n_curve, kind)
-    fr = cheb_points(f_min, f_max, n_rest)
-    rest = _piece("rest", fr, [family.rest(f) for f in fr])
-    rest.work_lf = line_integral(rest.l, rest.f)
-
-    pm, pn = legs["force_max"], legs["force_min"]
-    pm.work_lf = f_max * (pm.l[-1] - pm.l[0])
-    pn.work_lf = f_min * (pn.l[-1] - pn.l[0])
-    pieces = [pm] + pieces_lim + [pn, rest]
+    # each piece as a function of its resolution (the states at the old points are kept: the points are nested)
+    builders, ns = [], []
+    at_charge = {}
+    for kind, f in (("force_max", f_max),):
+        builders.append(lambda n, f=f, kind=kind: _force_curve(family, f, n, kind, at_charge))
+        ns.append(n_curve)
+    for a, b in list(zip(cuts[:-1], cuts[1:]))[::-1]:      # f_max first
+        builders.append(lambda n, a=a, b=b: _limit_piece(family, a, b, n))
+        ns.append(n_limit)
+    builders.append(lambda n: _force_curve(family, f_min, n, "force_min", at_charge))
+    ns.append(n_curve)
+    builders.append(lambda n: _rest_piece(family, f_min, f_max, n))
+    ns.append(n_rest)
+    pieces = [b(n) for b, n in zip(builders, ns)]
+    if rtol is not None:
+        # each piece's share of the tolerance; the area of the first pass sets it
+        share = rtol * abs(sum(p.work_qphi for p in pieces)) / len(pieces)
+        for i, (b, n) in enumerate(zip(builders, ns)):
+            for _ in range(MAX_DOUBLINGS):
+                if pieces[i].work_err <= share:
+                    break
+                n *= 2
+                pieces[i] = b(n)
+            ns[i] = n
+    pm, pn, rest = pieces[0], pieces[-2], pieces[-1]
+    pieces_lim = pieces[1:-2]
     W_q = sum(p.work_qphi for p in pieces)     # electrical work done on the tube around the cycle
     W_l = sum(p.work_lf for p in pieces)       # mechanical work done on it
+    err = sum(p.work_err for p in pieces)
     limits = [(float(p.f[0]), float(p.f[-1]), p.kind) for p in pieces_lim]
     inj, dmax = _check_injective(family, pieces, cuts)
-    res = {"n_curve": n_curve, "n_limit": n_limit, "n_rest": n_rest}
+    res = {"n_curve": max(ns[0], ns[-2]), "n_limit": max(ns[1:-2]), "n_rest": ns[-1], "n_per_piece": ns}
     grid = getattr(pm, "_grid", None)
     if grid is not None:
         res["tube_intervals"] = grid
-    return Envelope(f_min, f_max, -W_q, W_l, pieces, limits, inj, dmax, time.perf_counter() - t0, res)
+    return Envelope(f_min, f_max, -W_q, W_l, pieces, limits, inj, dmax, time.perf_counter() - t0, res, err)
+
+
+def line_integral_and_error(x, y):
+    """``line_integral`` of y dx on the n + 1 Chebyshev-Lobatto points given (n even), and an estimate of its
+    error: the change from the same integral on every other point (the Chebyshev-Lobatto points of n / 2). The
+    error of an analytic path falls geometrically with n, so the error at n is far below that at n / 2, which
+    the change measures: the estimate bounds the error as soon as the points resolve the path at all."""
+    w = line_integral(x, y)
+    return w, abs(w - line_integral(x[::2], y[::2]))
 
 
 def _piece(kind, fs, states):
     p = Piece(kind, np.asarray(fs, dtype=float), np.array([s.charge for s in states]),
-              np.array([s.voltage for s in states]), np.array([s.separation for s in states]))
+              np.array([s.voltage for s in states]), np.array([s.separation for s in states]),
+              n=len(states) - 1)
     p.states = states
-    if kind not in ("rest",):
-        p.work_qphi = line_integral(p.q, p.phi)
-        p.work_lf = line_integral(p.l, p.f) if kind not in ("force_max", "force_min") else 0.0
     return p
 
 
-def _force_curve(family, f, n, kind):
+def _limit_piece(family, a, b, n):
+    """The limit curve between the forces a < b (one mode: smooth), sampled at n + 1 Chebyshev points of the force,
+    in the cycle's direction (f_max to f_min). Raises SolverError if its mode changes inside."""
+    fs = cheb_points(a, b, n)[::-1]
+    lims = [family.limit(f) for f in fs]
+    modes = {x.mode for x in lims[1:-1]} or {lims[0].mode}
+    if len(modes) > 1:
+        raise SolverError(f"the limit changes more than once between forces {a:.6g} and {b:.6g}: "
+                          f"{sorted(modes)}; use more points (n_limit)")
+    mid = lims[len(lims) // 2]
+    p = _piece(mid.reason, fs, [x.state for x in lims])
+    p.mode, p.where = mid.mode, mid.where
+    p.work_qphi, p.work_err = line_integral_and_error(p.q, p.phi)
+    p.work_lf = line_integral(p.l, p.f)
+    return p
+
+
+def _rest_piece(family, f_min, f_max, n):
+    """The rest curve (q = 0) from f_min to f_max at n + 1 Chebyshev points of the force: no electrical work."""
+    fr = cheb_points(f_min, f_max, n)
+    p = _piece("rest", fr, [family.rest(f) for f in fr])
+    p.work_lf = line_integral(p.l, p.f)
+    return p
+
+
+def _force_curve(family, f, n, kind, cache=None):
     """The curve at force f from q = 0 to the first limit (up for force_max, down for force_min), sampled at
     Chebyshev points of the charge (two parts if a relaxed curve passes continuously into the wrinkled
-    cylinder: the curve has a corner there)."""
+    cylinder: the curve has a corner there). ``cache`` keeps the states by (force, charge) for a refinement."""
+    cache = {} if cache is None else cache
     lim = family.limit(f)
     qe = lim.state.charge
     bounds = [0.0, qe] if lim.switch_charge is None else [0.0, lim.switch_charge, qe]
@@ -527,18 +652,22 @@ def _force_curve(family, f, n, kind):
         for q in cheb_points(a, b, n):
             if q == qe:
                 st = lim.state
+            elif (f, q) in cache:
+                st = cache[f, q]
             else:
-                st = family.at_charge(f, q, guess=guess, upper=lim.state)
+                st = cache[f, q] = family.at_charge(f, q, guess=guess, upper=lim.state)
             part.append(st)
             guess = st
         states.append(part)
         qs.append(cheb_points(a, b, n))
-    work = sum(line_integral(q, np.array([s.voltage for s in part])) for q, part in zip(qs, states))
+    works = [line_integral_and_error(q, np.array([s.voltage for s in part])) for q, part in zip(qs, states)]
     allst = [s for part in states for s in part]
     p = Piece(kind, np.full(len(allst), f), np.concatenate(qs), np.array([s.voltage for s in allst]),
-              np.array([s.separation for s in allst]))
+              np.array([s.separation for s in allst]), n=n)
     p.states = allst
-    p.work_qphi = work
+    p.work_qphi = sum(w for w, _ in works)
+    p.work_err = sum(e for _, e in works)
+    p.work_lf = f * (p.l[-1] - p.l[0])
     solver = getattr(lim.state, "solver", None)
     if solver is not None:
         p._grid = solver.grid.n
@@ -546,43 +675,55 @@ def _force_curve(family, f, n, kind):
         for a in ("q", "phi", "l"):
             setattr(p, a, getattr(p, a)[::-1])
         p.states = p.states[::-1]
-        p.work_qphi = -work
+        p.work_qphi = -p.work_qphi
+        p.work_lf = -p.work_lf
     return p
 
 
-def _switch(family, a, b, reason_a, tol):
-    """Force in (a, b) where the first limit changes from ``reason_a`` (at a) to another (at b), to ``tol``.
-
-    At the switch both limits are met at once. So h(f) = (margin of the other limit at the state where the curve
-    meets its first limit), signed + while the first limit is ``reason_a`` and - after, is continuous and
-    vanishes there: Brent's method on h takes about 8 curves where bisection on the name takes 25. If a margin
-    cannot be evaluated (wrinkled states), bisection on the name."""
-    reason_b = family.limit(b).reason
+def _switch(family, a, b, mode_a, mode_b, tol):
+    """Force in (a, b) where the first limit changes from ``mode_a`` (at a) to ``mode_b`` (at b), to ``tol``, by
+    Brent's method on a quantity that changes sign there: the family's ``switch_quantity`` for the pair if it has
+    one, else the margins' h(f) = (margin of the other limit at the state where the curve meets its first limit),
+    signed + while the first limit is ``mode_a`` and - after; continuous, it vanishes at the switch, where both
+    limits are met at once (about 8 curves where bisection on the name takes 25). If neither can be evaluated
+    (wrinkled states, the same limit met elsewhere), bisection on the mode. Returns (force, singular): singular
+    for a switch located by the family's quantity (a function of the force alone: no curves traced, located to
+    round-off), where both modes meet in one state that is a bifurcation (``TubeFamily.switch_quantity``)."""
+    fam_h = getattr(family, "switch_quantity", lambda *m: None)(mode_a, mode_b)
+    if fam_h is not None:
+        try:
+            return brentq(fam_h, a, b, xtol=1e-15, rtol=1e-15), True
+        except ValueError:   # no sign change: this pair of modes switches elsewhere than the quantity says
+            pass
+    h = None
+    reason_a, reason_b = family.limit(a).reason, family.limit(b).reason
 
     def key(r):
         return r.replace("_wrinkled", "")
 
-    def h(f):
+    def margin_h(f):
         lim = family.limit(f)
         g = family.margins(lim.state)
-        if lim.reason == reason_a:
+        if lim.mode == mode_a:
             return g[key(reason_b)]
-        if lim.reason == reason_b:
+        if lim.mode == mode_b:
             return -g[key(reason_a)]
-        raise KeyError(lim.reason)
+        raise KeyError(lim.mode)
 
+    if h is None and key(reason_a) != key(reason_b):
+        h = margin_h
     try:
-        if key(reason_a) != key(reason_b):
-            return brentq(h, a, b, xtol=tol, rtol=1e-15)
+        if h is not None:
+            return brentq(h, a, b, xtol=tol, rtol=1e-15), False
     except (KeyError, ValueError, SolverError, AttributeError):
         pass
     while b - a > tol:
         m = 0.5 * (a + b)
-        if family.limit(m).reason == reason_a:
+        if family.limit(m).mode == mode_a:
             a = m
         else:
             b = m
-    return 0.5 * (a + b)
+    return 0.5 * (a + b), False
 
 
 def _rest_edge(family, f_min, f_max, why, inside_at_max):
@@ -677,8 +818,7 @@ def design_map(breakdown, mu, density, jlim=120.0, aspects=MAP_ASPECTS, prestret
             for b in prestretches:
                 row = {"aspect": a, "prestretch": b, "force_min": ratio * fmax, "force_max": fmax}
                 try:
-                    e = tube_envelope(Tube(a, b, jlim), ratio * fmax, fmax, breakdown=breakdown, n_curve=n,
-                                      n_limit=max(4, n // 2), n_rest=max(4, n // 2))
+                    e = tube_envelope(Tube(a, b, jlim), ratio * fmax, fmax, breakdown=breakdown, **resolution(n))
                     row.update(area=e.area, J_per_g=specific_energy(e.area, a, mu, density),
                                limits="+".join(dict.fromkeys(r for _, _, r in e.limits)), error=None,
                                runtime_s=e.runtime_s)

@@ -177,7 +177,8 @@ ENVELOPE_UNITS = {"aspect": "1", "prestretch": "1", "force_min": "1", "force_max
 ENVELOPE_DEFAULTS = {"force_min": 0.05, "jlim": 120.0, "breakdown": None, "breakdown_exponent": None,
                      "gent_margin": 0.01, "past_loss_of_tension": False, "nodes": None, "boundary_points": 32}
 #: the keys of ``Envelope.summary()`` (the envelope part of ``detube envelope --json``)
-ENVELOPE_OUTPUTS = {"force_min": "float", "force_max": "float", "area": "float", "area_from_l_f": "float",
+ENVELOPE_OUTPUTS = {"force_min": "float", "force_max": "float", "area": "float", "area_error_estimate": "float",
+                    "area_from_l_f": "float",
                     "quadrature_gap": "float", "limits": "json", "corners": "json", "injective": "bool",
                     "max_dphi_df_at_fixed_charge": "float", "runtime_s": "float", "resolution": "json"}
 
@@ -186,7 +187,7 @@ def envelope_case(params):
     """One envelope case: ``detube envelope``'s area and limits for a normalised tube and force range (the
     boundary resolution as the command's: ``boundary_points`` along the force curves, half along the others)."""
     from ..breakdown import from_options
-    from ..envelope import tube_envelope
+    from ..envelope import resolution, tube_envelope
     from ..tube import Tube
 
     p = params
@@ -194,7 +195,7 @@ def envelope_case(params):
     n = p["boundary_points"]
     env = tube_envelope(Tube(p["aspect"], p["prestretch"], p["jlim"]), p["force_min"], p["force_max"], breakdown=bd,
                         gent_margin=p["gent_margin"], relaxed=p["past_loss_of_tension"], nodes=p["nodes"],
-                        n_curve=n, n_limit=max(4, n // 2), n_rest=max(4, n // 2))
+                        **resolution(n))
     return env.summary()
 
 
