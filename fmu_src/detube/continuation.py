@@ -171,10 +171,13 @@ class _Tracer:
             out.pop(k, None)
         return out
 
-    def locate(self, state, t, ds, kind, g0, g1):
+    def locate(self, state, t, ds, kind, g0, g1, curv=None):
         """Zero of indicator ``kind`` on the step from ``state`` along ``t``, as (state, tangent): Brent's method
         (``scipy.optimize.brentq``) on the arclength of the step, bracketed by the values g0 at the start and g1
         at the end (of opposite signs, or g1 zero), each trial a fully converged corrector, to 1e-12 of the step.
+        The trials use the step's own predictor (``curv``): with another one the trial at the full step is
+        another state than the one g1 was taken at, the indicator jumps there, and Brent's method ends on the
+        jump: an event located short of where the indicator crosses zero.
 
         Why Brent: an indicator is a minimum over the tube and can have a kink - a flat minimum elsewhere while
         the ring's value crosses zero (L/B = 20: a plateau at +1.2e-7 in the uniaxial middle) - where a regula
@@ -190,14 +193,14 @@ class _Tracer:
                 return g0
             if c == ds:
                 return g1
-            st = self.correct(state, t, c)
+            st = self.correct(state, t, c, curv)
             tc = self.tangent(st, t)
             seen[c] = (st, tc)
             return self.indicators(st, tc)[kind]
 
         c = brentq(g, 0.0, ds, xtol=1e-12 * abs(ds), maxiter=120, full_output=True, disp=False)[0]
         if c not in seen:  # the zero at an end of the step (g1 = 0), or a root brentq did not evaluate
-            st = self.correct(state, t, c)
+            st = self.correct(state, t, c, curv)
             seen[c] = (st, self.tangent(st, t))
         return seen[c]
 
@@ -253,7 +256,7 @@ class _Tracer:
                 # the first event along the step ends or interrupts it
                 found = []
                 for k in crossed:
-                    st, tk = self.locate(state, t, ds, k, g[k], gn[k])
+                    st, tk = self.locate(state, t, ds, k, g[k], gn[k], curv)
                     found.append((s_of(state, st, t, self.wy), k, st, tk))
                 found.sort(key=lambda x: x[0])
                 _, kind, st, tk = found[0]

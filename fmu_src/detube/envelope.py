@@ -33,8 +33,10 @@ force would need q_lim(f) to be multivalued, which the construction reports if i
    the limit curve (the states at the first limit as f goes from f_max to f_min), the curve at f_min back to
    q = 0, and the edge q = 0, which maps to the single point q = phi = 0. So in the (q, phi) plane the region is
    the curvilinear triangle of Koh et al.: the two force curves from the origin, closed by the limit curve. Where
-   the limit changes (breakdown at some forces, loss of tension at others) the limit curve has a corner; it is
-   split there (the switching force found by bisection to 1e-7 of the force range) and each part is smooth.
+   the limit changes (breakdown at some forces, loss of tension at others), or the state at the limit changes
+   character (a tube loses tension at its ring below a force and as the whole uniform cylinder above it, where
+   its L/B is below ``wrinkling.critical_aspect``, which grows with the force), the limit curve has a corner;
+   it is split there (the switching force found by Brent's method: ``_switch``) and each part is smooth.
 3. *The area is the largest energy per cycle.* On the equilibrium manifold the free energy F (elastic energy +
    q phi / 2) satisfies dF = f dl + phi dq, so around any closed path  loop(f dl) = -loop(phi dq): the mechanical
    work taken in equals the electrical work given out. A quasi-static cycle through allowable states is a closed
@@ -53,8 +55,14 @@ How accurate, and how it fails
 Each piece of the boundary is sampled at Chebyshev-Lobatto points of its parameter (charge on the force curves,
 force on the limit and rest curves) and integrated exactly on the interpolating polynomial: the error falls
 geometrically with the number of points while the piece is analytic (the states are analytic in the loads while
-taut). The solver's own grid (``TubeSolver``, refined as needed) contributes its discretisation error, about
-1e-9 by default. ``detube bench envelope`` prints the error against run time for both resolutions.
+taut and of one mode). Every other point is the Chebyshev-Lobatto set of half as many, so each piece also gives
+its integral at half its points for free; the change between the two bounds the error at the full points (which
+is far smaller while the convergence is geometric), and their sum over the pieces is ``Envelope.area_error``. A
+piece whose change exceeds its share of ``rtol`` (1e-6) of the area is computed again on twice its points (the old
+states kept). A piece that is not smooth (a corner missed) shows as an estimate that does not fall, and the
+command line warns. The solver's own grid (``TubeSolver``, refined as needed) contributes its discretisation
+error, about 1e-9 by default, which the estimate does not contain. ``detube bench envelope`` prints the error,
+the estimate and the run time for both resolutions.
 
 A force range with no taut rest state at one of its ends raises ``NoEquilibrium`` (a ParameterError: bad input);
 one whose rest states are all past a limit raises ``EmptyEnvelope``, naming the limit. A solver failure inside
@@ -111,9 +119,12 @@ class EmptyEnvelope(ParameterError):
 
 # ----------------------------------------------------------------------------------------------- quadrature
 def cheb_points(a, b, n):
-    """n + 1 Chebyshev-Lobatto points on [a, b], ascending."""
+    """n + 1 Chebyshev-Lobatto points on [a, b], ascending, the ends exactly a and b (those of n / 2 are every
+    other one, exactly)."""
     x = -np.cos(np.pi * np.arange(n + 1) / n)
-    return a + 0.5 * (b - a) * (x + 1.0)
+    out = a + 0.5 * (b - a) * (x + 1.0)
+    out[0], out[-1] = a, b
+    return out
 
 
 def _fit(values):
@@ -532,30 +543,7 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_
         raise ParameterError(f"{name} = {f:g} is out of range: the rest state there is past the {why} limit; "
                              f"it must be {'>' if name == 'force-min' else '<'} {edge:.8g}")
 
-    # the limit curve, split where its mode changes (the limit, or where the tube meets it): a corner
-    nodes = cheb_points(f_min, f_max, n_limit)
-    modes = [family.limit(f).mode for f in nodes]
-    cuts = [f_min]
-    for i in range(n_limit):
-        if modes[i] != modes[i + 1]:
-            # an error delta in the corner's force costs O(delta^2) in the area
-            tol = 1e-7 * (f_max - f_min)
-            fs, singular = _switch(family, nodes[i], nodes[i + 1], modes[i], modes[i + 1], tol=tol)
-            if singular:
-                # both modes meet there in one state (a bifurcation of the taut states, where no curve
-                # converges): cut beside it, at an error O(tol^2)
-                cuts.append(fs + 0.5 * tol)
-                continue
-            qa, qb = (family.limit(fs + d * tol).state.charge for d in (-1, 1))
-            if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
-                what = (f"{modes[i]} below it, {modes[i + 1]} above" if modes[i].split()[0] == "loss_of_tension"
-                        and modes[i + 1].split()[0] == "loss_of_tension" else
-                        "the relaxed region changes there between a continuous passage into the wrinkled "
-                        "cylinder and a snap")
-                raise SolverError(f"the limit curve is discontinuous at force {fs:.8g} (charge {qa:.6g} against "
-                                  f"{qb:.6g}: {what}); compute the envelope on each side of it", value=fs)
-            cuts.append(fs)
-    cuts.append(f_max)
+    cuts = _limit_cuts(family, f_min, f_max, n_limit)
 
     # each piece as a function of its resolution (the states at the old points are kept: the points are nested)
     builders, ns = [], []
@@ -593,6 +581,46 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_
     if grid is not None:
         res["tube_intervals"] = grid
     return Envelope(f_min, f_max, -W_q, W_l, pieces, limits, inj, dmax, time.perf_counter() - t0, res, err)
+
+
+def _limit_cuts(family, f_min, f_max, n):
+    """The forces f_min < ... < f_max between which the limit curve has one mode (``_Limit.mode``): smooth. Each
+    part is sampled at its n + 1 Chebyshev points (those of its piece: traced once); where two neighbours differ
+    the switch between them is located (``_switch``) and both sides are looked at again, so that a mode met
+    only between two points of a longer part is found on the shorter one. Raises SolverError where the limit
+    curve is discontinuous or changes its mode more than 4 n times."""
+    tol = 1e-7 * (f_max - f_min)   # an error delta in a corner's force costs O(delta^2) in the area
+    done, todo = [], [(f_min, f_max)]
+    while todo:
+        a, b = todo.pop()
+        fs = cheb_points(a, b, n)
+        modes = [family.limit(f).mode for f in fs]
+        # the mode at a cut is either side's (both meet there): only the range's own ends count
+        idx = [i for i in range(n + 1) if (0 < i < n) or fs[i] in (f_min, f_max)]
+        k = next((j for j in range(len(idx) - 1) if modes[idx[j]] != modes[idx[j + 1]]), None)
+        if k is None:
+            done.append((a, b))
+            continue
+        if len(done) + len(todo) > 4 * n:
+            raise SolverError(f"the limit curve changes its mode more than {4 * n} times between forces "
+                              f"{f_min:.6g} and {f_max:.6g}")
+        lo, hi = fs[idx[k]], fs[idx[k + 1]]
+        ma, mb = modes[idx[k]], modes[idx[k + 1]]
+        fs_, singular = _switch(family, lo, hi, ma, mb, tol=tol)
+        if singular:
+            # both modes meet there in one state (a bifurcation of the taut states, where no curve converges):
+            # cut beside it, at an error O(tol^2)
+            fs_ += 0.5 * tol
+        else:
+            qa, qb = (family.limit(fs_ + d * tol).state.charge for d in (-1, 1))
+            if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
+                what = (f"{ma} below it, {mb} above" if ma.startswith("loss_of_tension (") else
+                        "the relaxed region changes there between a continuous passage into the wrinkled "
+                        "cylinder and a snap")
+                raise SolverError(f"the limit curve is discontinuous at force {fs_:.8g} (charge {qa:.6g} against "
+                                  f"{qb:.6g}: {what}); compute the envelope on each side of it", value=fs_)
+        todo += [(a, fs_), (fs_, b)]
+    return [f_min] + sorted(b for _, b in done)
 
 
 def line_integral_and_error(x, y):
