@@ -225,7 +225,7 @@ def test_tube_whose_loss_of_tension_moves_from_the_ring_to_the_cylinder_against_
 
     e = tube_envelope(Tube(a, B), fmin, fmax)
     assert [x["where"] for x in e.summary()["limits"]] == ["cylinder", "ring"]
-    assert e.limits[0][1] == pytest.approx(fstar, abs=1e-6)   # the corner (cut beside the bifurcation)
+    assert e.limits[0][1] == pytest.approx(fstar, abs=1e-8)   # the corner
     assert abs(e.area - expected) <= e.area_error
     assert e.area_rel_error < 1e-6
     coarse = tube_envelope(Tube(a, B), fmin, fmax, n_curve=16, n_limit=8, n_rest=8, rtol=None)

@@ -57,9 +57,9 @@ force on the limit and rest curves) and integrated exactly on the interpolating 
 geometrically with the number of points while the piece is analytic (the states are analytic in the loads while
 taut and of one mode). Every other point is the Chebyshev-Lobatto set of half as many, so each piece also gives
 its integral at half its points for free; the change between the two bounds the error at the full points (which
-is far smaller while the convergence is geometric), and their sum over the pieces is ``Envelope.area_error``. A
-piece whose change exceeds its share of ``rtol`` (1e-6) of the area is computed again on twice its points (the old
-states kept). A piece that is not smooth (a corner missed) shows as an estimate that does not fall, and the
+is far smaller while the convergence is geometric), and their sum over the pieces is ``Envelope.area_error``. While
+their sum exceeds ``rtol`` (1e-6) of the area, the piece with the largest is computed again on twice its points
+(the old states kept). A piece that is not smooth (a corner missed) shows as an estimate that does not fall, and the
 command line warns. The solver's own grid (``TubeSolver``, refined as needed) contributes its discretisation
 error, about 1e-9 by default, which the estimate does not contain. ``detube bench envelope`` prints the error,
 the estimate and the run time for both resolutions.
@@ -348,6 +348,18 @@ class TubeFamily:
 
         return h
 
+    def switch_limit(self, f):
+        """The first limit at a switch that ``switch_quantity`` located, where no curve can be traced (the taut
+        states bifurcate there: within about 1e-6 of the force the tracer's grid refinement does not settle):
+        the one state both modes meet in, the uniform cylinder at the clamped membrane's loss of tension (closed
+        form, a ``FlatState``). Kept as the limit at f."""
+        b = self.solver.tube.prestretch
+        cyl = ClampedMembrane(self.solver.mat, b, aspect=self.aspect)
+        out = _Limit("loss_of_tension", cyl.state(membranes.clamped_loss_of_tension_stretch(self.solver.mat, b, f),
+                                                  f), where="cylinder")
+        self._limits[float(f)] = out
+        return out
+
     def at_charge(self, f, q, guess=None, upper=None):
         """The state holding charge q at force f on the curve below its first limit: ``solve_charge`` (warm from
         ``guess``, on finer grids while the discretisation error estimate asks), or the wrinkled cylinder past a
@@ -505,8 +517,9 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_
     """The envelope of allowable states of ``family`` (a ``TubeFamily`` or a flat membrane) for forces in
     [f_min, f_max] (normalised). ``n_curve`` Chebyshev intervals along each force curve (in charge), ``n_limit``
     along each smooth part of the limit curve and ``n_rest`` along the rest curve (in force), all even. With
-    ``rtol`` (None: off) a piece whose error estimate exceeds its share of ``rtol`` times the area is computed
-    again on twice the points (the old ones kept), up to ``MAX_DOUBLINGS`` times. Returns an ``Envelope`` (with
+    ``rtol`` (None: off), while the sum of the pieces' error estimates exceeds ``rtol`` times the area, the piece
+    with the largest is computed again on twice its points (the old ones kept), each up to ``MAX_DOUBLINGS``
+    times. Returns an ``Envelope`` (with
     ``area_error``, which bounds the quadrature error; ``resolution`` the intervals each piece ended with);
     raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that has no allowable state or an
     odd or too small resolution, SolverError when the solver fails inside it. See the module docstring for the
@@ -560,15 +573,16 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_
     ns.append(n_rest)
     pieces = [b(n) for b, n in zip(builders, ns)]
     if rtol is not None:
-        # each piece's share of the tolerance; the area of the first pass sets it
-        share = rtol * abs(sum(p.work_qphi for p in pieces)) / len(pieces)
-        for i, (b, n) in enumerate(zip(builders, ns)):
-            for _ in range(MAX_DOUBLINGS):
-                if pieces[i].work_err <= share:
-                    break
-                n *= 2
-                pieces[i] = b(n)
-            ns[i] = n
+        # the piece with the largest estimate on twice its points, while their sum exceeds rtol of the area
+        left = [MAX_DOUBLINGS] * len(pieces)
+        while sum(p.work_err for p in pieces) > rtol * abs(sum(p.work_qphi for p in pieces)):
+            can = [i for i in range(len(pieces)) if left[i]]
+            if not can:
+                break
+            i = max(can, key=lambda j: pieces[j].work_err)
+            ns[i] *= 2
+            left[i] -= 1
+            pieces[i] = builders[i](ns[i])
     pm, pn, rest = pieces[0], pieces[-2], pieces[-1]
     pieces_lim = pieces[1:-2]
     W_q = sum(p.work_qphi for p in pieces)     # electrical work done on the tube around the cycle
@@ -608,9 +622,7 @@ def _limit_cuts(family, f_min, f_max, n):
         ma, mb = modes[idx[k]], modes[idx[k + 1]]
         fs_, singular = _switch(family, lo, hi, ma, mb, tol=tol)
         if singular:
-            # both modes meet there in one state (a bifurcation of the taut states, where no curve converges):
-            # cut beside it, at an error O(tol^2)
-            fs_ += 0.5 * tol
+            family.switch_limit(fs_)   # both modes meet there in one state, where no curve can be traced
         else:
             qa, qb = (family.limit(fs_ + d * tol).state.charge for d in (-1, 1))
             if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
@@ -716,7 +728,8 @@ def _switch(family, a, b, mode_a, mode_b, tol):
     limits are met at once (about 8 curves where bisection on the name takes 25). If neither can be evaluated
     (wrinkled states, the same limit met elsewhere), bisection on the mode. Returns (force, singular): singular
     for a switch located by the family's quantity (a function of the force alone: no curves traced, located to
-    round-off), where both modes meet in one state that is a bifurcation (``TubeFamily.switch_quantity``)."""
+    round-off), where both modes meet in one state that is a bifurcation (``TubeFamily.switch_quantity``,
+    ``TubeFamily.switch_limit``)."""
     fam_h = getattr(family, "switch_quantity", lambda *m: None)(mode_a, mode_b)
     if fam_h is not None:
         try:
