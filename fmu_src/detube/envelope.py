@@ -100,7 +100,8 @@ from . import membranes
 #: what bounds each piece of the boundary, as the figure and the CLI name it
 LABELS = {"force_max": "largest force", "force_min": "smallest force", "rest": "no charge (rest)",
           "loss_of_tension": "loss of tension", "breakdown": "electrical breakdown", "gent_limit": "Gent limit",
-          "breakdown_wrinkled": "electrical breakdown, wrinkled", "gent_limit_wrinkled": "Gent limit, wrinkled"}
+          "breakdown_wrinkled": "electrical breakdown, wrinkled", "gent_limit_wrinkled": "Gent limit, wrinkled",
+          "limit_jump": "the curve where the limit jumps"}
 #: where the taut tube loses tension (``_Limit.where``), as the CLI names it
 WHERE = {"ring": "at the ring", "cylinder": "everywhere at once, as the uniform cylinder", "inside": "inside"}
 
@@ -452,7 +453,7 @@ class Envelope:
     def limit_at(self, f):
         """(q, phi, l) on the limit curve at force f, from the interpolating polynomials of its parts."""
         for p in self.pieces:
-            if p.kind in ("force_max", "force_min", "rest"):
+            if p.kind in ("force_max", "force_min", "rest", "limit_jump"):
                 continue
             a, b = p.f.min(), p.f.max()
             if a - 1e-14 <= f <= b + 1e-14:
@@ -474,7 +475,7 @@ class Envelope:
         return out
 
     def summary(self):
-        lim = [p for p in self.pieces if p.kind not in ("force_max", "force_min", "rest")]
+        lim = [p for p in self.pieces if p.kind not in ("force_max", "force_min", "rest", "limit_jump")]
         return {"force_min": self.f_min, "force_max": self.f_max, "area": self.area,
                 "area_error_estimate": self.area_error, "area_from_l_f": self.area_lf,
                 "quadrature_gap": self.quadrature_gap,
@@ -556,7 +557,7 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_
         raise ParameterError(f"{name} = {f:g} is out of range: the rest state there is past the {why} limit; "
                              f"it must be {'>' if name == 'force-min' else '<'} {edge:.8g}")
 
-    cuts = _limit_cuts(family, f_min, f_max, n_limit)
+    parts, jumps = _limit_cuts(family, f_min, f_max, n_limit)
 
     # each piece as a function of its resolution (the states at the old points are kept: the points are nested)
     builders, ns = [], []
@@ -564,8 +565,11 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_
     for kind, f in (("force_max", f_max),):
         builders.append(lambda n, f=f, kind=kind: _force_curve(family, f, n, kind, at_charge))
         ns.append(n_curve)
-    for a, b in list(zip(cuts[:-1], cuts[1:]))[::-1]:      # f_max first
-        builders.append(lambda n, a=a, b=b: _limit_piece(family, a, b, n))
+    for k, (a, b, end) in list(enumerate(parts))[::-1]:      # f_max first
+        if k + 1 < len(parts) and parts[k + 1][0] != b:          # a jump between this part and the one above
+            builders.append(lambda n, lo=b, hi=parts[k + 1][0]: _jump_piece(family, lo, hi, n, at_charge))
+            ns.append(n_curve)
+        builders.append(lambda n, a=a, b=b, end=end: _limit_piece(family, a, b, n, end))
         ns.append(n_limit)
     builders.append(lambda n: _force_curve(family, f_min, n, "force_min", at_charge))
     ns.append(n_curve)
@@ -584,13 +588,14 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_
             left[i] -= 1
             pieces[i] = builders[i](ns[i])
     pm, pn, rest = pieces[0], pieces[-2], pieces[-1]
-    pieces_lim = pieces[1:-2]
+    pieces_lim = [p for p in pieces[1:-2] if p.kind != "limit_jump"]
     W_q = sum(p.work_qphi for p in pieces)     # electrical work done on the tube around the cycle
     W_l = sum(p.work_lf for p in pieces)       # mechanical work done on it
     err = sum(p.work_err for p in pieces)
     limits = [(float(p.f[0]), float(p.f[-1]), p.kind) for p in pieces_lim]
-    inj, dmax = _check_injective(family, pieces, cuts)
-    res = {"n_curve": max(ns[0], ns[-2]), "n_limit": max(ns[1:-2]), "n_rest": ns[-1], "n_per_piece": ns}
+    inj, dmax = _check_injective(family, pieces)
+    res = {"n_curve": max(ns[0], ns[-2]), "n_limit": max(n for n, p in zip(ns, pieces) if p.mode),
+           "n_rest": ns[-1], "n_per_piece": ns}
     grid = getattr(pm, "_grid", None)
     if grid is not None:
         res["tube_intervals"] = grid
@@ -602,9 +607,14 @@ def _limit_cuts(family, f_min, f_max, n):
     part is sampled at its n + 1 Chebyshev points (those of its piece: traced once); where two neighbours differ
     the switch between them is located (``_switch``) and both sides are looked at again, so that a mode met
     only between two points of a longer part is found on the shorter one. Raises SolverError where the limit
-    curve is discontinuous or changes its mode more than 4 n times."""
+    curve changes its mode more than 4 n times, or is discontinuous other than where a taut tube's loss of
+    tension jumps from the ring to the cylinder. Returns the parts [(a, b, sqrt_end)], ascending, and the jumps
+    [(lo, hi)] between neighbouring parts: the ring's loss of tension ends there in a fold (its two zeros of the
+    hoop stress along the curve meet and vanish), beyond which the tube goes on taut to the cylinder; the limiting
+    charge of the ring's side has a square-root end there, which ``sqrt_end`` names (the part's end at the jump).
+    A jump is located by bisection to 1e-10 of the force range: its error costs the jump in separation times it."""
     tol = 1e-7 * (f_max - f_min)   # an error delta in a corner's force costs O(delta^2) in the area
-    done, todo = [], [(f_min, f_max)]
+    done, todo, jumps = [], [(f_min, f_max)], []
     while todo:
         a, b = todo.pop()
         fs = cheb_points(a, b, n)
@@ -626,13 +636,30 @@ def _limit_cuts(family, f_min, f_max, n):
         else:
             qa, qb = (family.limit(fs_ + d * tol).state.charge for d in (-1, 1))
             if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
-                what = (f"{ma} below it, {mb} above" if ma.startswith("loss_of_tension (") else
-                        "the relaxed region changes there between a continuous passage into the wrinkled "
-                        "cylinder and a snap")
+                if {ma, mb} == {"loss_of_tension (ring)", "loss_of_tension (cylinder)"}:
+                    lo, hi = fs_ - tol, fs_ + tol
+                    while hi - lo > 1e-10 * (f_max - f_min):
+                        m = 0.5 * (lo + hi)
+                        lo, hi = (m, hi) if family.limit(m).mode == ma else (lo, m)
+                    jumps.append((lo, hi))
+                    todo += [(a, lo), (hi, b)]
+                    continue
                 raise SolverError(f"the limit curve is discontinuous at force {fs_:.8g} (charge {qa:.6g} against "
-                                  f"{qb:.6g}: {what}); compute the envelope on each side of it", value=fs_)
+                                  f"{qb:.6g}: the relaxed region changes there between a continuous passage into "
+                                  "the wrinkled cylinder and a snap); compute the envelope on each side of it",
+                                  value=fs_)
         todo += [(a, fs_), (fs_, b)]
-    return [f_min] + sorted(b for _, b in done)
+    done.sort()
+    parts = []
+    for a, b in done:
+        end = None
+        for lo, hi in jumps:
+            if b == lo and family.limit(lo).state.charge < family.limit(hi).state.charge:
+                end = b
+            if a == hi and family.limit(hi).state.charge < family.limit(lo).state.charge:
+                end = a
+        parts.append((a, b, end))
+    return parts, jumps
 
 
 def line_integral_and_error(x, y):
@@ -652,10 +679,16 @@ def _piece(kind, fs, states):
     return p
 
 
-def _limit_piece(family, a, b, n):
+def _limit_piece(family, a, b, n, sqrt_end=None):
     """The limit curve between the forces a < b (one mode: smooth), sampled at n + 1 Chebyshev points of the force,
-    in the cycle's direction (f_max to f_min). Raises SolverError if its mode changes inside."""
-    fs = cheb_points(a, b, n)[::-1]
+    in the cycle's direction (f_max to f_min); with ``sqrt_end`` (a or b) at Chebyshev points of u, |f - sqrt_end|
+    = (b - a) u^2, in which a square-root end there is smooth. Raises SolverError if its mode changes inside."""
+    if sqrt_end is None:
+        fs = cheb_points(a, b, n)[::-1]
+    else:
+        u2 = cheb_points(0.0, 1.0, n) ** 2
+        fs = b - (b - a) * u2 if sqrt_end == b else (a + (b - a) * u2)[::-1]
+        fs[0], fs[-1] = b, a
     lims = [family.limit(f) for f in fs]
     modes = {x.mode for x in lims[1:-1]} or {lims[0].mode}
     if len(modes) > 1:
@@ -666,6 +699,28 @@ def _limit_piece(family, a, b, n):
     p.mode, p.where = mid.mode, mid.where
     p.work_qphi, p.work_err = line_integral_and_error(p.q, p.phi)
     p.work_lf = line_integral(p.l, p.f)
+    return p
+
+
+def _jump_piece(family, lo, hi, n, cache):
+    """Where the limit jumps between the forces lo < hi (``_limit_cuts``): the curve at that force between the two
+    limiting charges, from the higher (the cycle comes down the limit curve from f_max) to the lower, at n + 1
+    Chebyshev points of the charge, on the side of the jump where the tube is taut up to the higher charge."""
+    qlo, qhi = family.limit(lo).state.charge, family.limit(hi).state.charge
+    f = hi if qhi > qlo else lo
+    top = family.limit(f)
+    qs = cheb_points(min(qlo, qhi), max(qlo, qhi), n)
+    states, guess = [], None
+    for q in qs[:-1]:
+        st = cache.get((f, q)) or family.at_charge(f, q, guess=guess, upper=top.state)
+        cache[f, q] = guess = st
+        states.append(st)
+    states.append(top.state)
+    p = _piece("limit_jump", np.full(n + 1, f), states)
+    p.work_qphi, p.work_err = line_integral_and_error(p.q, p.phi)
+    p.work_lf = f * (p.l[-1] - p.l[0])
+    p.q, p.phi, p.l, p.states = p.q[::-1], p.phi[::-1], p.l[::-1], states[::-1]
+    p.work_qphi, p.work_lf = -p.work_qphi, -p.work_lf
     return p
 
 
@@ -780,7 +835,7 @@ def _rest_edge(family, f_min, f_max, why, inside_at_max):
     return a
 
 
-def _check_injective(family, pieces, cuts):
+def _check_injective(family, pieces):
     """The two conditions of the construction (module docstring), on the computed states: d phi/d f|_q < 0 and
     d l/d q|_f > 0 at every state with q > 0 that has sensitivities (tube states), and q_lim monotone in f along
     the limit curve. Returns (held, largest d phi/d f|_q) or (None, None) where there was nothing to check."""
