@@ -11,7 +11,7 @@ from .material import GENT_MARGIN
 # ----------------------------------------------------------------------------------------------- figure
 COLOURS = {"force_max": "tab:blue", "force_min": "tab:green", "rest": "0.45", "loss_of_tension": "tab:red",
            "breakdown": "tab:purple", "gent_limit": "tab:brown",
-           "breakdown_wrinkled": "tab:pink", "gent_limit_wrinkled": "tab:olive"}
+           "breakdown_wrinkled": "tab:pink", "gent_limit_wrinkled": "tab:olive", "limit_jump": "tab:orange"}
 
 
 def plot(env, path, cycles=(), title=None):
@@ -255,6 +255,10 @@ def cli_run(args, scenario_path=None):
     print("limit curve: " + "; ".join(f"{LABELS[x['reason']]}" + (f" {WHERE[x['where']]}" if x["where"] else "")
                                       + f" from f = {x['force_from']:.6g} to {x['force_to']:.6g}"
                                       for x in out["limits"]))
+    for p in env.pieces:
+        if p.kind == "limit_jump":
+            print(f"limit curve jumps at f = {p.f[0]:.8g} from charge {p.q[0]:.6g} to {p.q[-1]:.6g} (the ring's "
+                  "loss of tension ends there; above it the tube stays taut up to the cylinder's)")
     for k, lab in (("force_max", "at the largest force"), ("force_min", "at the smallest force")):
         c = out["corners"][k]
         print(f"corner {lab:<22} charge {c['charge']:.6g}, voltage {c['voltage']:.6g}, separation "

@@ -36,7 +36,10 @@ force would need q_lim(f) to be multivalued, which the construction reports if i
    the limit changes (breakdown at some forces, loss of tension at others), or the state at the limit changes
    character (a tube loses tension at its ring below a force and as the whole uniform cylinder above it, where
    its L/B is below ``wrinkling.critical_aspect``, which grows with the force), the limit curve has a corner;
-   it is split there (the switching force found by Brent's method: ``_switch``) and each part is smooth.
+   it is split there (the switching force found by Brent's method: ``_switch``) and each part is smooth. Where
+   the ring's loss of tension instead ends in a fold (its two zeros along the curve meet and vanish) the
+   limiting charge jumps up to the cylinder's; the boundary then takes the curve at that force between the two
+   charges (``_limit_cuts``, ``_jump_piece``).
 3. *The area is the largest energy per cycle.* On the equilibrium manifold the free energy F (elastic energy +
    q phi / 2) satisfies dF = f dl + phi dq, so around any closed path  loop(f dl) = -loop(phi dq): the mechanical
    work taken in equals the electrical work given out. A quasi-static cycle through allowable states is a closed
