@@ -299,7 +299,7 @@ def write_design_map(rows, outdir, title=""):
     from .report import write_csv
 
     os.makedirs(outdir, exist_ok=True)
-    keys = ["aspect", "prestretch", "force_min", "force_max", "area", "J_per_g", "limits", "error"]
+    keys = ["aspect", "prestretch", "force_min", "force_max", "area", "area_error", "J_per_g", "limits", "error"]
     write_csv(os.path.join(outdir, "design-map.csv"), {k: [r[k] for r in rows] for k in keys})
     ok = [r for r in rows if r["J_per_g"] is not None]
     best = max(ok, key=lambda r: r["J_per_g"]) if ok else None

@@ -907,8 +907,9 @@ def specific_energy(area, aspect, mu, density):
 
 def design_map(breakdown, mu, density, jlim=120.0, aspects=MAP_ASPECTS, prestretches=MAP_PRESTRETCHES,
                forces=MAP_FORCES, ratio=MAP_FORCE_RATIO, n=12, log=None):
-    """The envelope's maximum in J/g over aspect, pre-stretch and force (f_min = ratio f_max), serially. A cell
-    whose force range has no allowable state keeps the reason (``error``) instead of a value. Returns rows."""
+    """The envelope's maximum in J/g over aspect, pre-stretch and force (f_min = ratio f_max), serially, each area
+    with its error estimate (``area_error``). A cell whose force range has no allowable state keeps the reason
+    (``error``) instead of a value. Returns rows."""
     from .tube import Tube
 
     rows = []
@@ -918,11 +919,11 @@ def design_map(breakdown, mu, density, jlim=120.0, aspects=MAP_ASPECTS, prestret
                 row = {"aspect": a, "prestretch": b, "force_min": ratio * fmax, "force_max": fmax}
                 try:
                     e = tube_envelope(Tube(a, b, jlim), ratio * fmax, fmax, breakdown=breakdown, **resolution(n))
-                    row.update(area=e.area, J_per_g=specific_energy(e.area, a, mu, density),
+                    row.update(area=e.area, area_error=e.area_error, J_per_g=specific_energy(e.area, a, mu, density),
                                limits="+".join(dict.fromkeys(r for _, _, r in e.limits)), error=None,
                                runtime_s=e.runtime_s)
                 except DetubeError as ex:
-                    row.update(area=None, J_per_g=None, limits=None, error=str(ex).split(":")[0][:80],
+                    row.update(area=None, area_error=None, J_per_g=None, limits=None, error=str(ex).split(":")[0][:80],
                                runtime_s=None)
                 rows.append(row)
                 if log:
