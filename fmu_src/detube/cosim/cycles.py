@@ -68,7 +68,7 @@ def fmu_cycle(env, design, fmu_path, kind, n=16, shrink=1e-6):
         raise ParameterError(f"cycle {kind!r} is not one of {CYCLES}")
     fs, qs, vs = design.force_scale, design.charge_scale, design.voltage_scale
     fmax, fmin = env.f_max, env.f_min
-    lim = [p for p in env.pieces if p.kind not in ("force_max", "force_min", "rest")]
+    lim = [p for p in env.pieces if p.kind not in ("force_max", "force_min", "rest", "limit_jump")]
     k = 1.0 - shrink
     control = 1 if kind in ("constant_charge", "boundary") else 0
     fmu = FmuTube(fmu_path, name=kind, params=dict(fmu_params(design, control), nodes=0),
