@@ -523,11 +523,10 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_
     along each smooth part of the limit curve and ``n_rest`` along the rest curve (in force), all even. With
     ``rtol`` (None: off), while the sum of the pieces' error estimates exceeds ``rtol`` times the area, the piece
     with the largest is computed again on twice its points (the old ones kept), each up to ``MAX_DOUBLINGS``
-    times. Returns an ``Envelope`` (with
-    ``area_error``, which bounds the quadrature error; ``resolution`` the intervals each piece ended with);
-    raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that has no allowable state or an
-    odd or too small resolution, SolverError when the solver fails inside it. See the module docstring for the
-    construction."""
+    times. Returns an ``Envelope`` (with ``area_error``, which bounds the quadrature error; ``resolution`` the
+    intervals each piece ended with); raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that
+    has no allowable state or an odd or too small resolution, SolverError when the solver fails inside it. See the
+    module docstring for the construction."""
     t0 = time.perf_counter()
     f_min = check_range("force-min P/(2 pi mu B H)", f_min, lo=0.0, lo_open=True)
     f_max = check_range("force-max P/(2 pi mu B H)", f_max, lo=0.0, lo_open=True)
@@ -791,10 +790,14 @@ def _switch(family, a, b, mode_a, mode_b, tol):
     fam_h = getattr(family, "switch_quantity", lambda *m: None)(mode_a, mode_b)
     if fam_h is not None:
         try:
-            return brentq(fam_h, a, b, xtol=1e-15, rtol=1e-15), True
+            r = brentq(fam_h, a, b, xtol=1e-15, rtol=1e-15)
+            # the quantity's root is the switch if the modes change there (near the critical length the ring's
+            # loss of tension can go on past it and end in a jump instead: _limit_cuts)
+            d = 1e-3 * (b - a)
+            if family.limit(r - d).mode == mode_a and family.limit(r + d).mode == mode_b:
+                return r, True
         except ValueError:   # no sign change: this pair of modes switches elsewhere than the quantity says
             pass
-    h = None
     reason_a, reason_b = family.limit(a).reason, family.limit(b).reason
 
     def key(r):
@@ -809,8 +812,7 @@ def _switch(family, a, b, mode_a, mode_b, tol):
             return -g[key(reason_a)]
         raise KeyError(lim.mode)
 
-    if h is None and key(reason_a) != key(reason_b):
-        h = margin_h
+    h = margin_h if key(reason_a) != key(reason_b) else None
     try:
         if h is not None:
             return brentq(h, a, b, xtol=tol, rtol=1e-15), False
