@@ -33,8 +33,13 @@ force would need q_lim(f) to be multivalued, which the construction reports if i
    the limit curve (the states at the first limit as f goes from f_max to f_min), the curve at f_min back to
    q = 0, and the edge q = 0, which maps to the single point q = phi = 0. So in the (q, phi) plane the region is
    the curvilinear triangle of Koh et al.: the two force curves from the origin, closed by the limit curve. Where
-   the limit changes (breakdown at some forces, loss of tension at others) the limit curve has a corner; it is
-   split there (the switching force found by bisection to 1e-7 of the force range) and each part is smooth.
+   the limit changes (breakdown at some forces, loss of tension at others), or the state at the limit changes
+   character (a tube loses tension at its ring below a force and as the whole uniform cylinder above it, where
+   its L/B is below ``wrinkling.critical_aspect``, which grows with the force), the limit curve has a corner;
+   it is split there (the switching force found by Brent's method: ``_switch``) and each part is smooth. Where
+   the ring's loss of tension instead ends in a fold (its two zeros along the curve meet and vanish) the
+   limiting charge jumps up to the cylinder's; the boundary then takes the curve at that force between the two
+   charges (``_limit_cuts``, ``_jump_piece``).
 3. *The area is the largest energy per cycle.* On the equilibrium manifold the free energy F (elastic energy +
    q phi / 2) satisfies dF = f dl + phi dq, so around any closed path  loop(f dl) = -loop(phi dq): the mechanical
    work taken in equals the electrical work given out. A quasi-static cycle through allowable states is a closed
@@ -53,8 +58,14 @@ How accurate, and how it fails
 Each piece of the boundary is sampled at Chebyshev-Lobatto points of its parameter (charge on the force curves,
 force on the limit and rest curves) and integrated exactly on the interpolating polynomial: the error falls
 geometrically with the number of points while the piece is analytic (the states are analytic in the loads while
-taut). The solver's own grid (``TubeSolver``, refined as needed) contributes its discretisation error, about
-1e-9 by default. ``detube bench envelope`` prints the error against run time for both resolutions.
+taut and of one mode). Every other point is the Chebyshev-Lobatto set of half as many, so each piece also gives
+its integral at half its points for free; the change between the two bounds the error at the full points (which
+is far smaller while the convergence is geometric), and their sum over the pieces is ``Envelope.area_error``. While
+their sum exceeds ``rtol`` (1e-6) of the area, the piece with the largest is computed again on twice its points
+(the old states kept). A piece that is not smooth (a corner missed) shows as an estimate that does not fall, and the
+command line warns. The solver's own grid (``TubeSolver``, refined as needed) contributes its discretisation
+error, about 1e-9 by default, which the estimate does not contain. ``detube bench envelope`` prints the error,
+the estimate and the run time for both resolutions.
 
 A force range with no taut rest state at one of its ends raises ``NoEquilibrium`` (a ParameterError: bad input);
 one whose rest states are all past a limit raises ``EmptyEnvelope``, naming the limit. A solver failure inside
@@ -92,7 +103,10 @@ from . import membranes
 #: what bounds each piece of the boundary, as the figure and the CLI name it
 LABELS = {"force_max": "largest force", "force_min": "smallest force", "rest": "no charge (rest)",
           "loss_of_tension": "loss of tension", "breakdown": "electrical breakdown", "gent_limit": "Gent limit",
-          "breakdown_wrinkled": "electrical breakdown, wrinkled", "gent_limit_wrinkled": "Gent limit, wrinkled"}
+          "breakdown_wrinkled": "electrical breakdown, wrinkled", "gent_limit_wrinkled": "Gent limit, wrinkled",
+          "limit_jump": "the curve where the limit jumps"}
+#: where the taut tube loses tension (``_Limit.where``), as the CLI names it
+WHERE = {"ring": "at the ring", "cylinder": "everywhere at once, as the uniform cylinder", "inside": "inside"}
 
 
 class NoEquilibrium(ParameterError):
@@ -109,9 +123,12 @@ class EmptyEnvelope(ParameterError):
 
 # ----------------------------------------------------------------------------------------------- quadrature
 def cheb_points(a, b, n):
-    """n + 1 Chebyshev-Lobatto points on [a, b], ascending."""
+    """n + 1 Chebyshev-Lobatto points on [a, b], ascending, the ends exactly a and b (those of n / 2 are every
+    other one, exactly)."""
     x = -np.cos(np.pi * np.arange(n + 1) / n)
-    return a + 0.5 * (b - a) * (x + 1.0)
+    out = a + 0.5 * (b - a) * (x + 1.0)
+    out[0], out[-1] = a, b
+    return out
 
 
 def _fit(values):
@@ -244,6 +261,14 @@ class _Limit:
     state: object
     switch_charge: float = None   # charge where a relaxed curve passes from taut to wrinkled (continuously)
     branch: object = None
+    where: str = None             # how a tube loses tension: at the ring, or the whole tube as the cylinder
+
+    @property
+    def mode(self):
+        """What ends the curve, as far as it matters for the smoothness of the limit curve: the limit and, for
+        the taut tube's loss of tension, where (``TubeFamily.limit``). The limit curve is smooth between forces
+        of one mode and has a corner where the mode changes."""
+        return self.reason if self.where is None else f"{self.reason} ({self.where})"
 
 
 class TubeFamily:
@@ -290,11 +315,53 @@ class TubeFamily:
                 # met while taut (the curve has a corner between them): named apart
                 out = _Limit(c.end_reason + "_wrinkled", c.end, switch_charge=lot.charge,
                              branch=CylinderBranch(self.solver.tube, f, self.gent_margin))
+        elif c.end_reason == "loss_of_tension":
+            from .wrinkling import onset
+
+            # two different states: the ring's hoop stress reaches zero first (the rest of the tube still taut),
+            # or the whole tube becomes the uniform cylinder at the clamped membrane's loss of tension, its hoop
+            # stress zero everywhere at once (L/B below ``wrinkling.critical_aspect``, which grows with the force)
+            o = onset(c.end)
+            out = _Limit(c.end_reason, c.end, where="cylinder" if o.cylinder else "ring" if o.at_ring else "inside")
         else:
             out = _Limit(c.end_reason, c.end)
         if c.end_reason == "snap_through":  # cannot happen without stop_at_snap_through; guard the contract
             raise SolverError(f"the curve at force {f:g} ended at a snap-through")
         self._limits[f] = out
+        return out
+
+    def switch_quantity(self, mode_a, mode_b):
+        """A function of the force, positive where the first limit is ``mode_a``, negative where it is
+        ``mode_b`` and smooth across the switch, for a switch that the limits' margins cannot locate; None for
+        the others (``_switch``). Between the ring's loss of tension and the cylinder's the margins all vanish
+        on the cylinder's side; the switch is where the tube's L/B equals ``wrinkling.critical_aspect`` (the
+        length at which the cylinder's linearised equations first have a non-uniform solution; ValueError where
+        there is none)."""
+        pair = {mode_a, mode_b}
+        if pair != {"loss_of_tension (ring)", "loss_of_tension (cylinder)"}:
+            return None
+        from .wrinkling import critical_aspect
+
+        tube, sign = self.solver.tube, 1.0 if mode_a == "loss_of_tension (ring)" else -1.0
+
+        def h(f):
+            la = critical_aspect(self.solver.mat, tube.prestretch, f)
+            if la is None:
+                raise ValueError(f"no critical length at force {f:g}")
+            return sign * (tube.aspect - la)
+
+        return h
+
+    def switch_limit(self, f):
+        """The first limit at a switch that ``switch_quantity`` located, where no curve can be traced (the taut
+        states bifurcate there: within about 1e-6 of the force the tracer's grid refinement does not settle):
+        the one state both modes meet in, the uniform cylinder at the clamped membrane's loss of tension (closed
+        form, a ``FlatState``). Kept as the limit at f."""
+        b = self.solver.tube.prestretch
+        cyl = ClampedMembrane(self.solver.mat, b, aspect=self.aspect)
+        out = _Limit("loss_of_tension", cyl.state(membranes.clamped_loss_of_tension_stretch(self.solver.mat, b, f),
+                                                  f), where="cylinder")
+        self._limits[float(f)] = out
         return out
 
     def at_charge(self, f, q, guess=None, upper=None):
@@ -327,7 +394,10 @@ class TubeFamily:
 @dataclass
 class Piece:
     """One piece of the boundary: ``kind`` (force_max, force_min, rest, or the limit that bounds it), the force
-    interval (limit and rest pieces) or the charge interval (force pieces), and the states at the points."""
+    interval (limit and rest pieces) or the charge interval (force pieces), and the states at the points.
+    ``mode`` is the limit's mode on a limit piece (``_Limit.mode``: the limit and ``where`` the tube meets it);
+    ``work_err`` the error estimate of ``work_qphi`` (``line_integral_and_error``); ``n`` its Chebyshev
+    intervals (per part)."""
 
     kind: str
     f: np.ndarray
@@ -336,6 +406,10 @@ class Piece:
     l: np.ndarray
     work_qphi: float = 0.0   # int phi dq along the piece, in the cycle's direction
     work_lf: float = 0.0     # int f dl along the piece, in the cycle's direction
+    work_err: float = 0.0    # estimate of the error of work_qphi
+    n: int = 0
+    mode: str = None
+    where: str = None
 
     def as_dict(self):
         return {"kind": self.kind, "label": LABELS.get(self.kind, self.kind), "force": self.f.tolist(),
@@ -345,9 +419,11 @@ class Piece:
 @dataclass
 class Envelope:
     """The result of ``envelope``. ``area`` is the largest electrical energy per cycle in units of
-    2 pi mu B^2 H (= -loop(phi dq) around the boundary in the generating direction); ``area_lf`` the same from
-    loop(f dl); ``pieces`` the boundary in cycle order (f_max curve up, limit curve, f_min curve down, rest curve);
-    ``limits`` the (f_from, f_to, reason) parts of the limit curve; ``injective`` whether the checks of the
+    2 pi mu B^2 H (= -loop(phi dq) around the boundary in the generating direction); ``area_error`` an estimate
+    of its quadrature error that bounds it (the sum over the pieces of the change from half their points);
+    ``area_lf`` the same area from loop(f dl), a consistency check (``quadrature_gap``); ``pieces`` the
+    boundary in cycle order (f_max curve up, limit curve, f_min curve down, rest curve); ``limits`` the
+    (f_from, f_to, reason) parts of the limit curve, each smooth; ``injective`` whether the checks of the
     construction held (None where not checked), with ``max_dphi_df`` the largest d phi/d f|_q seen (< 0 needed)."""
 
     f_min: float
@@ -360,11 +436,19 @@ class Envelope:
     max_dphi_df: float
     runtime_s: float
     resolution: dict = field(default_factory=dict)
+    area_error: float = None
 
     @property
     def quadrature_gap(self):
-        """|area - area_lf| / area: the two loop integrals' disagreement."""
+        """|area - area_lf| / area: the two loop integrals' disagreement, a consistency check of the construction
+        and of the states (both loops integrate the same sampled boundary, so it is no error estimate: see
+        ``area_error``)."""
         return abs(self.area - self.area_lf) / abs(self.area)
+
+    @property
+    def area_rel_error(self):
+        """``area_error`` relative to the area."""
+        return self.area_error / abs(self.area)
 
     def piece(self, kind):
         return [p for p in self.pieces if p.kind == kind][0]
@@ -372,7 +456,7 @@ class Envelope:
     def limit_at(self, f):
         """(q, phi, l) on the limit curve at force f, from the interpolating polynomials of its parts."""
         for p in self.pieces:
-            if p.kind in ("force_max", "force_min", "rest"):
+            if p.kind in ("force_max", "force_min", "rest", "limit_jump"):
                 continue
             a, b = p.f.min(), p.f.max()
             if a - 1e-14 <= f <= b + 1e-14:
@@ -394,9 +478,12 @@ class Envelope:
         return out
 
     def summary(self):
-        return {"force_min": self.f_min, "force_max": self.f_max, "area": self.area, "area_from_l_f": self.area_lf,
+        lim = [p for p in self.pieces if p.kind not in ("force_max", "force_min", "rest", "limit_jump")]
+        return {"force_min": self.f_min, "force_max": self.f_max, "area": self.area,
+                "area_error_estimate": self.area_error, "area_from_l_f": self.area_lf,
                 "quadrature_gap": self.quadrature_gap,
-                "limits": [{"force_from": a, "force_to": b, "reason": r} for a, b, r in self.limits],
+                "limits": [{"force_from": a, "force_to": b, "reason": r, "where": p.where}
+                           for (a, b, r), p in zip(self.limits, lim)],
                 "corners": {k: {"charge": float(self.piece(k).q[-1 if k == "force_max" else 0]),
                                 "voltage": float(self.piece(k).phi[-1 if k == "force_max" else 0]),
                                 "separation": float(self.piece(k).l[-1 if k == "force_max" else 0])}
@@ -416,12 +503,30 @@ def _check_rest(family, f, name):
     return st
 
 
-def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
+#: the relative error of the area that ``envelope`` refines its boundary pieces to by default
+AREA_RTOL = 1e-6
+#: at most this many doublings of a piece's points when refining
+MAX_DOUBLINGS = 4
+
+
+def resolution(boundary_points):
+    """``envelope``'s resolution keywords for ``boundary_points`` Chebyshev intervals along the force curves and
+    half as many (at least 4) along the limit and rest curves, each made even (``line_integral_and_error``)."""
+    n = int(boundary_points)
+    half = max(4, n // 2)
+    return {"n_curve": n + n % 2, "n_limit": half + half % 2, "n_rest": half + half % 2}
+
+
+def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16, rtol=AREA_RTOL):
     """The envelope of allowable states of ``family`` (a ``TubeFamily`` or a flat membrane) for forces in
     [f_min, f_max] (normalised). ``n_curve`` Chebyshev intervals along each force curve (in charge), ``n_limit``
-    along each smooth part of the limit curve and ``n_rest`` along the rest curve (in force). Returns an
-    ``Envelope``; raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that has no allowable
-    state, SolverError when the solver fails inside it. See the module docstring for the construction."""
+    along each smooth part of the limit curve and ``n_rest`` along the rest curve (in force), all even. With
+    ``rtol`` (None: off), while the sum of the pieces' error estimates exceeds ``rtol`` times the area, the piece
+    with the largest is computed again on twice its points (the old ones kept), each up to ``MAX_DOUBLINGS``
+    times. Returns an ``Envelope`` (with ``area_error``, which bounds the quadrature error; ``resolution`` the
+    intervals each piece ended with); raises ParameterError (NoEquilibrium, EmptyEnvelope) for a force range that
+    has no allowable state or an odd or too small resolution, SolverError when the solver fails inside it. See the
+    module docstring for the construction."""
     t0 = time.perf_counter()
     f_min = check_range("force-min P/(2 pi mu B H)", f_min, lo=0.0, lo_open=True)
     f_max = check_range("force-max P/(2 pi mu B H)", f_max, lo=0.0, lo_open=True)
@@ -432,8 +537,10 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
         check_range("force-min P/(2 pi mu B H)", f_min, *rng)
         check_range("force-max P/(2 pi mu B H)", f_max, *rng)
     for n, name in ((n_curve, "n_curve"), (n_limit, "n_limit"), (n_rest, "n_rest")):
-        if int(n) != n or n < 2:
-            raise ParameterError(f"{name} = {n!r} is out of range: it must be a whole number >= 2")
+        if int(n) != n or n < 2 or n % 2:
+            raise ParameterError(f"{name} = {n!r} is out of range: it must be an even whole number >= 2")
+    if rtol is not None:
+        check_range("rtol", rtol, lo=0.0, lo_open=True)
 
     # the ends of the force range: a taut rest state inside every limit
     bad = {}
@@ -452,71 +559,186 @@ def envelope(family, f_min, f_max, n_curve=32, n_limit=16, n_rest=16):
         raise ParameterError(f"{name} = {f:g} is out of range: the rest state there is past the {why} limit; "
                              f"it must be {'>' if name == 'force-min' else '<'} {edge:.8g}")
 
-    # the limit curve, split where its limit changes
-    nodes = cheb_points(f_min, f_max, n_limit)
-    reasons = [family.limit(f).reason for f in nodes]
-    cuts = [f_min]
-    for i in range(n_limit):
-        if reasons[i] != reasons[i + 1]:
-            # a corner of the limit curve: an error delta in its force costs O(delta^2) in the area
-            fs = _switch(family, nodes[i], nodes[i + 1], reasons[i], tol=1e-7 * (f_max - f_min))
-            qa, qb = (family.limit(fs + d * 1e-7 * (f_max - f_min)).state.charge for d in (-1, 1))
-            if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
-                raise SolverError(f"the limit curve is discontinuous at force {fs:.8g} (charge {qa:.6g} against "
-                                  f"{qb:.6g}): the relaxed region changes there between a continuous passage into "
-                                  "the wrinkled cylinder and a snap; compute the envelope on each side of it",
-                                  value=fs)
-            cuts.append(fs)
-    cuts.append(f_max)
-    parts = []
-    for a, b in zip(cuts[:-1], cuts[1:]):
-        fs = cheb_points(a, b, n_limit)[::-1]     # in the cycle's direction, f_max -> f_min
-        lims = [family.limit(f) for f in fs]
-        kinds = {x.reason for x in lims[1:-1]} or {lims[0].reason}
-        if len(kinds) > 1:
-            raise SolverError(f"the limit changes more than once between forces {a:.6g} and {b:.6g}: "
-                              f"{sorted(kinds)}; use more points (n_limit)")
-        st = [x.state for x in lims]
-        parts.append(_piece(kinds.pop(), fs, st))
-    pieces_lim = parts[::-1]  # f_max first
+    parts, jumps = _limit_cuts(family, f_min, f_max, n_limit)
 
-    # the force curves, in charge, and the rest curve, in force
-    legs = {}
-    for kind, f in (("force_max", f_max), ("force_min", f_min)):
-        legs[kind] = _force_curve(family, f, n_curve, kind)
-    fr = cheb_points(f_min, f_max, n_rest)
-    rest = _piece("rest", fr, [family.rest(f) for f in fr])
-    rest.work_lf = line_integral(rest.l, rest.f)
-
-    pm, pn = legs["force_max"], legs["force_min"]
-    pm.work_lf = f_max * (pm.l[-1] - pm.l[0])
-    pn.work_lf = f_min * (pn.l[-1] - pn.l[0])
-    pieces = [pm] + pieces_lim + [pn, rest]
+    # each piece as a function of its resolution (the states at the old points are kept: the points are nested)
+    builders, ns = [], []
+    at_charge = {}
+    for kind, f in (("force_max", f_max),):
+        builders.append(lambda n, f=f, kind=kind: _force_curve(family, f, n, kind, at_charge))
+        ns.append(n_curve)
+    for k, (a, b, end) in list(enumerate(parts))[::-1]:      # f_max first
+        if k + 1 < len(parts) and parts[k + 1][0] != b:          # a jump between this part and the one above
+            builders.append(lambda n, lo=b, hi=parts[k + 1][0]: _jump_piece(family, lo, hi, n, at_charge))
+            ns.append(n_curve)
+        builders.append(lambda n, a=a, b=b, end=end: _limit_piece(family, a, b, n, end))
+        ns.append(n_limit)
+    builders.append(lambda n: _force_curve(family, f_min, n, "force_min", at_charge))
+    ns.append(n_curve)
+    builders.append(lambda n: _rest_piece(family, f_min, f_max, n))
+    ns.append(n_rest)
+    pieces = [b(n) for b, n in zip(builders, ns)]
+    if rtol is not None:
+        # the piece with the largest estimate on twice its points, while their sum exceeds rtol of the area
+        left = [MAX_DOUBLINGS] * len(pieces)
+        while sum(p.work_err for p in pieces) > rtol * abs(sum(p.work_qphi for p in pieces)):
+            can = [i for i in range(len(pieces)) if left[i]]
+            if not can:
+                break
+            i = max(can, key=lambda j: pieces[j].work_err)
+            ns[i] *= 2
+            left[i] -= 1
+            pieces[i] = builders[i](ns[i])
+    pm, pn, rest = pieces[0], pieces[-2], pieces[-1]
+    pieces_lim = [p for p in pieces[1:-2] if p.kind != "limit_jump"]
     W_q = sum(p.work_qphi for p in pieces)     # electrical work done on the tube around the cycle
     W_l = sum(p.work_lf for p in pieces)       # mechanical work done on it
+    err = sum(p.work_err for p in pieces)
     limits = [(float(p.f[0]), float(p.f[-1]), p.kind) for p in pieces_lim]
-    inj, dmax = _check_injective(family, pieces, cuts)
-    res = {"n_curve": n_curve, "n_limit": n_limit, "n_rest": n_rest}
+    inj, dmax = _check_injective(family, pieces)
+    res = {"n_curve": max(ns[0], ns[-2]), "n_limit": max(n for n, p in zip(ns, pieces) if p.mode),
+           "n_rest": ns[-1], "n_per_piece": ns}
     grid = getattr(pm, "_grid", None)
     if grid is not None:
         res["tube_intervals"] = grid
-    return Envelope(f_min, f_max, -W_q, W_l, pieces, limits, inj, dmax, time.perf_counter() - t0, res)
+    return Envelope(f_min, f_max, -W_q, W_l, pieces, limits, inj, dmax, time.perf_counter() - t0, res, err)
+
+
+def _limit_cuts(family, f_min, f_max, n):
+    """The forces f_min < ... < f_max between which the limit curve has one mode (``_Limit.mode``): smooth. Each
+    part is sampled at its n + 1 Chebyshev points (those of its piece: traced once); where two neighbours differ
+    the switch between them is located (``_switch``) and both sides are looked at again, so that a mode met
+    only between two points of a longer part is found on the shorter one. Raises SolverError where the limit
+    curve changes its mode more than 4 n times, or is discontinuous other than where a taut tube's loss of
+    tension jumps from the ring to the cylinder. Returns the parts [(a, b, sqrt_end)], ascending, and the jumps
+    [(lo, hi)] between neighbouring parts: the ring's loss of tension ends there in a fold (its two zeros of the
+    hoop stress along the curve meet and vanish), beyond which the tube goes on taut to the cylinder; the limiting
+    charge of the ring's side has a square-root end there, which ``sqrt_end`` names (the part's end at the jump).
+    A jump is located by bisection to 1e-10 of the force range: its error costs the jump in separation times it."""
+    tol = 1e-7 * (f_max - f_min)   # an error delta in a corner's force costs O(delta^2) in the area
+    done, todo, jumps = [], [(f_min, f_max)], []
+    while todo:
+        a, b = todo.pop()
+        fs = cheb_points(a, b, n)
+        modes = [family.limit(f).mode for f in fs]
+        # the mode at a cut is either side's (both meet there): only the range's own ends count
+        idx = [i for i in range(n + 1) if (0 < i < n) or fs[i] in (f_min, f_max)]
+        k = next((j for j in range(len(idx) - 1) if modes[idx[j]] != modes[idx[j + 1]]), None)
+        if k is None:
+            done.append((a, b))
+            continue
+        if len(done) + len(todo) > 4 * n:
+            raise SolverError(f"the limit curve changes its mode more than {4 * n} times between forces "
+                              f"{f_min:.6g} and {f_max:.6g}")
+        lo, hi = fs[idx[k]], fs[idx[k + 1]]
+        ma, mb = modes[idx[k]], modes[idx[k + 1]]
+        fs_, singular = _switch(family, lo, hi, ma, mb, tol=tol)
+        if singular:
+            family.switch_limit(fs_)   # both modes meet there in one state, where no curve can be traced
+        else:
+            qa, qb = (family.limit(fs_ + d * tol).state.charge for d in (-1, 1))
+            if abs(qa - qb) > 1e-3 * max(abs(qa), abs(qb)):
+                if {ma, mb} == {"loss_of_tension (ring)", "loss_of_tension (cylinder)"}:
+                    lo, hi = fs_ - tol, fs_ + tol
+                    while hi - lo > 1e-10 * (f_max - f_min):
+                        m = 0.5 * (lo + hi)
+                        lo, hi = (m, hi) if family.limit(m).mode == ma else (lo, m)
+                    jumps.append((lo, hi))
+                    todo += [(a, lo), (hi, b)]
+                    continue
+                raise SolverError(f"the limit curve is discontinuous at force {fs_:.8g} (charge {qa:.6g} against "
+                                  f"{qb:.6g}: the relaxed region changes there between a continuous passage into "
+                                  "the wrinkled cylinder and a snap); compute the envelope on each side of it",
+                                  value=fs_)
+        todo += [(a, fs_), (fs_, b)]
+    done.sort()
+    parts = []
+    for a, b in done:
+        end = None
+        for lo, hi in jumps:
+            if b == lo and family.limit(lo).state.charge < family.limit(hi).state.charge:
+                end = b
+            if a == hi and family.limit(hi).state.charge < family.limit(lo).state.charge:
+                end = a
+        parts.append((a, b, end))
+    return parts, jumps
+
+
+def line_integral_and_error(x, y):
+    """``line_integral`` of y dx on the n + 1 Chebyshev-Lobatto points given (n even), and an estimate of its
+    error: the change from the same integral on every other point (the Chebyshev-Lobatto points of n / 2). The
+    error of an analytic path falls geometrically with n, so the error at n is far below that at n / 2, which
+    the change measures: the estimate bounds the error as soon as the points resolve the path at all."""
+    w = line_integral(x, y)
+    return w, abs(w - line_integral(x[::2], y[::2]))
 
 
 def _piece(kind, fs, states):
     p = Piece(kind, np.asarray(fs, dtype=float), np.array([s.charge for s in states]),
-              np.array([s.voltage for s in states]), np.array([s.separation for s in states]))
+              np.array([s.voltage for s in states]), np.array([s.separation for s in states]),
+              n=len(states) - 1)
     p.states = states
-    if kind not in ("rest",):
-        p.work_qphi = line_integral(p.q, p.phi)
-        p.work_lf = line_integral(p.l, p.f) if kind not in ("force_max", "force_min") else 0.0
     return p
 
 
-def _force_curve(family, f, n, kind):
+def _limit_piece(family, a, b, n, sqrt_end=None):
+    """The limit curve between the forces a < b (one mode: smooth), sampled at n + 1 Chebyshev points of the force,
+    in the cycle's direction (f_max to f_min); with ``sqrt_end`` (a or b) at Chebyshev points of u, |f - sqrt_end|
+    = (b - a) u^2, in which a square-root end there is smooth. Raises SolverError if its mode changes inside."""
+    if sqrt_end is None:
+        fs = cheb_points(a, b, n)[::-1]
+    else:
+        u2 = cheb_points(0.0, 1.0, n) ** 2
+        fs = b - (b - a) * u2 if sqrt_end == b else (a + (b - a) * u2)[::-1]
+        fs[0], fs[-1] = b, a
+    lims = [family.limit(f) for f in fs]
+    modes = {x.mode for x in lims[1:-1]} or {lims[0].mode}
+    if len(modes) > 1:
+        raise SolverError(f"the limit changes more than once between forces {a:.6g} and {b:.6g}: "
+                          f"{sorted(modes)}; use more points (n_limit)")
+    mid = lims[len(lims) // 2]
+    p = _piece(mid.reason, fs, [x.state for x in lims])
+    p.mode, p.where = mid.mode, mid.where
+    p.work_qphi, p.work_err = line_integral_and_error(p.q, p.phi)
+    p.work_lf = line_integral(p.l, p.f)
+    return p
+
+
+def _jump_piece(family, lo, hi, n, cache):
+    """Where the limit jumps between the forces lo < hi (``_limit_cuts``): the curve at that force between the two
+    limiting charges, from the higher (the cycle comes down the limit curve from f_max) to the lower, at n + 1
+    Chebyshev points of the charge, on the side of the jump where the tube is taut up to the higher charge."""
+    qlo, qhi = family.limit(lo).state.charge, family.limit(hi).state.charge
+    f = hi if qhi > qlo else lo
+    top = family.limit(f)
+    qs = cheb_points(min(qlo, qhi), max(qlo, qhi), n)
+    states, guess = [], None
+    for q in qs[:-1]:
+        st = cache.get((f, q)) or family.at_charge(f, q, guess=guess, upper=top.state)
+        cache[f, q] = guess = st
+        states.append(st)
+    states.append(top.state)
+    p = _piece("limit_jump", np.full(n + 1, f), states)
+    p.work_qphi, p.work_err = line_integral_and_error(p.q, p.phi)
+    p.work_lf = f * (p.l[-1] - p.l[0])
+    p.q, p.phi, p.l, p.states = p.q[::-1], p.phi[::-1], p.l[::-1], states[::-1]
+    p.work_qphi, p.work_lf = -p.work_qphi, -p.work_lf
+    return p
+
+
+def _rest_piece(family, f_min, f_max, n):
+    """The rest curve (q = 0) from f_min to f_max at n + 1 Chebyshev points of the force: no electrical work."""
+    fr = cheb_points(f_min, f_max, n)
+    p = _piece("rest", fr, [family.rest(f) for f in fr])
+    p.work_lf = line_integral(p.l, p.f)
+    return p
+
+
+def _force_curve(family, f, n, kind, cache=None):
     """The curve at force f from q = 0 to the first limit (up for force_max, down for force_min), sampled at
     Chebyshev points of the charge (two parts if a relaxed curve passes continuously into the wrinkled
-    cylinder: the curve has a corner there)."""
+    cylinder: the curve has a corner there). ``cache`` keeps the states by (force, charge) for a refinement."""
+    cache = {} if cache is None else cache
     lim = family.limit(f)
     qe = lim.state.charge
     bounds = [0.0, qe] if lim.switch_charge is None else [0.0, lim.switch_charge, qe]
@@ -527,18 +749,22 @@ def _force_curve(family, f, n, kind):
         for q in cheb_points(a, b, n):
             if q == qe:
                 st = lim.state
+            elif (f, q) in cache:
+                st = cache[f, q]
             else:
-                st = family.at_charge(f, q, guess=guess, upper=lim.state)
+                st = cache[f, q] = family.at_charge(f, q, guess=guess, upper=lim.state)
             part.append(st)
             guess = st
         states.append(part)
         qs.append(cheb_points(a, b, n))
-    work = sum(line_integral(q, np.array([s.voltage for s in part])) for q, part in zip(qs, states))
+    works = [line_integral_and_error(q, np.array([s.voltage for s in part])) for q, part in zip(qs, states)]
     allst = [s for part in states for s in part]
     p = Piece(kind, np.full(len(allst), f), np.concatenate(qs), np.array([s.voltage for s in allst]),
-              np.array([s.separation for s in allst]))
+              np.array([s.separation for s in allst]), n=n)
     p.states = allst
-    p.work_qphi = work
+    p.work_qphi = sum(w for w, _ in works)
+    p.work_err = sum(e for _, e in works)
+    p.work_lf = f * (p.l[-1] - p.l[0])
     solver = getattr(lim.state, "solver", None)
     if solver is not None:
         p._grid = solver.grid.n
@@ -546,43 +772,59 @@ def _force_curve(family, f, n, kind):
         for a in ("q", "phi", "l"):
             setattr(p, a, getattr(p, a)[::-1])
         p.states = p.states[::-1]
-        p.work_qphi = -work
+        p.work_qphi = -p.work_qphi
+        p.work_lf = -p.work_lf
     return p
 
 
-def _switch(family, a, b, reason_a, tol):
-    """Force in (a, b) where the first limit changes from ``reason_a`` (at a) to another (at b), to ``tol``.
-
-    At the switch both limits are met at once. So h(f) = (margin of the other limit at the state where the curve
-    meets its first limit), signed + while the first limit is ``reason_a`` and - after, is continuous and
-    vanishes there: Brent's method on h takes about 8 curves where bisection on the name takes 25. If a margin
-    cannot be evaluated (wrinkled states), bisection on the name."""
-    reason_b = family.limit(b).reason
+def _switch(family, a, b, mode_a, mode_b, tol):
+    """Force in (a, b) where the first limit changes from ``mode_a`` (at a) to ``mode_b`` (at b), to ``tol``, by
+    Brent's method on a quantity that changes sign there: the family's ``switch_quantity`` for the pair if it has
+    one, else the margins' h(f) = (margin of the other limit at the state where the curve meets its first limit),
+    signed + while the first limit is ``mode_a`` and - after; continuous, it vanishes at the switch, where both
+    limits are met at once (about 8 curves where bisection on the name takes 25). If neither can be evaluated
+    (wrinkled states, the same limit met elsewhere), bisection on the mode. Returns (force, singular): singular
+    for a switch located by the family's quantity (a function of the force alone: no curves traced, located to
+    round-off), where both modes meet in one state that is a bifurcation (``TubeFamily.switch_quantity``,
+    ``TubeFamily.switch_limit``)."""
+    fam_h = getattr(family, "switch_quantity", lambda *m: None)(mode_a, mode_b)
+    if fam_h is not None:
+        try:
+            r = brentq(fam_h, a, b, xtol=1e-15, rtol=1e-15)
+            # the quantity's root is the switch if the modes change there (near the critical length the ring's
+            # loss of tension can go on past it and end in a jump instead: _limit_cuts)
+            d = 1e-3 * (b - a)
+            if family.limit(r - d).mode == mode_a and family.limit(r + d).mode == mode_b:
+                return r, True
+        except ValueError:   # no sign change: this pair of modes switches elsewhere than the quantity says
+            pass
+    reason_a, reason_b = family.limit(a).reason, family.limit(b).reason
 
     def key(r):
         return r.replace("_wrinkled", "")
 
-    def h(f):
+    def margin_h(f):
         lim = family.limit(f)
         g = family.margins(lim.state)
-        if lim.reason == reason_a:
+        if lim.mode == mode_a:
             return g[key(reason_b)]
-        if lim.reason == reason_b:
+        if lim.mode == mode_b:
             return -g[key(reason_a)]
-        raise KeyError(lim.reason)
+        raise KeyError(lim.mode)
 
+    h = margin_h if key(reason_a) != key(reason_b) else None
     try:
-        if key(reason_a) != key(reason_b):
-            return brentq(h, a, b, xtol=tol, rtol=1e-15)
+        if h is not None:
+            return brentq(h, a, b, xtol=tol, rtol=1e-15), False
     except (KeyError, ValueError, SolverError, AttributeError):
         pass
     while b - a > tol:
         m = 0.5 * (a + b)
-        if family.limit(m).reason == reason_a:
+        if family.limit(m).mode == mode_a:
             a = m
         else:
             b = m
-    return 0.5 * (a + b)
+    return 0.5 * (a + b), False
 
 
 def _rest_edge(family, f_min, f_max, why, inside_at_max):
@@ -598,7 +840,7 @@ def _rest_edge(family, f_min, f_max, why, inside_at_max):
     return a
 
 
-def _check_injective(family, pieces, cuts):
+def _check_injective(family, pieces):
     """The two conditions of the construction (module docstring), on the computed states: d phi/d f|_q < 0 and
     d l/d q|_f > 0 at every state with q > 0 that has sensitivities (tube states), and q_lim monotone in f along
     the limit curve. Returns (held, largest d phi/d f|_q) or (None, None) where there was nothing to check."""
@@ -667,8 +909,9 @@ def specific_energy(area, aspect, mu, density):
 
 def design_map(breakdown, mu, density, jlim=120.0, aspects=MAP_ASPECTS, prestretches=MAP_PRESTRETCHES,
                forces=MAP_FORCES, ratio=MAP_FORCE_RATIO, n=12, log=None):
-    """The envelope's maximum in J/g over aspect, pre-stretch and force (f_min = ratio f_max), serially. A cell
-    whose force range has no allowable state keeps the reason (``error``) instead of a value. Returns rows."""
+    """The envelope's maximum in J/g over aspect, pre-stretch and force (f_min = ratio f_max), serially, each area
+    with its error estimate (``area_error``). A cell whose force range has no allowable state keeps the reason
+    (``error``) instead of a value. Returns rows."""
     from .tube import Tube
 
     rows = []
@@ -677,13 +920,12 @@ def design_map(breakdown, mu, density, jlim=120.0, aspects=MAP_ASPECTS, prestret
             for b in prestretches:
                 row = {"aspect": a, "prestretch": b, "force_min": ratio * fmax, "force_max": fmax}
                 try:
-                    e = tube_envelope(Tube(a, b, jlim), ratio * fmax, fmax, breakdown=breakdown, n_curve=n,
-                                      n_limit=max(4, n // 2), n_rest=max(4, n // 2))
-                    row.update(area=e.area, J_per_g=specific_energy(e.area, a, mu, density),
+                    e = tube_envelope(Tube(a, b, jlim), ratio * fmax, fmax, breakdown=breakdown, **resolution(n))
+                    row.update(area=e.area, area_error=e.area_error, J_per_g=specific_energy(e.area, a, mu, density),
                                limits="+".join(dict.fromkeys(r for _, _, r in e.limits)), error=None,
                                runtime_s=e.runtime_s)
                 except DetubeError as ex:
-                    row.update(area=None, J_per_g=None, limits=None, error=str(ex).split(":")[0][:80],
+                    row.update(area=None, area_error=None, J_per_g=None, limits=None, error=str(ex).split(":")[0][:80],
                                runtime_s=None)
                 rows.append(row)
                 if log:
