@@ -3,8 +3,12 @@
 Every message the FMU logs is kept with its status and category (``log``); when the FMU refuses (initialisation
 or a step), ``refusal()`` is its own explanation, not the generic text of the pythonfmu wrapper that follows it.
 """
+import atexit
 from ctypes import byref
 import itertools
+import os
+import shutil
+import threading
 import time
 import weakref
 import zipfile
@@ -100,15 +104,42 @@ def _logger_proxy():
     return _PROXY[0]
 
 
+_UNZIPPED = {}  # (FMU file, its size, mtime and inode) -> the folder it was extracted to in this process
+_UNZIP_LOCK = threading.Lock()
+
+
+def unzipped(path):
+    """The folder where the FMU file at ``path`` is extracted in this process: extracted at the first call, the same
+    folder for every later instance of that file (a new folder again once the file is replaced), removed when the
+    process exits. FMPy's ``extract`` makes a fresh temporary folder at each call and never removes it; a fresh
+    folder per instance also loads a new copy of the FMU's libraries that freeing the instance does not unload, and
+    pythonfmu puts its resources folder on ``sys.path`` again: a sweep worker (an instance a case) grew with every
+    case and left a folder a case in /tmp."""
+    st = os.stat(path)
+    key = (os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ino)
+    with _UNZIP_LOCK:
+        if key not in _UNZIPPED or not os.path.isdir(_UNZIPPED[key]):
+            if not _UNZIPPED:
+                atexit.register(_remove_unzipped)
+            _UNZIPPED[key] = extract(str(path))
+        return _UNZIPPED[key]
+
+
+def _remove_unzipped():
+    for folder in _UNZIPPED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 class FmuTube:
     """One instance of the FMU. ``params`` are set in initialisation mode (SI values by variable name), ``start``
-    inputs too. ``init_error`` holds the exception if initialisation failed (the messages say why)."""
+    inputs too. ``unzip``: a folder holding the extracted FMU (default: this process's extraction of ``path``,
+    ``unzipped``). ``init_error`` holds the exception if initialisation failed (the messages say why)."""
 
     def __init__(self, path, name="tube", params=None, start=None, unzip=None):
         self.md = check_fmu(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.kind = {v.name: v.type for v in self.md.modelVariables}
-        self.unzip = unzip or extract(str(path))
+        self.unzip = unzip or unzipped(path)
         self.messages = []
         self.log = []  # (status, category, message) of every message the FMU logged
         cb = fmi2CallbackFunctions()
