@@ -1,5 +1,6 @@
 """What every part of the sweep shares: its two errors and the helpers that name values in messages."""
 import difflib
+import os
 
 from ..errors import DetubeError
 
@@ -58,3 +59,13 @@ def describe(p, names):
 def numeric(cases, name):
     """Whether parameter ``name`` is a number (not a bool) in every case."""
     return all(isinstance(c.get(name), (int, float)) and not isinstance(c.get(name), bool) for c in cases)
+
+
+def resident_mb():
+    """This process's resident memory (RSS) now, in MB (2**20 bytes), from /proc/self/statm; None where there is no
+    /proc (not Linux). A read of one small file: cheap enough to take after every case."""
+    try:
+        with open("/proc/self/statm", "rb") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, AttributeError, IndexError, ValueError):
+        return None

@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 from .. import units
 from ..errors import DetubeError, check_finite, read_toml
-from .base import SweepError, flatten, one_line, pick
+from .base import SweepError, flatten, one_line, pick, resident_mb
 
 
 class CaseKind:
@@ -369,8 +369,9 @@ KINDS = {"curve": CurveCase, "scenario": ScenarioCase, "envelope": EnvelopeCase}
 
 def execute(kind, params, outputs, worker=None):
     """Run one case where this is called (a Dask worker, or this process): a dict with ``outputs`` (the chosen
-    ones, dotted), ``status``, ``error``, ``run_s`` (wall), ``cpu_s`` (CPU time of this thread) and ``worker``
-    (the address given, else this process's id). A failure of the case is recorded, not raised."""
+    ones, dotted), ``status``, ``error``, ``run_s`` (wall), ``cpu_s`` (CPU time of this thread), ``worker`` (the
+    address given, else this process's id) and ``rss_mb`` (the process's resident memory after the case, MB: a
+    worker that grows over a long sweep shows in its column). A failure of the case is recorded, not raised."""
     t0, c0 = time.perf_counter(), time.thread_time()
     try:
         kind.setup()
@@ -380,4 +381,4 @@ def execute(kind, params, outputs, worker=None):
         res, status, error = {}, "failed", one_line(e)
     return {"outputs": {o: pick(res, o) for o in outputs}, "status": status, "error": error,
             "run_s": time.perf_counter() - t0, "cpu_s": time.thread_time() - c0,
-            "worker": worker or f"pid {os.getpid()}"}
+            "worker": worker or f"pid {os.getpid()}", "rss_mb": resident_mb()}

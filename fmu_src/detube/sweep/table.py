@@ -11,8 +11,9 @@ from pathlib import Path
 
 from .base import SweepError, numeric
 
-#: the last columns: status (ok, failed, lost), error message, run time and CPU time of the case on its worker
-TAIL = {"status": "str", "error": "str", "run_s": "float", "cpu_s": "float", "worker": "str"}
+#: the last columns: status (ok, failed, lost), error message, run time and CPU time of the case on its worker, the
+#: worker, and the worker process's resident memory after the case (MB)
+TAIL = {"status": "str", "error": "str", "run_s": "float", "cpu_s": "float", "worker": "str", "rss_mb": "float"}
 PARQUET_EVERY_S = 5.0
 
 _ARROW = {"float": "float64", "int": "int64", "bool": "bool_", "str": "string", "json": "string"}
@@ -148,9 +149,9 @@ class ResultTable:
 
 def write_reference(sweep, folder):
     """``reference.csv`` beside the sweep file: the inputs, outputs and status of every case of ``folder``'s table
-    (not the hash, run time or worker, which change from run to run), for the tests to compare against; and the
-    figures as ``reference-map.png``, ``reference-lines.png``."""
-    types = {k: t for k, t in column_types(sweep).items() if k not in ("hash", "run_s", "cpu_s", "worker")}
+    (not the hash, run time, worker or its memory, which change from run to run), for the tests to compare against;
+    and the figures as ``reference-map.png``, ``reference-lines.png``."""
+    types = {k: t for k, t in column_types(sweep).items() if k not in ("hash", "run_s", "cpu_s", "worker", "rss_mb")}
     rows = sorted(read_results(folder), key=lambda r: r["case"])
     path = sweep.path.parent / "reference.csv"
     with open(path, "w", newline="") as fh:
