@@ -407,6 +407,18 @@ def test_failed_case_is_recorded_and_the_others_go_on(tmp_path, client):
     assert again["ran"] == 1  # ... unless asked
 
 
+def test_a_workers_memory_does_not_grow_over_a_long_sweep(tmp_path):
+    """500 cheap scenario cases (force-sweep cut to 4 coupled steps, an FMU instance each) on a LocalCluster of one
+    worker process: the worker's resident memory after its 500th case (the table's ``rss_mb``) is within 10% of
+    that after its 50th (issue 26). A worker grew with every case while each FMU instance was extracted to a new
+    folder; ``detube bench sweep-memory`` prints the growth a case."""
+    from detube.bench import sweep_memory
+
+    rss, _ = sweep_memory(500, tmp_path)
+    assert len(rss) == 500 and all(m > 10 for m in rss), rss[:5]  # a whole Python process: tens of MB
+    assert rss[499] < 1.1 * rss[49], (rss[49], rss[499])
+
+
 def test_ctrl_c_leaves_a_table_that_a_rerun_completes(tmp_path):
     p = write(tmp_path, CURVES.format(points=300, aspects="[1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0]"))
     out = tmp_path / "out"

@@ -772,7 +772,8 @@ t0, c0 = time.time(), time.process_time()
 res = [sweep.execute(sw.kind, p, sw.outputs) for p in sw.cases[k::m]]
 t1 = time.time()
 print(json.dumps({"s": t1 - t0, "t0": t0, "t1": t1, "cpu": time.process_time() - c0,
-                  "ok": all(r["status"] == "ok" for r in res), "case_s": [r["run_s"] for r in res]}))
+                  "ok": all(r["status"] == "ok" for r in res), "case_s": [r["run_s"] for r in res],
+                  "rss_mb": [r["rss_mb"] for r in res]}))
 """
 
 
@@ -935,6 +936,71 @@ def sweep_bench(quick=False, out=print):
     return res
 
 
+#: cheap scenario cases for a worker's memory: force-sweep (no circuit) cut to 4 coupled steps, an FMU instance each
+MEMORY_SWEEP = """[sweep]
+name = "memory"
+case = "scenario"
+scenario = "force-sweep"
+outputs = ["final_stroke_m"]
+[fixed]
+"scenario.duration" = "20 ms"
+[vary]
+"force.end" = {{ from = "4.0 N", to = "4.7 N", n = {n} }}
+"""
+
+
+def sweep_memory(n, folder):
+    """``n`` cases of ``MEMORY_SWEEP`` run by ``run_sweep`` on a new LocalCluster of one worker process, the sweep
+    file and results in ``folder``. Returns (the worker's resident memory after each case, in the order it ran
+    them: the table's ``rss_mb``, MB; the seconds from the first case sent to the last result). Raises
+    RuntimeError if a case failed."""
+    from pathlib import Path
+
+    from . import sweep
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "memory.toml"
+    path.write_text(MEMORY_SWEEP.format(n=n))
+    rss = []  # one worker thread: results arrive in the order the cases ran
+    s = sweep.run_sweep(sweep.load_sweep(path), folder / "out", workers=1, progress=False, plot=False,
+                        log=lambda m: None, on_result=lambda row, client, running: rss.append(row["rss_mb"]))
+    if s["failed"] or s["ran"] != n:
+        raise RuntimeError(f"the memory sweep ran {s['ran']} of {n} cases, {s['failed']} failed: {s['out']}")
+    return rss, s["seconds"]
+
+
+def sweep_memory_bench(quick=False, out=print):
+    """A sweep worker's memory over a long sweep: 2000 cheap scenario cases (500 with --quick; ``MEMORY_SWEEP``) on
+    a LocalCluster of one worker process, its resident memory after 50 cases, after 500 (the test's bound: within
+    10% of after 50) and after all, and the growth a case from the 50th on; then the same cases in one plain
+    process (``sweep.execute`` in a loop, no Dask): what the cases leave behind without the engine."""
+    import tempfile
+    from pathlib import Path
+
+    n = 500 if quick else 2000
+    with tempfile.TemporaryDirectory() as tmp:
+        rss, seconds = sweep_memory(n, tmp)
+        plain = _fresh_process(_ONE_PROCESS, Path(tmp) / "memory.toml")[0]["rss_mb"]
+
+    def grow(r):
+        return 1024 * (r[-1] - r[49]) / (len(r) - 50)
+
+    res = {"cases": n, "case_ms": 1e3 * seconds / n, "worker_mb": {k: rss[k - 1] for k in (1, 50, 500, n)},
+           "worker_kb_per_case": grow(rss), "ratio_500_50": rss[499] / rss[49],
+           "plain_mb": {k: plain[k - 1] for k in (1, 50, 500, n)}, "plain_kb_per_case": grow(plain)}
+    out(f"{n} force-sweep cases cut to 4 coupled steps (an FMU instance each, no circuit) on a LocalCluster of 1 "
+        f"worker process, {res['case_ms']:.0f} ms a case")
+    out(f"the worker's resident memory: {rss[0]:.1f} MB after the first case, {rss[49]:.1f} MB after 50, "
+        f"{rss[499]:.1f} MB after 500 ({100 * (rss[499] / rss[49] - 1):+.1f}%; target: within 10% of after 50), "
+        f"{rss[-1]:.1f} MB after {n}")
+    out(f"growth from case 50 on: {grow(rss):.2f} KB a case ({grow(rss) * 1e5 / 1024:.0f} MB over 10^5 cases)")
+    out(f"the same cases in one process without Dask: {plain[49]:.1f} MB after 50, {plain[-1]:.1f} MB after {n}: "
+        f"{grow(plain):.2f} KB a case")
+    out(f"machine: {machine()}")
+    return res
+
+
 def envelope_bench(quick=False, out=print):
     """The envelope's area (``detube.envelope``): relative error against a fine reference (61 tube intervals, 48
     Chebyshev intervals along the force curves, 24 along the limit and rest curves) and run time, first in the
@@ -978,7 +1044,7 @@ def envelope_bench(quick=False, out=print):
 BENCHES = {"solver": lambda q: solver_bench(quick=q), "range": lambda q: range_bench(quick=q),
            "fmu": lambda q: fmu_bench(quick=q), "cosim": lambda q: cosim_bench(quick=q),
            "wrinkling": lambda q: wrinkling_bench(quick=q), "sweep": lambda q: sweep_bench(quick=q),
-           "envelope": lambda q: envelope_bench(quick=q)}
+           "sweep-memory": lambda q: sweep_memory_bench(quick=q), "envelope": lambda q: envelope_bench(quick=q)}
 
 
 def run(what, quick=False, doc=None):
