@@ -294,6 +294,35 @@ def test_instances_of_one_fmu_file_share_one_extracted_folder_removed_at_exit(fm
     assert not os.path.exists(folders[0])  # removed at the process's exit
 
 
+def test_a_closed_instance_reset_for_reuse_runs_as_a_new_one(fmu):
+    """With ``reuse_instances`` (the sweep workers' workaround for the memory pythonfmu keeps of every
+    fmi2Instantiate), the next FmuTube of the file and name resets the closed instance (fmi2Reset) instead of making
+    one: its parameters and inputs apply, nothing of the previous case stays (its outputs are a fresh instance's,
+    freed without reuse), and the FMU's messages reach the new FmuTube."""
+    from detube.cosim import fmu_driver
+
+    fresh = Tube(fmu, "r", params={"L": 0.03})
+    assert fresh.step(voltage=3000.0) == 0
+    want = (fresh.get("stroke"), fresh.get("charge"))
+    fresh.close()
+    fmu_driver.reuse_instances()
+    try:
+        a = Tube(fmu, "r", params={"L": 0.05})
+        assert a.step(voltage=4000.0) == 0
+        a.close()
+        b = Tube(fmu, "r", params={"L": 0.03})
+        assert b.s is a.s  # the same instance, reset
+        assert b.step(voltage=3000.0) == 0 and (b.get("stroke"), b.get("charge")) == want
+        b.close()
+        bad = Tube(fmu, "r", params={"H": -1e-3})
+        assert bad.s is a.s and bad.init_error is not None
+        assert any("H [m] = -0.001 is out of range: it must be > 0" in m for m in bad.messages), bad.messages
+        bad.close()  # an instance that did not initialise is freed, not kept
+        assert Tube(fmu, "r").s is not a.s
+    finally:
+        fmu_driver.reuse_instances(False)
+
+
 def test_charge_control_continues_a_short_tube_continuously_into_the_wrinkled_state(fmu):
     from detube.continuation import trace_curve
     from detube.tube import TubeSolver

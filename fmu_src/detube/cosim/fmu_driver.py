@@ -142,18 +142,20 @@ class FmuTube:
         self.unzip = unzip or unzipped(path)
         self.messages = []
         self.log = []  # (status, category, message) of every message the FMU logged
-        cb = fmi2CallbackFunctions()
-        cb.logger = _logger_proxy()
-        cb.allocateMemory = defaultCallbacks.allocateMemory
-        cb.freeMemory = defaultCallbacks.freeMemory
-        self._key = next(_KEYS)
-        cb.componentEnvironment = self._key   # which instance a message is for (the logger is shared)
-        _LISTENERS[self._key] = self
-        self._callbacks = cb  # kept alive as long as the instance
+        self.name = name
         t0 = time.perf_counter()
-        self.s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                           modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.s.instantiate(loggingOn=True, callbacks=cb)
+        if not self._reuse():
+            cb = fmi2CallbackFunctions()
+            cb.logger = _logger_proxy()
+            cb.allocateMemory = defaultCallbacks.allocateMemory
+            cb.freeMemory = defaultCallbacks.freeMemory
+            self._key = next(_KEYS)
+            cb.componentEnvironment = self._key   # which instance a message is for (the logger is shared)
+            _LISTENERS[self._key] = self
+            self._callbacks = cb  # kept alive as long as the instance
+            self.s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+            self.s.instantiate(loggingOn=True, callbacks=cb)
         t1 = time.perf_counter()
         self.s.setupExperiment(startTime=0.0)
         self.s.enterInitializationMode()
@@ -239,6 +241,49 @@ class FmuTube:
         msg = " ".join((msg or str(self.init_error)).split())
         return msg[len("initialisation failed: "):] if msg.startswith("initialisation failed: ") else msg
 
+    def _reuse(self):
+        """Take an idle instance of this folder and name (``reuse_instances``) and reset it (fmi2Reset: a new slave
+        object, the start values, logging on); False when there is none that resets."""
+        idle = _IDLE.get((self.unzip, self.name), [])
+        while _REUSE and idle:
+            self.s, self._callbacks, self._key = idle.pop()
+            try:
+                self.s.reset()
+                self.s.setDebugLogging(True, [])
+            except FMICallException:
+                self.s.freeInstance()
+                continue
+            _LISTENERS[self._key] = self  # the instance's messages now reach this FmuTube
+            return True
+        return False
+
     def close(self):
+        """Terminate and free the instance; with ``reuse_instances`` on, an instance that initialised and terminated
+        is kept for the next FmuTube of the same folder and name instead (at most ``IDLE_MAX`` of them)."""
         self.s.terminate()
-        self.s.freeInstance()
+        idle = _IDLE.setdefault((self.unzip, self.name), []) if _REUSE else None
+        if idle is not None and self.init_error is None and len(idle) < IDLE_MAX:
+            if all(e[0] is not self.s for e in idle):  # a second close() adds no second entry
+                idle.append((self.s, self._callbacks, self._key))
+        else:
+            self.s.freeInstance()
+
+
+#: idle instances kept per (folder, name) with ``reuse_instances`` on
+IDLE_MAX = 2
+_IDLE = {}  # (extracted folder, instance name) -> [(FMU2Slave, callbacks, listener key)] closed, for reuse
+_REUSE = False
+
+
+def reuse_instances(on=True):
+    """Whether FmuTube.close keeps the instance for the next FmuTube of the same FMU and name, which resets it
+    (fmi2Reset) instead of instantiating anew. A workaround for pythonfmu 0.7, which keeps a little memory of every
+    fmi2Instantiate (the slave script compiled and run again; NTNU-IHB/PythonFMU issue 229) and none of a reset:
+    a process that runs one case after another (a sweep worker, ``sweep.ScenarioCase.setup``) stays flat. Off by
+    default: a host that frees its instances gets them freed; turned off, it frees the idle ones."""
+    global _REUSE
+    _REUSE = bool(on)
+    if not _REUSE:
+        for idle in _IDLE.values():
+            while idle:
+                idle.pop()[0].freeInstance()

@@ -343,7 +343,10 @@ class ScenarioCase(CaseKind):
 
     def setup(self):
         if "fmu" not in WORKER:
+            from ..cosim.fmu_driver import reuse_instances
+
             WORKER["fmu"] = self.fmu if self.fmu and os.path.exists(self.fmu) else locked_fmu()
+            reuse_instances()  # a case's FMU instance reset for the next case: pythonfmu keeps some of each new one
         if self.base.circuit is not None and "ngspice" not in WORKER:
             from ..cosim.ngspice import engine
 
