@@ -769,11 +769,15 @@ if m > 1:
     while len(os.listdir(sys.argv[3])) < m:
         time.sleep(0.001)
 t0, c0 = time.time(), time.process_time()
-res = [sweep.execute(sw.kind, p, sw.outputs) for p in sw.cases[k::m]]
+ok, case_s, rss = True, [], []  # only what is printed: the memory figures count what the cases leave behind
+for p in sw.cases[k::m]:
+    r = sweep.execute(sw.kind, p, sw.outputs)
+    ok = ok and r["status"] == "ok"
+    case_s.append(r["run_s"])
+    rss.append(r["rss_mb"])
 t1 = time.time()
-print(json.dumps({"s": t1 - t0, "t0": t0, "t1": t1, "cpu": time.process_time() - c0,
-                  "ok": all(r["status"] == "ok" for r in res), "case_s": [r["run_s"] for r in res],
-                  "rss_mb": [r["rss_mb"] for r in res]}))
+print(json.dumps({"s": t1 - t0, "t0": t0, "t1": t1, "cpu": time.process_time() - c0, "ok": ok, "case_s": case_s,
+                  "rss_mb": rss}))
 """
 
 
@@ -981,7 +985,10 @@ def sweep_memory_bench(quick=False, out=print):
     n = 500 if quick else 2000
     with tempfile.TemporaryDirectory() as tmp:
         rss, seconds = sweep_memory(n, tmp)
-        plain = _fresh_process(_ONE_PROCESS, Path(tmp) / "memory.toml")[0]["rss_mb"]
+        one = _fresh_process(_ONE_PROCESS, Path(tmp) / "memory.toml")[0]
+    if not one["ok"]:
+        raise RuntimeError("a case of the memory sweep failed in the plain process")
+    plain = one["rss_mb"]
 
     def grow(r):
         return 1024 * (r[-1] - r[49]) / (len(r) - 50)
@@ -989,8 +996,8 @@ def sweep_memory_bench(quick=False, out=print):
     res = {"cases": n, "case_ms": 1e3 * seconds / n, "worker_mb": {k: rss[k - 1] for k in (1, 50, 500, n)},
            "worker_kb_per_case": grow(rss), "ratio_500_50": rss[499] / rss[49],
            "plain_mb": {k: plain[k - 1] for k in (1, 50, 500, n)}, "plain_kb_per_case": grow(plain)}
-    out(f"{n} force-sweep cases cut to 4 coupled steps (an FMU instance each, no circuit) on a LocalCluster of 1 "
-        f"worker process, {res['case_ms']:.0f} ms a case")
+    out(f"{n} force-sweep cases cut to 4 coupled steps (no circuit; the FMU initialised anew each case) on a "
+        f"LocalCluster of 1 worker process, {res['case_ms']:.0f} ms a case")
     out(f"the worker's resident memory: {rss[0]:.1f} MB after the first case, {rss[49]:.1f} MB after 50, "
         f"{rss[499]:.1f} MB after 500 ({100 * (rss[499] / rss[49] - 1):+.1f}%; target: within 10% of after 50), "
         f"{rss[-1]:.1f} MB after {n}")
