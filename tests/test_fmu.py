@@ -10,7 +10,7 @@ import pytest
 from fmpy import simulate_fmu
 
 from detube.params import TubeDesign
-from fmu_helpers import Tube
+from fmu_helpers import Tube, run_script
 
 def _loss_of_tension_voltage():
     """The default tube's loss of tension under the default force, from the solver's own continuation (the FMU
@@ -265,13 +265,12 @@ def test_bad_parameter_fails_initialisation_with_its_name(fmu):
 def test_many_fmu_copies_in_a_python_host_exit_cleanly(fmu, tmp_path):
     # pythonfmu's unload destructor writes into freed memory at exit, which can corrupt the heap when many copies of
     # the FMU share a process; the loader finalises pythonfmu's state from an exit handler first
-    script = tmp_path / "many.py"
-    script.write_text(  # each copy extracted to a folder of its own: FmuTube alone loads a file once a process
+    code = (  # each copy extracted to a folder of its own: FmuTube alone loads a file once a process
         "import sys\nfrom fmpy import extract\nfrom detube.cosim.fmu_driver import FmuTube\nts = []\n"
         "for i in range(30):\n    t = FmuTube(sys.argv[1], name=f't{i}', unzip=extract(sys.argv[1]))\n"
         "    t.step(voltage=1000.0 + 10 * i)\n    ts.append(t)\nfor t in ts[::2]:\n    t.close()\nprint('done')\n")
     for _ in range(6):
-        p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
+        p = run_script(tmp_path / "many.py", code, fmu)
         assert p.returncode == 0 and "done" in p.stdout, p.stderr[-500:]
 
 
@@ -279,15 +278,13 @@ def test_instances_of_one_fmu_file_share_one_extracted_folder_removed_at_exit(fm
     """FmuTube extracts an FMU file once a process (FMPy's ``extract`` makes a new folder at every call and leaves it;
     a folder per instance also loaded a new copy of the libraries each time, which stayed: a sweep worker grew with
     every case): every instance of the file runs from that one folder, and the process removes it at exit."""
-    script = tmp_path / "share.py"
-    script.write_text(
+    p = run_script(tmp_path / "share.py", (
         "import sys\nfrom detube.cosim.fmu_driver import FmuTube\nfolders = []\n"
         "for i in range(3):\n    t = FmuTube(sys.argv[1], name=f't{i}')\n    assert t.step(voltage=1000.0) == 0\n"
         "    folders.append(t.unzip)\n    t.close()\n"
         "libs = {line.split()[-1] for line in open('/proc/self/maps')\n"
         "        if line.rstrip().endswith('/DielectricTube.so')}\n"
-        "print(*folders, *libs)\n")
-    p = subprocess.run([sys.executable, str(script), str(fmu)], capture_output=True, text=True, timeout=300)
+        "print(*folders, *libs)\n"), fmu)
     assert p.returncode == 0, p.stderr[-500:]
     *folders, lib = p.stdout.split()  # one library loaded, whatever the number of instances
     assert len(set(folders)) == 1 and lib.startswith(folders[0] + os.sep), p.stdout
