@@ -167,8 +167,9 @@ class FmuTube:
             self.s.exitInitializationMode()
         except FMICallException as e:
             self.init_error = e
-        #: seconds in instantiate (the library loaded, its Python started, the model imported) and in
-        #: initialisation (setup to exitInitializationMode: the rest state and the start force's limits)
+        #: seconds in instantiate (the library loaded, its Python started, the model imported; the reset of a reused
+        #: instance) and in initialisation (setup to exitInitializationMode: the rest state and the start force's
+        #: limits)
         self.timings = {"instantiate": t1 - t0, "initialise": time.perf_counter() - t1}
 
     def set(self, name, value):
