@@ -265,21 +265,58 @@ def test_bad_parameter_fails_initialisation_with_its_name(fmu):
 def test_many_fmu_copies_in_a_python_host_exit_cleanly(fmu, tmp_path):
     # pythonfmu's unload destructor writes into freed memory at exit, which can corrupt the heap when many copies of
     # the FMU share a process; the loader finalises pythonfmu's state from an exit handler first
-    code = ("import sys\nfrom detube.cosim.fmu_driver import FmuTube\nts = []\n"
-            "for i in range(30):\n    t = FmuTube(sys.argv[1], name=f't{i}')\n    t.step(voltage=1000.0 + 10 * i)\n"
-            "    ts.append(t)\nfor t in ts[::2]:\n    t.close()\nprint('\"done\"')\n")
+    code = (  # each copy extracted to a folder of its own: FmuTube alone loads a file once a process
+        "import sys, tempfile\nfrom fmpy import extract\nfrom detube.cosim.fmu_driver import FmuTube\nts = []\n"
+        "for i in range(30):\n"
+        "    t = FmuTube(sys.argv[1], name=f't{i}', unzip=extract(sys.argv[1], tempfile.mkdtemp(dir=sys.argv[2])))\n"
+        "    t.step(voltage=1000.0 + 10 * i)\n    ts.append(t)\nfor t in ts[::2]:\n    t.close()\nprint('\"done\"')\n")
     for _ in range(6):
-        assert run_script(tmp_path, code, fmu) == "done"
+        assert run_script(tmp_path, code, fmu, tmp_path) == "done"
 
 
-def test_instances_of_one_fmu_share_one_extracted_folder_removed_at_exit(fmu, tmp_path):
-    # a folder per instance was left behind: a sweep's worker filled /tmp with a copy of the FMU a case
-    folders = run_script(tmp_path, (
-        "import json, sys\nfrom detube.cosim.fmu_driver import FmuTube\n"
-        "ts = [FmuTube(sys.argv[1], name=f't{i}') for i in range(3)]\n"
-        "assert all(t.step(voltage=500.0) == 0 for t in ts)\nfor t in ts:\n    t.close()\n"
-        "print(json.dumps(sorted({str(t.unzip) for t in ts})))\n"), fmu)
-    assert len(folders) == 1 and not os.path.exists(folders[0]), folders
+def test_instances_of_one_fmu_file_share_one_extracted_folder_removed_at_exit(fmu, tmp_path):
+    """FmuTube extracts an FMU file once a process (FMPy's ``extract`` makes a new folder at every call and leaves it;
+    a folder per instance also loaded a new copy of the libraries each time, which stayed: a sweep worker grew with
+    every case): every instance of the file runs from that one folder, and the process removes it at exit."""
+    folders, libs = run_script(tmp_path, (
+        "import json, sys\nfrom detube.cosim.fmu_driver import FmuTube\nfolders = []\n"
+        "for i in range(3):\n    t = FmuTube(sys.argv[1], name=f't{i}')\n    assert t.step(voltage=1000.0) == 0\n"
+        "    folders.append(t.unzip)\n    t.close()\n"
+        "libs = {line.split()[-1] for line in open('/proc/self/maps')\n"
+        "        if line.rstrip().endswith('/DielectricTube.so')}\n"
+        "print(json.dumps([[str(f) for f in folders], sorted(libs)]))\n"), fmu)
+    # one folder and one library loaded, whatever the number of instances
+    assert len(set(folders)) == 1 and len(libs) == 1 and libs[0].startswith(folders[0] + os.sep), (folders, libs)
+    assert not os.path.exists(folders[0])  # removed at the process's exit
+
+
+def test_a_closed_instance_reset_for_reuse_runs_as_a_new_one(fmu):
+    """With ``reuse_instances`` (the sweep workers' workaround for the memory pythonfmu keeps of every
+    fmi2Instantiate), the next FmuTube of the file and name resets the closed instance (fmi2Reset) instead of making
+    one: its parameters and inputs apply, nothing of the previous case stays (its outputs are a fresh instance's,
+    freed without reuse), and the FMU's messages reach the new FmuTube."""
+    from detube.cosim import fmu_driver
+
+    fresh = Tube(fmu, "r", params={"L": 0.03})
+    assert fresh.step(voltage=3000.0) == 0
+    want = (fresh.get("stroke"), fresh.get("charge"))
+    fresh.close()
+    fmu_driver.reuse_instances()
+    try:
+        a = Tube(fmu, "r", params={"L": 0.05})
+        assert a.step(voltage=4000.0) == 0
+        a.close()
+        b = Tube(fmu, "r", params={"L": 0.03})
+        assert b.s is a.s  # the same instance, reset
+        assert b.step(voltage=3000.0) == 0 and (b.get("stroke"), b.get("charge")) == want
+        b.close()
+        bad = Tube(fmu, "r", params={"H": -1e-3})
+        assert bad.s is a.s and bad.init_error is not None
+        assert any("H [m] = -0.001 is out of range: it must be > 0" in m for m in bad.messages), bad.messages
+        bad.close()  # an instance that did not initialise is freed, not kept
+        assert Tube(fmu, "r").s is not a.s
+    finally:
+        fmu_driver.reuse_instances(False)
 
 
 def test_charge_control_continues_a_short_tube_continuously_into_the_wrinkled_state(fmu):
@@ -378,13 +415,13 @@ def test_a_force_jump_near_loss_of_tension_is_a_named_limit_not_a_failure(fmu):
 
 def test_instance_cycles_leave_no_memory_behind(fmu):
     """Instantiate, initialise, 3 steps, (every other cycle get, set and free an FMU state), terminate, free, 1000
-    times in one FMPy process: the peak RSS grows by less than 2 MB after the first 50 cycles. It grew about 45 KB
-    a cycle (40 MB here) through pythonfmu 0.7's re-execution of the slave script (NTNU-IHB/PythonFMU issue 229).
-    ``detube bench fmu`` prints the memory a cycle adds."""
+    times in one FMPy process: the peak RSS, and the RSS at the end, grow by less than 2 MB after the first 50
+    cycles. It grew about 45 KB a cycle (40 MB here) through pythonfmu 0.7's re-execution of the slave script
+    (NTNU-IHB/PythonFMU issue 229). ``detube bench fmu`` prints the memory a cycle adds."""
     from detube.bench import fmu_memory
 
     r = fmu_memory(fmu, cycles=1000, warmup=50)
-    assert r["growth_mb"] < 2.0, r
+    assert r["growth_mb"] < 2.0 and r["rss_growth_mb"] < 2.0, r
 
 
 def test_the_user_page_holds_the_fmus_own_tables_and_requirements(root):

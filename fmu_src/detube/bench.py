@@ -359,17 +359,19 @@ def setup_cost(fmu_path):
 def instance_cycles(path, cycles, warmup):
     """In this process, ``cycles`` times through FMPy's FMU2Slave (one extracted copy of DielectricTube.fmu at
     ``path``): instantiate, initialise, 3 steps, every other cycle get, set and free an FMU state, terminate, free.
-    Prints one JSON line: the peak RSS in MB after ``warmup`` cycles and after all, and the seconds a cycle took."""
+    Prints one JSON line: the resident memory (RSS, now) and the peak RSS in MB after ``warmup`` cycles and after
+    all, and the seconds a cycle took."""
     import resource
 
     from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from .cosim.fmu_driver import extracted
+    from .cosim.fmu_driver import unzipped
+    from .sweep.base import resident_mb
 
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}["voltage"]
-    unzip = extracted(str(path))
+    unzip = unzipped(str(path))
     peak = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # noqa: E731  (KB on Linux)
     warm, t0 = None, time.perf_counter()
     for i in range(cycles):
@@ -389,19 +391,22 @@ def instance_cycles(path, cycles, warmup):
         s.terminate()
         s.freeInstance()
         if i + 1 == warmup:
-            warm, t0 = peak(), time.perf_counter()
-    print(json.dumps({"warm_mb": warm, "end_mb": peak(),
+            warm, warm_rss, t0 = peak(), resident_mb(), time.perf_counter()
+    print(json.dumps({"warm_mb": warm, "end_mb": peak(), "warm_rss_mb": warm_rss, "end_rss_mb": resident_mb(),
                       "s_per_cycle": (time.perf_counter() - t0) / max(cycles - warmup, 1)}))
 
 
 def fmu_memory(path, cycles=1000, warmup=50):
     """The memory FMU instances leave behind: ``instance_cycles`` in a fresh Python process (nothing else there
-    counts). Returns {"warm_mb", "end_mb": peak RSS after ``warmup`` and after ``cycles`` cycles, "growth_mb",
-    "kb_per_cycle", "s_per_cycle"}; raises RuntimeError with the child's error output if the cycles failed."""
+    counts). Returns {"warm_mb", "end_mb": peak RSS after ``warmup`` and after ``cycles`` cycles, "growth_mb" (of
+    the peak), "warm_rss_mb", "end_rss_mb", "rss_growth_mb" (the same of the RSS now), "kb_per_cycle" (from the RSS
+    now: a peak set before the cycles hides growth until the RSS passes it), "s_per_cycle"}; raises RuntimeError
+    with the child's error output if the cycles failed."""
     code = "import sys\nfrom detube.bench import instance_cycles\ninstance_cycles(sys.argv[1], *map(int, sys.argv[2:]))"
     r, _ = _fresh_process(code, path, cycles, warmup)
     r["growth_mb"] = r["end_mb"] - r["warm_mb"]
-    r["kb_per_cycle"] = 1024 * r["growth_mb"] / (cycles - warmup)
+    r["rss_growth_mb"] = r["end_rss_mb"] - r["warm_rss_mb"]
+    r["kb_per_cycle"] = 1024 * r["rss_growth_mb"] / (cycles - warmup)
     return r
 
 
@@ -516,9 +521,10 @@ def fmu_bench(quick=False, out=print, fmu_path=None):
     out(f"{'instantiate + initialise':<52}{both['first']:>10.1f}{both['later']:>10.1f}")
     out("targets: the first instantiate + initialise <= 500 ms, later ones <= 30 ms")
     out(f"memory a cycle adds (instantiate, initialise, 3 steps, an FMU state every other cycle, free; {cycles} in "
-        f"one process): peak RSS {mem['warm_mb']:.1f} MB after 50, {mem['end_mb']:.1f} MB after {cycles}: "
-        f"{mem['kb_per_cycle']:.2f} KB a cycle ({1e3 * mem['s_per_cycle']:.0f} ms a cycle); target: < 2 MB over "
-        "1000 cycles")
+        f"one process): RSS {mem['warm_rss_mb']:.1f} MB after 50, {mem['end_rss_mb']:.1f} MB after {cycles}: "
+        f"{mem['kb_per_cycle']:.2f} KB a cycle (pythonfmu's own, NTNU-IHB/PythonFMU issue 229; a sweep's workers "
+        f"reuse instances, `detube bench sweep-memory`); peak RSS {mem['warm_mb']:.1f} and {mem['end_mb']:.1f} MB; "
+        f"{1e3 * mem['s_per_cycle']:.0f} ms a cycle; target: < 2 MB over 1000 cycles")
     out(f"machine: {machine()}")
     return {"fmu_ms": fmi, "model_ms": model, "solver_ms": bare, "agreement": agree,
             "fmu_wrinkled_ms": 1e3 * float(np.median(tw[1:])), "jump_ms": 1e3 * tw[0], "wrinkled": wrinkled[0],
@@ -784,10 +790,15 @@ if m > 1:
     while len(os.listdir(sys.argv[3])) < m:
         time.sleep(0.001)
 t0, c0 = time.time(), time.process_time()
-res = [sweep.execute(sw.kind, p, sw.outputs) for p in sw.cases[k::m]]
+ok, case_s, rss = True, [], []  # only what is printed: the memory figures count what the cases leave behind
+for p in sw.cases[k::m]:
+    r = sweep.execute(sw.kind, p, sw.outputs)
+    ok = ok and r["status"] == "ok"
+    case_s.append(r["run_s"])
+    rss.append(r["rss_mb"])
 t1 = time.time()
-print(json.dumps({"s": t1 - t0, "t0": t0, "t1": t1, "cpu": time.process_time() - c0,
-                  "ok": all(r["status"] == "ok" for r in res), "case_s": [r["run_s"] for r in res]}))
+print(json.dumps({"s": t1 - t0, "t0": t0, "t1": t1, "cpu": time.process_time() - c0, "ok": ok, "case_s": case_s,
+                  "rss_mb": rss}))
 """
 
 
@@ -950,6 +961,74 @@ def sweep_bench(quick=False, out=print):
     return res
 
 
+#: cheap scenario cases for a worker's memory: force-sweep (no circuit) cut to 4 coupled steps, an FMU instance each
+MEMORY_SWEEP = """[sweep]
+name = "memory"
+case = "scenario"
+scenario = "force-sweep"
+outputs = ["final_stroke_m"]
+[fixed]
+"scenario.duration" = "20 ms"
+[vary]
+"force.end" = {{ from = "4.0 N", to = "4.7 N", n = {n} }}
+"""
+
+
+def sweep_memory(n, folder):
+    """``n`` cases of ``MEMORY_SWEEP`` run by ``run_sweep`` on a new LocalCluster of one worker process, the sweep
+    file and results in ``folder``. Returns (the worker's resident memory after each case, in the order it ran
+    them: the table's ``rss_mb``, MB; the seconds from the first case sent to the last result). Raises
+    RuntimeError if a case failed."""
+    from pathlib import Path
+
+    from . import sweep
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "memory.toml"
+    path.write_text(MEMORY_SWEEP.format(n=n))
+    rss = []  # one worker thread: results arrive in the order the cases ran
+    s = sweep.run_sweep(sweep.load_sweep(path), folder / "out", workers=1, progress=False, plot=False,
+                        log=lambda m: None, on_result=lambda row, client, running: rss.append(row["rss_mb"]))
+    if s["failed"] or s["ran"] != n:
+        raise RuntimeError(f"the memory sweep ran {s['ran']} of {n} cases, {s['failed']} failed: {s['out']}")
+    return rss, s["seconds"]
+
+
+def sweep_memory_bench(quick=False, out=print):
+    """A sweep worker's memory over a long sweep: 2000 cheap scenario cases (500 with --quick; ``MEMORY_SWEEP``) on
+    a LocalCluster of one worker process, its resident memory after 50 cases, after 500 (the test's bound: within
+    10% of after 50) and after all, and the growth a case from the 50th on; then the same cases in one plain
+    process (``sweep.execute`` in a loop, no Dask): what the cases leave behind without the engine."""
+    import tempfile
+    from pathlib import Path
+
+    n = 500 if quick else 2000
+    with tempfile.TemporaryDirectory() as tmp:
+        rss, seconds = sweep_memory(n, tmp)
+        one = _fresh_process(_ONE_PROCESS, Path(tmp) / "memory.toml")[0]
+    if not one["ok"]:
+        raise RuntimeError("a case of the memory sweep failed in the plain process")
+    plain = one["rss_mb"]
+
+    def grow(r):
+        return 1024 * (r[-1] - r[49]) / (len(r) - 50)
+
+    res = {"cases": n, "case_ms": 1e3 * seconds / n, "worker_mb": {k: rss[k - 1] for k in (1, 50, 500, n)},
+           "worker_kb_per_case": grow(rss), "ratio_500_50": rss[499] / rss[49],
+           "plain_mb": {k: plain[k - 1] for k in (1, 50, 500, n)}, "plain_kb_per_case": grow(plain)}
+    out(f"{n} force-sweep cases cut to 4 coupled steps (no circuit; the FMU initialised anew each case) on a "
+        f"LocalCluster of 1 worker process, {res['case_ms']:.0f} ms a case")
+    out(f"the worker's resident memory: {rss[0]:.1f} MB after the first case, {rss[49]:.1f} MB after 50, "
+        f"{rss[499]:.1f} MB after 500 ({100 * (rss[499] / rss[49] - 1):+.1f}%; target: within 10% of after 50), "
+        f"{rss[-1]:.1f} MB after {n}")
+    out(f"growth from case 50 on: {grow(rss):.2f} KB a case ({grow(rss) * 1e5 / 1024:.0f} MB over 10^5 cases)")
+    out(f"the same cases in one process without Dask: {plain[49]:.1f} MB after 50, {plain[-1]:.1f} MB after {n}: "
+        f"{grow(plain):.2f} KB a case")
+    out(f"machine: {machine()}")
+    return res
+
+
 def envelope_bench(quick=False, out=print):
     """The envelope's area (``detube.envelope``): relative error against a fine reference (61 tube intervals, 48
     Chebyshev intervals along the force curves, 24 along each part of the limit curve and the rest curve), the
@@ -997,7 +1076,7 @@ def envelope_bench(quick=False, out=print):
 BENCHES = {"solver": lambda q: solver_bench(quick=q), "range": lambda q: range_bench(quick=q),
            "fmu": lambda q: fmu_bench(quick=q), "cosim": lambda q: cosim_bench(quick=q),
            "wrinkling": lambda q: wrinkling_bench(quick=q), "sweep": lambda q: sweep_bench(quick=q),
-           "envelope": lambda q: envelope_bench(quick=q)}
+           "sweep-memory": lambda q: sweep_memory_bench(quick=q), "envelope": lambda q: envelope_bench(quick=q)}
 
 
 def run(what, quick=False, doc=None):

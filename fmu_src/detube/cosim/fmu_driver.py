@@ -8,7 +8,7 @@ from ctypes import byref
 import itertools
 import os
 import shutil
-import tempfile
+import threading
 import time
 import weakref
 import zipfile
@@ -26,30 +26,6 @@ _WRAPPER = ("Fatal py exception encountered", "Py exception encountered")
 #: the variables the master uses: an FMU without them is not a DielectricTube
 NEEDED = ("force", "voltage", "charge_in", "stroke", "charge", "capacitance", "terminal_voltage", "separation",
           "compliance", "solver_status", "solver_message")
-
-
-#: the folder each FMU file (by path, size and time) is extracted to, once a process: its instances share it, and
-#: it is removed at exit (an extraction per instance left a folder of the FMU's size behind for every one)
-_EXTRACTED = {}
-
-
-def _remove_extracted():
-    for folder in _EXTRACTED.values():
-        shutil.rmtree(folder, ignore_errors=True)
-    _EXTRACTED.clear()
-
-
-def extracted(path):
-    """The folder the FMU at ``path`` is extracted to in this process (extracted on first use, removed at the
-    process's exit)."""
-    st = os.stat(path)
-    key = (os.path.realpath(path), st.st_size, st.st_mtime_ns)
-    folder = _EXTRACTED.get(key)
-    if folder is None or not os.path.isdir(folder):
-        if not _EXTRACTED:
-            atexit.register(_remove_extracted)
-        folder = _EXTRACTED[key] = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="detube-fmu-"))
-    return folder
 
 
 class FmuFileError(DetubeError, ValueError):
@@ -129,9 +105,36 @@ def _logger_proxy():
     return _PROXY[0]
 
 
+_UNZIPPED = {}  # (FMU file, its size, mtime and inode) -> the folder it was extracted to in this process
+_UNZIP_LOCK = threading.Lock()
+
+
+def unzipped(path):
+    """The folder where the FMU file at ``path`` is extracted in this process: extracted at the first call, the same
+    folder for every later instance of that file (a new folder again once the file is replaced), removed when the
+    process exits. FMPy's ``extract`` makes a fresh temporary folder at each call and never removes it; a fresh
+    folder per instance also loads a new copy of the FMU's libraries that freeing the instance does not unload, and
+    pythonfmu puts its resources folder on ``sys.path`` again: a sweep worker (an instance a case) grew with every
+    case and left a folder a case in /tmp."""
+    st = os.stat(path)
+    key = (os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ino)
+    with _UNZIP_LOCK:
+        if key not in _UNZIPPED or not os.path.isdir(_UNZIPPED[key]):
+            if not _UNZIPPED:
+                atexit.register(_remove_unzipped)
+            _UNZIPPED[key] = extract(str(path))
+        return _UNZIPPED[key]
+
+
+def _remove_unzipped():
+    for folder in _UNZIPPED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 class FmuTube:
     """One instance of the FMU. ``params`` are set in initialisation mode (SI values by variable name), ``start``
-    inputs too. ``init_error`` holds the exception if initialisation failed (the messages say why)."""
+    inputs too. ``unzip``: a folder holding the extracted FMU (default: this process's extraction of ``path``,
+    ``unzipped``). ``init_error`` holds the exception if initialisation failed (the messages say why)."""
 
     def __init__(self, path, name="tube", params=None, start=None, unzip=None):
         # the schema check is the command line's, on a file a user names (check_fmu); an instance needs the
@@ -139,21 +142,23 @@ class FmuTube:
         self.md = check_fmu(path, validate=False)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.kind = {v.name: v.type for v in self.md.modelVariables}
-        self.unzip = unzip or extracted(str(path))
+        self.unzip = unzip or unzipped(path)
         self.messages = []
         self.log = []  # (status, category, message) of every message the FMU logged
-        cb = fmi2CallbackFunctions()
-        cb.logger = _logger_proxy()
-        cb.allocateMemory = defaultCallbacks.allocateMemory
-        cb.freeMemory = defaultCallbacks.freeMemory
-        self._key = next(_KEYS)
-        cb.componentEnvironment = self._key   # which instance a message is for (the logger is shared)
-        _LISTENERS[self._key] = self
-        self._callbacks = cb  # kept alive as long as the instance
+        self.name = name
         t0 = time.perf_counter()
-        self.s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                           modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.s.instantiate(loggingOn=True, callbacks=cb)
+        if not self._reuse():
+            cb = fmi2CallbackFunctions()
+            cb.logger = _logger_proxy()
+            cb.allocateMemory = defaultCallbacks.allocateMemory
+            cb.freeMemory = defaultCallbacks.freeMemory
+            self._key = next(_KEYS)
+            cb.componentEnvironment = self._key   # which instance a message is for (the logger is shared)
+            _LISTENERS[self._key] = self
+            self._callbacks = cb  # kept alive as long as the instance
+            self.s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+            self.s.instantiate(loggingOn=True, callbacks=cb)
         t1 = time.perf_counter()
         self.s.setupExperiment(startTime=0.0)
         self.s.enterInitializationMode()
@@ -165,8 +170,9 @@ class FmuTube:
             self.s.exitInitializationMode()
         except FMICallException as e:
             self.init_error = e
-        #: seconds in instantiate (the library loaded, its Python started, the model imported) and in
-        #: initialisation (setup to exitInitializationMode: the rest state and the start force's limits)
+        #: seconds in instantiate (the library loaded, its Python started, the model imported; the reset of a reused
+        #: instance) and in initialisation (setup to exitInitializationMode: the rest state and the start force's
+        #: limits)
         self.timings = {"instantiate": t1 - t0, "initialise": time.perf_counter() - t1}
 
     def set(self, name, value):
@@ -239,6 +245,49 @@ class FmuTube:
         msg = " ".join((msg or str(self.init_error)).split())
         return msg[len("initialisation failed: "):] if msg.startswith("initialisation failed: ") else msg
 
+    def _reuse(self):
+        """Take an idle instance of this folder and name (``reuse_instances``) and reset it (fmi2Reset: a new slave
+        object, the start values, logging on); False when there is none that resets."""
+        idle = _IDLE.get((self.unzip, self.name), [])
+        while _REUSE and idle:
+            self.s, self._callbacks, self._key = idle.pop()
+            try:
+                self.s.reset()
+                self.s.setDebugLogging(True, [])
+            except FMICallException:
+                self.s.freeInstance()
+                continue
+            _LISTENERS[self._key] = self  # the instance's messages now reach this FmuTube
+            return True
+        return False
+
     def close(self):
+        """Terminate and free the instance; with ``reuse_instances`` on, an instance that initialised and terminated
+        is kept for the next FmuTube of the same folder and name instead (at most ``IDLE_MAX`` of them)."""
         self.s.terminate()
-        self.s.freeInstance()
+        idle = _IDLE.setdefault((self.unzip, self.name), []) if _REUSE else None
+        if idle is not None and self.init_error is None and len(idle) < IDLE_MAX:
+            if all(e[0] is not self.s for e in idle):  # a second close() adds no second entry
+                idle.append((self.s, self._callbacks, self._key))
+        else:
+            self.s.freeInstance()
+
+
+#: idle instances kept per (folder, name) with ``reuse_instances`` on
+IDLE_MAX = 2
+_IDLE = {}  # (extracted folder, instance name) -> [(FMU2Slave, callbacks, listener key)] closed, for reuse
+_REUSE = False
+
+
+def reuse_instances(on=True):
+    """Whether FmuTube.close keeps the instance for the next FmuTube of the same FMU and name, which resets it
+    (fmi2Reset) instead of instantiating anew. A workaround for pythonfmu 0.7, which keeps a little memory of every
+    fmi2Instantiate (the slave script compiled and run again; NTNU-IHB/PythonFMU issue 229) and none of a reset:
+    a process that runs one case after another (a sweep worker, ``sweep.ScenarioCase.setup``) stays flat. Off by
+    default: a host that frees its instances gets them freed; turned off, it frees the idle ones."""
+    global _REUSE
+    _REUSE = bool(on)
+    if not _REUSE:
+        for idle in _IDLE.values():
+            while idle:
+                idle.pop()[0].freeInstance()
