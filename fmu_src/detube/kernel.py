@@ -22,6 +22,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from .paths import cache_root
+
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "kernel.c"
 SHIPPED = HERE / "_kernel.so"
@@ -31,11 +33,6 @@ OUT_BLOCK, STATE_BLOCK = 24, 6
 
 class CompileError(RuntimeError):
     pass
-
-
-def cache_root():
-    """The folder of detube's builds (FMUs, this kernel): ``$DETUBE_CACHE`` or ``~/.cache/detube``."""
-    return Path(os.environ.get("DETUBE_CACHE") or Path.home() / ".cache" / "detube")
 
 
 def compile_shared(sources, dest, flags=(), libs=(), what="a shared library"):

@@ -1,9 +1,10 @@
-"""Where the scenarios and circuits that come with detube are.
+"""Where the scenarios and circuits that come with detube are, and where it keeps what it builds.
 
 In a checkout (and an editable install) they are the top-level folders ``scenarios/`` and ``circuits/``; a regular
 install (``pip install .``) packs the same folders into ``detube/_data/`` (pyproject.toml), side by side, so that a
 scenario's relative netlist path (``../../circuits/drive.cir``) holds in both.
 """
+import os
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
@@ -15,3 +16,9 @@ def data_dir(kind):
         if (base / kind).is_dir() and (base / "scenarios").is_dir() and (base / "circuits").is_dir():
             return base / kind
     return _PACKAGE.parents[1] / kind
+
+
+def cache_root():
+    """The folder of detube's builds and records (FMUs, the solver's kernel, netlists ngspice accepted):
+    ``$DETUBE_CACHE`` or ``~/.cache/detube``. Here, not in ``kernel``, whose import loads the kernel."""
+    return Path(os.environ.get("DETUBE_CACHE") or Path.home() / ".cache" / "detube")

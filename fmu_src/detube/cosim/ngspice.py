@@ -175,7 +175,7 @@ def _ngspice_identity():
 
 def _validated_stamp(key):
     """The file that records that ngspice accepted the netlist text of ``key``."""
-    from ..kernel import cache_root
+    from ..paths import cache_root
 
     return cache_root() / "ngspice-accepted" / key
 

@@ -8,7 +8,7 @@ import os
 import sysconfig
 from pathlib import Path
 
-from ..kernel import cache_root
+from ..paths import cache_root
 from .interface import MODEL_NAME
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]

@@ -254,7 +254,7 @@ def locked_fmu(log=lambda m: None):
     import fcntl
 
     from ..fmu.cache import cached_fmu
-    from ..kernel import cache_root
+    from ..paths import cache_root
 
     root = cache_root()
     root.mkdir(parents=True, exist_ok=True)
