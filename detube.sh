@@ -30,9 +30,12 @@ setup() {
   system_packages
   [ -x "$VENV/bin/python" ] || $PY -m venv "$VENV"
   stamp="$VENV/.detube-installed"
-  if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+  if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ detube.sh -nt "$stamp" ]; then
     echo "detube.sh: installing detube and its dependencies into $VENV (the first time about a minute)" >&2
-    "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' 2>&1 | grep -v "is ignored" || true
+    # editable in the compat mode: a plain path in a .pth file, where the default mode imports a finder (pathlib,
+    # re, urllib) at every interpreter start, about 10 ms of each short run
+    "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' \
+      --config-settings editable_mode=compat 2>&1 | grep -v "is ignored" || true
     "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, pythonfmu, fmpy, PySpice, libcosimpy, distributed, pyarrow" && touch "$stamp"
   fi
   # detube's compiled modules, hash-checked: a process started with PYTHONDONTWRITEBYTECODE (as many machines set)

@@ -1,9 +1,11 @@
 """DielectricTube.fmu, built for real and loaded through FMPy: standards, state, modes, bad input."""
 import math
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
@@ -288,6 +290,27 @@ def test_instances_of_one_fmu_file_share_one_extracted_folder_removed_at_exit(fm
     # one folder and one library loaded, whatever the number of instances
     assert len(set(folders)) == 1 and len(libs) == 1 and libs[0].startswith(folders[0] + os.sep), (folders, libs)
     assert not os.path.exists(folders[0])  # removed at the process's exit
+
+
+def test_the_cached_fmu_runs_from_one_extraction_kept_beside_it_and_made_again_when_the_file_changes(fmu, tmp_path):
+    """The cache's FMU (``fmu-<hash>/DielectricTube.fmu``) is extracted once beside it, not once a process: two
+    processes load the same library from that folder, which stays; a replaced file gets a fresh extraction."""
+    cached = tmp_path / "fmu-0123456789abcdef" / "DielectricTube.fmu"
+    cached.parent.mkdir()
+    shutil.copy(fmu, cached)
+    code = ("import json, sys\nfrom detube.cosim.fmu_driver import FmuTube\nt = FmuTube(sys.argv[1])\n"
+            "assert t.step(voltage=1000.0) == 0\nt.close()\n"
+            "libs = sorted({line.split()[-1] for line in open('/proc/self/maps')\n"
+            "               if line.rstrip().endswith('/DielectricTube.so')})\n"
+            "print(json.dumps([str(t.unzip), libs]))\n")
+    first, libs = run_script(tmp_path, code, cached)
+    assert first == str(cached.parent / "extracted") and libs[0].startswith(first + os.sep), (first, libs)
+    marker = Path(first) / "marker"
+    marker.write_text("")                        # the next process reuses the folder as it is
+    assert run_script(tmp_path, code, cached)[0] == first and marker.exists()
+    shutil.copy(fmu, cached)                     # a new file (a new time): extracted again
+    assert run_script(tmp_path, code, cached)[0] == first and not marker.exists()
+    assert [p.name for p in cached.parent.iterdir() if p.name.startswith(".extracting")] == []
 
 
 def test_a_closed_instance_reset_for_reuse_runs_as_a_new_one(fmu):

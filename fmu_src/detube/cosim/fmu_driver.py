@@ -18,6 +18,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
 from ..errors import DetubeError
+from ..fmu.cache import extracted
 
 OK, DISCARD = 0, 2
 ERROR, FATAL = 3, 4
@@ -115,7 +116,11 @@ def unzipped(path):
     process exits. FMPy's ``extract`` makes a fresh temporary folder at each call and never removes it; a fresh
     folder per instance also loads a new copy of the FMU's libraries that freeing the instance does not unload, and
     pythonfmu puts its resources folder on ``sys.path`` again: a sweep worker (an instance a case) grew with every
-    case and left a folder a case in /tmp."""
+    case and left a folder a case in /tmp. The cached FMU (``detube.fmu.cache``) has its extraction kept beside it,
+    made once a machine (``cache.extracted``)."""
+    kept = extracted(path)
+    if kept is not None:
+        return str(kept)
     st = os.stat(path)
     key = (os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ino)
     with _UNZIP_LOCK:

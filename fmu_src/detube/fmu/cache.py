@@ -5,7 +5,10 @@ import functools
 import hashlib
 import importlib.util
 import os
+import shutil
 import sysconfig
+import tempfile
+import zipfile
 from pathlib import Path
 
 from ..paths import cache_root
@@ -61,3 +64,34 @@ def cached_fmu(cache_dir=None, log=print):
 
         build_fmu(path.parent, log=log)
     return path
+
+
+def extracted(path):
+    """The folder beside a cached FMU (``cached_fmu``'s ``fmu-<hash>/DielectricTube.fmu``) that holds its files,
+    extracted at the first call on the machine and kept with it; None for any other FMU file (a host extracts that
+    one itself). Every process that runs the cached FMU loads it from there instead of extracting 4 MB again (15 ms
+    of each ``detube run``'s set-up). A stamp of the FMU's size and time says which file the folder was made from;
+    a stale folder is replaced. Made in a temporary folder and renamed, so that processes starting together (a
+    sweep's workers) never load a half-written one."""
+    path = Path(path)
+    if path.name != f"{MODEL_NAME}.fmu" or not path.parent.name.startswith("fmu-"):
+        return None
+    folder = path.parent / "extracted"
+    st = path.stat()
+    key = f"{st.st_size} {st.st_mtime_ns}"
+    stamp = folder / ".extracted-from"
+    if stamp.is_file() and stamp.read_text() == key:
+        return folder
+    tmp = Path(tempfile.mkdtemp(prefix=".extracting-", dir=path.parent))
+    try:
+        with zipfile.ZipFile(path) as z:
+            z.extractall(tmp)
+        (tmp / stamp.name).write_text(key)
+        if folder.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+        os.rename(tmp, folder)
+    except OSError:
+        # another process renamed its copy first (or the folder is not writable): use it if it is this file's
+        shutil.rmtree(tmp, ignore_errors=True)
+        return folder if stamp.is_file() and stamp.read_text() == key else None
+    return folder
