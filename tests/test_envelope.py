@@ -232,6 +232,40 @@ def test_tube_whose_loss_of_tension_moves_from_the_ring_to_the_cylinder_against_
     assert 1e-7 < abs(coarse.area - expected) <= coarse.area_error
 
 
+def test_tube_whose_limit_jumps_from_the_ring_to_the_cylinder_against_its_strip_integral():
+    """L/B = 4, b/B = 4, f from 3.5 to 4.5: below f_j the traced curve ends where the ring loses tension; at f_j
+    that loss of tension ends in a fold and above it the curve goes on taut to the cylinder's, at a charge a third
+    higher. The limit jumps: l_lim(f) is discontinuous at f_j, with a square-root end on the ring's side. f_j is
+    found here by bisection on the traced curves' ends (not the envelope's mode), the expected area is
+    int (l_lim - l_rest) df by quad on each side of it; the envelope's area is within its error estimate of it,
+    and with a coarse fixed resolution (rtol=None) the estimate still bounds the error."""
+    from detube.continuation import trace_curve
+
+    a, b, fmin, fmax = 4.0, 4.0, 3.5, 4.5
+    s = TubeSolver(Tube(a, b))
+    lo, hi = 3.9, 4.0
+    q_lo, q_hi = trace_curve(s, lo).end.charge, trace_curve(s, hi).end.charge
+    assert q_hi > 1.3 * q_lo                        # the jump is there, between lo and hi
+    while hi - lo > 1e-11:
+        m = 0.5 * (lo + hi)
+        lo, hi = (lo, m) if trace_curve(s, m).end.charge > 0.5 * (q_lo + q_hi) else (m, hi)
+    fj = 0.5 * (lo + hi)
+
+    def strip(f):
+        return trace_curve(s, f).end.separation - s.solve_resolved(0.0, f)[0].separation
+
+    expected = sum(quad(strip, x, y, epsabs=1e-10, epsrel=1e-10, limit=200)[0] for x, y in ((fmin, fj), (fj, fmax)))
+
+    e = tube_envelope(Tube(a, b), fmin, fmax)
+    assert [x["where"] for x in e.summary()["limits"]] == ["cylinder", "ring"]
+    assert [p.kind for p in e.pieces].count("limit_jump") == 1
+    assert e.limits[0][1] == pytest.approx(fj, abs=1e-9)   # where the limit jumps
+    assert abs(e.area - expected) <= e.area_error
+    assert e.area_rel_error < 1e-6
+    coarse = tube_envelope(Tube(a, b), fmin, fmax, n_curve=16, n_limit=8, n_rest=8, rtol=None)
+    assert 1e-8 < abs(coarse.area - expected) <= coarse.area_error
+
+
 # ------------------------------------------------------------------ bad input
 def test_bad_force_ranges_are_named():
     fam = ClampedMembrane(MAT, B)
