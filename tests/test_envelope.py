@@ -250,6 +250,19 @@ def test_tube_whose_limit_jumps_from_the_ring_to_the_cylinder_against_its_strip_
         m = 0.5 * (lo + hi)
         lo, hi = (lo, m) if trace_curve(s, m).end.charge > 0.5 * (q_lo + q_hi) else (m, hi)
     fj = 0.5 * (lo + hi)
+    # the fold without the tracer: at fixed force the taut tube's tension margin over the charges (charge control)
+    # dips below zero just below fj (the ring's loss of tension) and stays above it just above (a dip of 0.2 in
+    # charge at 1e-7 from the fold, which steps along the curve can miss)
+    from detube.continuation import limit_margins
+
+    def least_margin(f):
+        out, guess = [], None
+        for q in np.linspace(305.0, 309.0, 81):
+            guess = s.solve_charge(q, f, guess=guess)
+            out.append(limit_margins(guess)["loss_of_tension"])
+        return min(out)
+
+    assert least_margin(fj - 1e-7) < 0 < least_margin(fj + 1e-7)
 
     def strip(f):
         return trace_curve(s, f).end.separation - s.solve_resolved(0.0, f)[0].separation
@@ -260,6 +273,11 @@ def test_tube_whose_limit_jumps_from_the_ring_to_the_cylinder_against_its_strip_
     assert [x["where"] for x in e.summary()["limits"]] == ["cylinder", "ring"]
     assert [p.kind for p in e.pieces].count("limit_jump") == 1
     assert e.limits[0][1] == pytest.approx(fj, abs=1e-9)   # where the limit jumps
+    # the limit curve between its points: the ring's part interpolated in u, where its square-root end is smooth
+    # (interpolated in f it is off by 0.3 to 13 percent at these points). 1e-5: near the fold the limiting charge
+    # is ill-conditioned (the margin's slope along the curve vanishes), two tracings of it agree to about 1e-6
+    for f in (fj - 1e-5, fj - 1e-4, fj - 0.03, 3.71, fj + 1e-4, 4.23):
+        assert e.limit_at(f)[0] == pytest.approx(trace_curve(s, f).end.charge, rel=1e-5), f
     assert abs(e.area - expected) <= e.area_error
     assert e.area_rel_error < 1e-6
     coarse = tube_envelope(Tube(a, b), fmin, fmax, n_curve=16, n_limit=8, n_rest=8, rtol=None)
@@ -321,6 +339,25 @@ def test_fmu_cycles_loop_integrals_agree_and_stay_inside_the_envelope(cycles):
     # the boundary cycle reaches the envelope (its limits shrunk by 1e-6); the others stay inside it
     assert res["boundary"].fraction == pytest.approx(1.0, abs=1e-5)
     assert res["constant_charge"].fraction < res["constant_voltage"].fraction < res["constant_field"].fraction < 1
+
+
+def test_fmu_boundary_cycle_across_a_corner_and_a_jump_of_the_limit_reaches_the_envelope():
+    """The boundary cycle through the FMU, charge-controlled along each part of the limit curve, where the limit
+    has a corner (L/B 1, b/B 3: the ring's loss of tension, then the cylinder's) and where it jumps (L/B 4, b/B 4):
+    its loop integrals agree and it encloses the envelope's area (its limits shrunk by 1e-6)."""
+    from detube.cosim.cycles import fmu_cycle
+    from detube.envelope import design_envelope
+    from detube.fmu.cache import cached_fmu
+    from detube.params import TubeDesign
+
+    B0 = TubeDesign().B
+    for aspect, pre, fmin, fmax, kinds in ((1, 3, 0.25, 2.0, 0), (4, 4, 3.5, 4.5, 1)):
+        d = TubeDesign(L=aspect * B0, b=pre * B0, breakdown_field=1e12)   # no breakdown in the range
+        env = design_envelope(d, fmin, fmax)
+        assert len(env.limit_parts()) == 2 and [p.kind for p in env.pieces].count("limit_jump") == kinds
+        c = fmu_cycle(env, d, cached_fmu(log=lambda m: None), "boundary", n=16)
+        assert c.gap < 1e-6
+        assert c.fraction == pytest.approx(1.0, abs=1e-5)
 
 
 def test_fmu_constant_charge_cycle_against_the_solver(cycles):

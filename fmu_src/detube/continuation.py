@@ -226,6 +226,7 @@ class _Tracer:
             return Curve(states, past[0], [Event(past[0], 0.0, rest)], time.perf_counter() - t0)
         state, ds = rest, ds0
         curv = None
+        back = None   # (state, tangent, indicators, step) one step back: where a dip is looked at again from
         for _ in range(max_steps):
             try:
                 nxt = self.correct(state, t, ds, curv)
@@ -265,19 +266,54 @@ class _Tracer:
                 if kind in TERMINAL or (kind == "snap_through" and self.stop_at_snap):
                     return Curve(states, kind, events, time.perf_counter() - t0)
                 state, t = st, tk
-                curv = None
+                curv, back = None, None
                 g = self.indicators(state, t)
                 g["snap_through"] = -1e-300  # past the maximum: the voltage now falls
+                continue
+            dip = _dip(back, g, gn, ds) if back is not None else None
+            if dip is not None:
+                # a limit's margin has its minimum near ``state`` and may dip below zero between the steps on
+                # either side (an even number of sign changes, which the steps do not see: near a fold of the
+                # ring's loss of tension a dip 1 charge unit wide): step again from one step back, shorter
+                b_state, b_t, b_g, b_ds = back
+                if estimate:
+                    arc -= b_ds
+                else:
+                    states.pop()
+                state, t, g, ds, curv, back = b_state, b_t, b_g, dip, None, None
                 continue
             if estimate:
                 arc += ds
             else:
                 states.append(nxt)
             curv = ((tn[0] - t[0]) / ds, (tn[1] - t[1]) / ds)
+            back = (state, t, g, ds)
             state, t, g = nxt, tn, gn
             ds = min(ds * (1.6 if nxt.iterations <= 3 else 1.0 if nxt.iterations <= 5 else 0.5), ds_max)
         raise SolverError(f"the curve reached no end within {max_steps} steps (voltage {state.voltage:.6g})",
                           value=state.voltage)
+
+
+def _dip(back, g, gn, ds):
+    """The shorter step to take again from one step back (``back``: its indicators and step) if a terminal
+    margin has a local minimum at the present point (indicators ``g``, the next ``gn`` a step ``ds`` on) whose
+    parabola through the three points goes below half the present value (it may cross zero in between, or the
+    points do not resolve it yet); None otherwise. Stops looking once the three points span less than 1e-7 of
+    arclength: a dip narrower than that costs less than the corrector's tolerance."""
+    _, _, ga, h1 = back
+    if h1 + ds < 1e-7:
+        return None
+    for k in TERMINAL:
+        if k not in g or k not in ga or k not in gn:
+            continue
+        g0, g1, g2 = ga[k], g[k], gn[k]
+        if not (g1 < g0 and g1 < g2 and g1 > 0.0):
+            continue
+        a = ((g2 - g1) / ds - (g1 - g0) / h1) / (h1 + ds)     # half the second derivative
+        slope = (g2 - g1) / ds - a * ds                         # at the present point
+        if a > 0 and g1 - slope * slope / (4 * a) < 0.5 * g1:
+            return (h1 + ds) / 8
+    return None
 
 
 def s_of(a, b, t, wy):

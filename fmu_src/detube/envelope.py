@@ -410,6 +410,24 @@ class Piece:
     n: int = 0
     mode: str = None
     where: str = None
+    sqrt_end: float = None   # a limit part's end where its charge has a square-root end (``_part_forces``)
+
+    def forces(self, n):
+        """n + 1 forces along a limit part, in the cycle's direction, where its states are smooth in the parameter
+        (``_part_forces``: the piece's own parametrisation at another resolution)."""
+        return _part_forces(float(self.f.min()), float(self.f.max()), n, self.sqrt_end)
+
+    def interpolate(self, f):
+        """(q, phi, l) of a limit part at force f, from the polynomials through its states in its own parameter."""
+        a, b = float(self.f.min()), float(self.f.max())
+        if self.sqrt_end is None:
+            t = (2 * f - a - b) / (b - a)
+            rising = self.f[0] < self.f[-1]           # the values in the order of the Chebyshev points of f
+        else:
+            t = 2 * math.sqrt(min(max(abs(f - self.sqrt_end) / (b - a), 0.0), 1.0)) - 1
+            rising = self.sqrt_end == self.f[0]       # ... of u, from the square-root end
+        sl = slice(None) if rising else slice(None, None, -1)
+        return tuple(float(C.chebval(t, _fit(v[sl]))) for v in (self.q, self.phi, self.l))
 
     def as_dict(self):
         return {"kind": self.kind, "label": LABELS.get(self.kind, self.kind), "force": self.f.tolist(),
@@ -453,16 +471,15 @@ class Envelope:
     def piece(self, kind):
         return [p for p in self.pieces if p.kind == kind][0]
 
+    def limit_parts(self):
+        """The limit curve's smooth parts, from f_max to f_min (the jumps between them left out)."""
+        return [p for p in self.pieces if p.kind not in ("force_max", "force_min", "rest", "limit_jump")]
+
     def limit_at(self, f):
         """(q, phi, l) on the limit curve at force f, from the interpolating polynomials of its parts."""
-        for p in self.pieces:
-            if p.kind in ("force_max", "force_min", "rest", "limit_jump"):
-                continue
-            a, b = p.f.min(), p.f.max()
-            if a - 1e-14 <= f <= b + 1e-14:
-                t = np.array([(2 * f - a - b) / (b - a)])
-                sl = slice(None, None, -1) if p.f[0] > p.f[-1] else slice(None)
-                return tuple(float(C.chebval(t, _fit(v[sl]))[0]) for v in (p.q, p.phi, p.l))
+        for p in self.limit_parts():
+            if p.f.min() - 1e-14 <= f <= p.f.max() + 1e-14:
+                return p.interpolate(f)
         raise ParameterError(f"force {f:g} is outside the envelope's range [{self.f_min:g}, {self.f_max:g}]")
 
     def si(self, design, ring_mass=None):
@@ -478,7 +495,7 @@ class Envelope:
         return out
 
     def summary(self):
-        lim = [p for p in self.pieces if p.kind not in ("force_max", "force_min", "rest", "limit_jump")]
+        lim = self.limit_parts()
         return {"force_min": self.f_min, "force_max": self.f_max, "area": self.area,
                 "area_error_estimate": self.area_error, "area_from_l_f": self.area_lf,
                 "quadrature_gap": self.quadrature_gap,
@@ -681,16 +698,22 @@ def _piece(kind, fs, states):
     return p
 
 
+def _part_forces(a, b, n, sqrt_end=None):
+    """n + 1 forces of a limit part a < b, from b to a (the cycle's direction): Chebyshev points of the force, or
+    with ``sqrt_end`` (a or b) of u, |f - sqrt_end| = (b - a) u^2, in which a square-root end there is smooth."""
+    if sqrt_end is None:
+        return cheb_points(a, b, n)[::-1]
+    u2 = cheb_points(0.0, 1.0, n) ** 2
+    fs = b - (b - a) * u2 if sqrt_end == b else (a + (b - a) * u2)[::-1]
+    fs[0], fs[-1] = b, a
+    return fs
+
+
 def _limit_piece(family, a, b, n, sqrt_end=None):
     """The limit curve between the forces a < b (one mode: smooth), sampled at n + 1 Chebyshev points of the force,
     in the cycle's direction (f_max to f_min); with ``sqrt_end`` (a or b) at Chebyshev points of u, |f - sqrt_end|
     = (b - a) u^2, in which a square-root end there is smooth. Raises SolverError if its mode changes inside."""
-    if sqrt_end is None:
-        fs = cheb_points(a, b, n)[::-1]
-    else:
-        u2 = cheb_points(0.0, 1.0, n) ** 2
-        fs = b - (b - a) * u2 if sqrt_end == b else (a + (b - a) * u2)[::-1]
-        fs[0], fs[-1] = b, a
+    fs = _part_forces(a, b, n, sqrt_end)
     lims = [family.limit(f) for f in fs]
     modes = {x.mode for x in lims[1:-1]} or {lims[0].mode}
     if len(modes) > 1:
@@ -698,7 +721,7 @@ def _limit_piece(family, a, b, n, sqrt_end=None):
                           f"{sorted(modes)}; use more points (n_limit)")
     mid = lims[len(lims) // 2]
     p = _piece(mid.reason, fs, [x.state for x in lims])
-    p.mode, p.where = mid.mode, mid.where
+    p.mode, p.where, p.sqrt_end = mid.mode, mid.where, sqrt_end
     p.work_qphi, p.work_err = line_integral_and_error(p.q, p.phi)
     p.work_lf = line_integral(p.l, p.f)
     return p

@@ -57,8 +57,9 @@ def fmu_cycle(env, design, fmu_path, kind, n=16, shrink=1e-6):
       V1 = the smallest voltage on the limit curve (the leg must stay inside it at every force).
     * ``constant_field``: as constant_voltage, holding the largest field along the tube at E1 (the voltage set
       by a fixed-point iteration at every point), E1 = the smallest largest-field on the limit curve.
-    * ``boundary``: the envelope's boundary, charge-controlled: up the f_max curve to the limit, along the limit
-      curve to f_min (its charge from the envelope's interpolants), down the f_min curve, back at q = 0.
+    * ``boundary``: the envelope's boundary, charge-controlled: up the f_max curve to the limit, along each part
+      of the limit curve to f_min (its charge from the part's interpolant; across a jump of the limit, the curve
+      at that force between the two charges), down the f_min curve, back at q = 0.
 
     Every limit is shrunk by ``shrink`` so that the FMU stays inside it. Each leg is sampled at n + 1
     Chebyshev points of its own parameter and integrated with ``line_integral``: the loop integrals of V dQ and
@@ -68,7 +69,7 @@ def fmu_cycle(env, design, fmu_path, kind, n=16, shrink=1e-6):
         raise ParameterError(f"cycle {kind!r} is not one of {CYCLES}")
     fs, qs, vs = design.force_scale, design.charge_scale, design.voltage_scale
     fmax, fmin = env.f_max, env.f_min
-    lim = [p for p in env.pieces if p.kind not in ("force_max", "force_min", "rest", "limit_jump")]
+    lim = env.limit_parts()
     k = 1.0 - shrink
     control = 1 if kind in ("constant_charge", "boundary") else 0
     fmu = FmuTube(fmu_path, name=kind, params=dict(fmu_params(design, control), nodes=0),
@@ -103,8 +104,15 @@ def fmu_cycle(env, design, fmu_path, kind, n=16, shrink=1e-6):
                          else min(float(np.min(p.q)) for p in lim))
             legs.append(run([{"force": fmax * fs, "charge_in": q * qs} for q in cheb_points(0.0, q_top, n)]))
             if kind == "boundary":
-                legs.append(run([{"force": f * fs, "charge_in": env.limit_at(f)[0] * k * qs}
-                                 for p in lim for f in cheb_points(p.f.min(), p.f.max(), n)[::-1]]))
+                # a leg per piece of the limit curve, each at Chebyshev points of its own parameter (line_integral
+                # needs a smooth path: a corner or a jump between two parts is not); across a jump, the curve at
+                # that force between the two charges
+                for p in env.pieces[1:-2]:
+                    if p.kind == "limit_jump":
+                        pts = [(p.f[0], q) for q in cheb_points(p.q[-1], p.q[0], n)[::-1]]
+                    else:
+                        pts = [(f, p.interpolate(f)[0]) for f in p.forces(n)]
+                    legs.append(run([{"force": f * fs, "charge_in": q * k * qs} for f, q in pts]))
                 q_bot = env.piece("force_min").q[0] * k
             else:
                 legs.append(run([{"force": f * fs, "charge_in": q_top * qs} for f in up_f[::-1]]))
