@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One command for each job; each sets up what it needs first (idempotent, fast when already done):
 #   ./detube.sh main   - the main job: the default coupled scenario (actuator-step: FMU + ngspice + mass-spring)
-#                        into out/actuator-step (CSV, plots, summary.json)
+#                        into out/actuator-step (CSV, its plot, summary.json)
 #   ./detube.sh test   - the test suite
 #   ./detube.sh setup  - only the set-up: system packages, .venv with detube and its dependencies
 # Extra arguments after `test` go to pytest.

@@ -1,5 +1,7 @@
 """``detube envelope``: the command line of the envelope (``detube.envelope``), its figure and the design map's
 files. The numerics are ``detube.envelope``'s, the FMU cycles ``detube.cosim.cycles``'."""
+import os
+
 import numpy as np
 
 from .envelope import (AREA_RTOL, LABELS, MAP_FORCE_RATIO, MAP_FORCES, METERS, WHERE, TubeFamily, circuit_balance,
@@ -65,6 +67,7 @@ def plot(env, path, cycles=(), title=None):
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)   # out/envelope.png on a fresh clone
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
