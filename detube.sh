@@ -4,7 +4,7 @@
 #                        into out/actuator-step (CSV, its plot, summary.json)
 #   ./detube.sh test   - the test suite
 #   ./detube.sh setup  - only the set-up: system packages, .venv with detube and its dependencies
-# Extra arguments after `test` go to pytest.
+# Extra arguments after `test` go to pytest (`-n 0`: in one process, for -x or --pdb).
 set -euo pipefail
 cd "$(dirname "$0")"
 VENV=.venv
@@ -36,7 +36,7 @@ setup() {
     # re, urllib) at every interpreter start, about 10 ms of each short run
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' \
       --config-settings editable_mode=compat 2>&1 | grep -v "is ignored" || true
-    "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, pythonfmu, fmpy, PySpice, libcosimpy, distributed, pyarrow" && touch "$stamp"
+    "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, xdist, pythonfmu, fmpy, PySpice, libcosimpy, distributed, pyarrow" && touch "$stamp"
   fi
   # detube's compiled modules, hash-checked: a process started with PYTHONDONTWRITEBYTECODE (as many machines set)
   # would otherwise compile them all again at every start; done again only when a source is newer
@@ -55,7 +55,8 @@ case "$cmd" in
     ;;
   test)
     setup
-    exec "$VENV/bin/python" -m pytest -q tests "$@"
+    # two workers, a test file each at a time (a file's module fixtures, such as the scenario runs, are made once)
+    exec "$VENV/bin/python" -m pytest -q -n 2 --dist loadfile tests "$@"
     ;;
   *) echo "usage: ./detube.sh main|test|setup" >&2; exit 2 ;;
 esac
