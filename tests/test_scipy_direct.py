@@ -54,3 +54,34 @@ def test_the_bounded_minimiser_is_scipys_to_the_last_bit(f, lo, hi, xatol):
     ref = minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": xatol})
     r = minimize_bounded(f, lo, hi, xatol=xatol)
     assert (r.x, r.fun, r.status, r.nfev) == (ref.x, ref.fun, ref.status, ref.nfev)
+
+
+def test_the_kernels_lapack_is_the_routine_scipy_calls_and_loading_it_runs_no_scipy_init():
+    """``lapack_address('dgetrf')``, called through ctypes, factorises as ``scipy.linalg.lapack.dgetrf`` does, to the
+    last bit (the same OpenBLAS routine); and the solver with its kernel loads in a process that never runs scipy's
+    ``__init__``."""
+    import ctypes
+
+    import numpy as np
+    from scipy.linalg import lapack
+
+    from detube.scipy_direct import lapack_address
+
+    address = lapack_address("dgetrf")
+    if address is None:
+        pytest.skip("this scipy does not bundle its OpenBLAS (the kernel takes cython_lapack's routine then)")
+    a = np.random.default_rng(3).standard_normal((37, 37))
+    lu0, piv0, info0 = lapack.dgetrf(a)
+    c_int_p = ctypes.POINTER(ctypes.c_int)
+    getrf = ctypes.CFUNCTYPE(None, c_int_p, c_int_p, ctypes.c_void_p, c_int_p, ctypes.c_void_p, c_int_p)(address)
+    lu, piv, n, info = np.asfortranarray(a.copy()), np.zeros(37, dtype=np.int32), ctypes.c_int(37), ctypes.c_int(-9)
+    getrf(ctypes.byref(n), ctypes.byref(n), lu.ctypes.data, ctypes.byref(n), piv.ctypes.data, ctypes.byref(info))
+    assert info.value == info0 == 0
+    assert np.array_equal(lu, lu0) and np.array_equal(piv - 1, piv0)   # LAPACK's pivots count from 1, f2py's from 0
+
+    code = ("import sys, numpy as np\nfrom detube import kernel\nfrom detube.tube import Tube, TubeSolver\n"
+            "st = TubeSolver(Tube(2.0, 3.0)).solve(0.1, 1.0)\n"
+            "print(kernel.residual is not None, 'scipy' in sys.modules, float(st.separation))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    on, scipy_loaded, _ = p.stdout.split()
+    assert (on, scipy_loaded) == ("True", "False"), p.stdout + p.stderr

@@ -105,9 +105,14 @@ def _load():
 
 
 def _lapack(name):
-    """The address of scipy's LAPACK routine ``name`` (``scipy.linalg.cython_lapack``'s exported C function, the
-    library that ``scipy.linalg.lapack`` calls too)."""
-    from .scipy_direct import cython_lapack
+    """The address of scipy's LAPACK routine ``name``: the Fortran routine of the OpenBLAS scipy bundles
+    (``scipy_direct.lapack_address``), or else ``scipy.linalg.cython_lapack``'s exported C function (the same
+    library, which ``scipy.linalg.lapack`` calls too)."""
+    from .scipy_direct import cython_lapack, lapack_address
+
+    address = lapack_address(name)
+    if address:
+        return address
 
     capsule = cython_lapack().__pyx_capi__[name]
     api = ctypes.pythonapi

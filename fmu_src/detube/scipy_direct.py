@@ -2,8 +2,8 @@
 ``scipy.linalg``, which import the whole of both packages: most of the time a fresh FMU instance took to set up
 (``detube bench fmu``, the set-up rows).
 
-Brent's root finder and LAPACK (f2py's ``_flapack``, and ``cython_lapack``'s C functions for the kernel) are
-scipy's compiled modules, loaded from their files: the ones ``scipy.optimize.brentq`` and ``scipy.linalg.lapack``
+Brent's root finder and LAPACK (f2py's ``_flapack``; for the kernel, the routines of the OpenBLAS scipy bundles,
+or else ``cython_lapack``'s C functions) are scipy's compiled modules, loaded from their files: the ones ``scipy.optimize.brentq`` and ``scipy.linalg.lapack``
 call, so the results are the same to the last bit. Each is registered under its own name, so that scipy,
 imported later in the process, uses the same module; where scipy's layout is not the one expected, the public
 modules are imported instead. The bounded scalar minimiser is pure Python in scipy, transcribed here
@@ -57,6 +57,29 @@ def _lapack():
 
 #: LAPACK's double routines as ``scipy.linalg.lapack`` has them (dgesv, dgetrf, dgetrs)
 lapack = _lapack()
+
+
+def lapack_address(name):
+    """The address of LAPACK's Fortran routine ``name`` (``dgetrf``) in the OpenBLAS that scipy's wheels bundle
+    (``scipy.libs/libscipy_openblas*.so``, 32-bit integers, its symbols prefixed ``scipy_``): the function that
+    ``_flapack`` and ``cython_lapack`` call, reached without loading ``cython_lapack``, whose import runs scipy's
+    ``__init__`` (20 ms of a first FMU instance). None where scipy is laid out otherwise (a distribution's scipy
+    on the system's LAPACK, a 64-bit integer build): ``cython_lapack`` is the way then."""
+    import ctypes
+    import glob
+
+    spec = importlib.util.find_spec("scipy")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    libs = os.path.join(os.path.dirname(list(spec.submodule_search_locations)[0]), "scipy.libs")
+    found = [p for p in glob.glob(os.path.join(libs, "libscipy_openblas*.so*")) if "64" not in os.path.basename(p)]
+    if len(found) != 1:
+        return None
+    try:
+        fn = getattr(ctypes.CDLL(found[0]), f"scipy_{name}_")   # the loaded library's handle, if loaded already
+    except (OSError, AttributeError):
+        return None
+    return ctypes.cast(fn, ctypes.c_void_p).value
 
 
 def cython_lapack():
