@@ -80,3 +80,22 @@ def test_a_command_that_stops_at_bad_input_does_not_import_the_solver(tmp_path):
                        timeout=120)
     assert r.stdout.split() == ["False", "False"], r.stdout + r.stderr
     assert "does not exist" in r.stderr
+
+
+def test_the_command_leaves_with_its_status_its_output_flushed_and_its_exit_handlers_run(tmp_path):
+    """``cli.leave`` (how the ``detube`` command ends, without the interpreter's teardown): the status, output
+    still in the buffer, the exit handlers (the FMU folders' removal is one); and where a thread other than the main
+    one still runs, the ordinary exit that waits for it."""
+    code = ("import atexit, sys, threading, time\nfrom pathlib import Path\nfrom detube.cli import leave\n"
+            "out = Path(sys.argv[1])\n"
+            "atexit.register(lambda: (out / 'handler').write_text('ran'))\n"
+            "if sys.argv[2] == 'thread':\n"
+            "    threading.Thread(target=lambda: (time.sleep(0.3), (out / 'thread').write_text('done'))).start()\n"
+            "sys.stdout.write('unflushed')\nleave(3)\n")
+    for mode in ("plain", "thread"):
+        d = tmp_path / mode
+        d.mkdir()
+        p = subprocess.run([sys.executable, "-c", code, str(d), mode], capture_output=True, text=True, timeout=60)
+        assert (p.returncode, p.stdout) == (3, "unflushed"), p.stderr
+        assert (d / "handler").read_text() == "ran"
+        assert (d / "thread").exists() == (mode == "thread")

@@ -491,5 +491,31 @@ def main(argv=None):
         return EXIT_FAILURE
 
 
+def leave(status):
+    """End the process with ``status`` (an exit status, None for 0) once its work is on disk: the exit handlers run
+    (logging's, Dask's, the FMU folders' removal) and the output is flushed, then ``os._exit`` skips the
+    interpreter's finalisation, where numpy, fmpy, PySpice and the FMU's modules are torn down one by one for
+    nothing (about 40 ms of a short ``detube run``). Where a thread other than the main one still runs, the
+    ordinary exit, which waits for it."""
+    import atexit
+    import threading
+
+    status = 0 if status is None else status
+    if any(t is not threading.main_thread() and not t.daemon and t.is_alive() for t in threading.enumerate()):
+        sys.exit(status)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a closed pipe (`detube ... | head`) or stream: nothing more to say
+            pass
+    os._exit(status if isinstance(status, int) else 1)
+
+
+def entry():
+    """The ``detube`` command: ``main`` on the command line's arguments, then ``leave`` with its status."""
+    leave(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
