@@ -569,7 +569,7 @@ leave(0)
 def scenario_setup(scenario, fmu_path=None):
     """A scenario's run in a fresh Python process, as ``detube run`` pays it (results not written), in s:
     {"wall", "stepping", "steps", "start", "libraries", "detube"}: the process's wall time, the stepping part of
-    it and the steps; the set-up (the rest) as the interpreter's start, numpy's and fmpy's imports, and detube's
+    it and the steps; the set-up (the rest) as the interpreter's start and exit, numpy's and fmpy's imports, and detube's
     part (its modules, the scenario, the cached FMU looked up unless ``fmu_path`` is given, PySpice and ngspice
     started, the FMU loaded and initialised)."""
     r, wall = _fresh_process(_RUN_SCRIPT, scenario, str(fmu_path) if fmu_path else "cached")
@@ -628,7 +628,7 @@ def cosim_speed(quick=False, out=print, fmu=None):
     out(f"actuator-step in a fresh process (as `detube run`, results not written): {1e3 * wall:.0f} ms, of which "
         f"set-up {1e3 * (wall - stepping):.0f} ms and stepping {1e3 * stepping:.0f} ms ({r['steps']} steps); set-up "
         f"{(wall - stepping) / wall:.2f} of the run (target <= 1/3)")
-    out(f"  set-up: Python's start {1e3 * r['start']:.0f} ms, numpy and fmpy imported {1e3 * r['libraries']:.0f} ms, "
+    out(f"  set-up: Python's start and exit {1e3 * r['start']:.0f} ms, numpy and fmpy imported {1e3 * r['libraries']:.0f} ms, "
         f"detube's part {1e3 * r['detube']:.0f} ms (its modules, the scenario, PySpice and ngspice started, the FMU "
         f"loaded and initialised)")
     rows.append(dict(scenario="actuator-step", coupling="fresh process", setup_s=wall - stepping, stepping_s=stepping,
