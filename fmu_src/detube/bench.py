@@ -569,9 +569,9 @@ leave(0)
 def scenario_setup(scenario, fmu_path=None):
     """A scenario's run in a fresh Python process, as ``detube run`` pays it (results not written), in s:
     {"wall", "stepping", "steps", "start", "libraries", "detube"}: the process's wall time, the stepping part of
-    it and the steps; the set-up (the rest) as the interpreter's start and exit, numpy's and fmpy's imports, and detube's
-    part (its modules, the scenario, the cached FMU looked up unless ``fmu_path`` is given, PySpice and ngspice
-    started, the FMU loaded and initialised)."""
+    it and the steps; the set-up (the rest) as the interpreter's start and exit, numpy's and fmpy's imports, and
+    detube's part (its modules, the scenario, the cached FMU looked up unless ``fmu_path`` is given, PySpice and
+    ngspice started, the FMU loaded and initialised)."""
     r, wall = _fresh_process(_RUN_SCRIPT, scenario, str(fmu_path) if fmu_path else "cached")
     return dict(wall=wall, stepping=r["stepping"], steps=r["steps"], start=wall - r["in_process"],
                 libraries=r["libraries"], detube=r["in_process"] - r["libraries"] - r["stepping"])
