@@ -628,7 +628,8 @@ def cosim_speed(quick=False, out=print, fmu=None):
     out(f"actuator-step in a fresh process (as `detube run`, results not written): {1e3 * wall:.0f} ms, of which "
         f"set-up {1e3 * (wall - stepping):.0f} ms and stepping {1e3 * stepping:.0f} ms ({r['steps']} steps); set-up "
         f"{(wall - stepping) / wall:.2f} of the run (target <= 1/3)")
-    out(f"  set-up: Python's start and exit {1e3 * r['start']:.0f} ms, numpy and fmpy imported {1e3 * r['libraries']:.0f} ms, "
+    out(f"  set-up: Python's start and exit {1e3 * r['start']:.0f} ms, numpy and fmpy imported "
+        f"{1e3 * r['libraries']:.0f} ms, "
         f"detube's part {1e3 * r['detube']:.0f} ms (its modules, the scenario, PySpice and ngspice started, the FMU "
         f"loaded and initialised)")
     rows.append(dict(scenario="actuator-step", coupling="fresh process", setup_s=wall - stepping, stepping_s=stepping,

@@ -3,8 +3,8 @@
 (``detube bench fmu``, the set-up rows).
 
 Brent's root finder and LAPACK (f2py's ``_flapack``; for the kernel, the routines of the OpenBLAS scipy bundles,
-or else ``cython_lapack``'s C functions) are scipy's compiled modules, loaded from their files: the ones ``scipy.optimize.brentq`` and ``scipy.linalg.lapack``
-call, so the results are the same to the last bit. Each is registered under its own name, so that scipy,
+or else ``cython_lapack``'s C functions) are scipy's compiled modules, loaded from their files: the ones
+``scipy.optimize.brentq`` and ``scipy.linalg.lapack`` call, so the results are the same to the last bit. Each is registered under its own name, so that scipy,
 imported later in the process, uses the same module; where scipy's layout is not the one expected, the public
 modules are imported instead. The bounded scalar minimiser is pure Python in scipy, transcribed here
 (``minimize_bounded``). ``tests/test_scipy_direct.py`` holds all of them to scipy's answers."""
