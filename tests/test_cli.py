@@ -99,3 +99,11 @@ def test_the_command_leaves_with_its_status_its_output_flushed_and_its_exit_hand
         assert (p.returncode, p.stdout) == (3, "unflushed"), p.stderr
         assert (d / "handler").read_text() == "ran"
         assert (d / "thread").exists() == (mode == "thread")
+    # output that cannot be written at the end (a full disk: a stream whose writes fail with ENOSPC) is not a
+    # success: the message, and Python's own status for it
+    full = ("import errno, io, sys\nfrom detube.cli import leave\n"
+            "class Full(io.RawIOBase):\n    def writable(self):\n        return True\n"
+            "    def write(self, b):\n        raise OSError(errno.ENOSPC, 'No space left on device')\n"
+            "sys.stdout = io.TextIOWrapper(io.BufferedWriter(Full()))\nprint('result')\nleave(0)\n")
+    p = subprocess.run([sys.executable, "-c", full], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 120 and "output not written: [Errno 28]" in p.stderr, p.stderr

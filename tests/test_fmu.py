@@ -292,25 +292,36 @@ def test_instances_of_one_fmu_file_share_one_extracted_folder_removed_at_exit(fm
     assert not os.path.exists(folders[0])  # removed at the process's exit
 
 
-def test_the_cached_fmu_runs_from_one_extraction_kept_beside_it_and_made_again_when_the_file_changes(fmu, tmp_path):
-    """The cache's FMU (``fmu-<hash>/DielectricTube.fmu``) is extracted once beside it, not once a process: two
-    processes load the same library from that folder, which stays; a replaced file gets a fresh extraction."""
+def test_the_cached_fmu_runs_from_one_extraction_kept_beside_it_and_a_new_one_when_the_file_changes(fmu, tmp_path):
+    """The cache's FMU (a folder ``cached_fmu`` marked) is extracted once beside it, not once a process: two
+    processes load the same library from that folder, which stays; a replaced file gets a folder of its own (the
+    old one is left to whoever still uses it). An FMU in a folder of the user's, whatever its name, is left alone."""
+    from detube.fmu.cache import CACHED
+
     cached = tmp_path / "fmu-0123456789abcdef" / "DielectricTube.fmu"
     cached.parent.mkdir()
     shutil.copy(fmu, cached)
+    (cached.parent / CACHED).write_text("")
     code = ("import json, sys\nfrom detube.cosim.fmu_driver import FmuTube\nt = FmuTube(sys.argv[1])\n"
             "assert t.step(voltage=1000.0) == 0\nt.close()\n"
             "libs = sorted({line.split()[-1] for line in open('/proc/self/maps')\n"
             "               if line.rstrip().endswith('/DielectricTube.so')})\n"
             "print(json.dumps([str(t.unzip), libs]))\n")
     first, libs = run_script(tmp_path, code, cached)
-    assert first == str(cached.parent / "extracted") and libs[0].startswith(first + os.sep), (first, libs)
-    marker = Path(first) / "marker"
-    marker.write_text("")                        # the next process reuses the folder as it is
-    assert run_script(tmp_path, code, cached)[0] == first and marker.exists()
-    shutil.copy(fmu, cached)                     # a new file (a new time): extracted again
-    assert run_script(tmp_path, code, cached)[0] == first and not marker.exists()
+    assert Path(first).parent == cached.parent and Path(first).name.startswith("extracted-"), first
+    assert libs[0].startswith(first + os.sep), (first, libs)
+    assert run_script(tmp_path, code, cached)[0] == first
+    shutil.copy(fmu, cached)                     # a new file (a new time): a new folder, the old one kept
+    second = run_script(tmp_path, code, cached)[0]
+    assert second != first and os.path.isdir(first) and os.path.isdir(second)
     assert [p.name for p in cached.parent.iterdir() if p.name.startswith(".extracting")] == []
+
+    mine = tmp_path / "fmu-v2" / "DielectricTube.fmu"   # the user's own folder: extracted per process, removed
+    mine.parent.mkdir()
+    shutil.copy(fmu, mine)
+    folder = run_script(tmp_path, code, mine)[0]
+    assert Path(folder).parent != mine.parent and not os.path.exists(folder)
+    assert sorted(p.name for p in mine.parent.iterdir()) == ["DielectricTube.fmu"]
 
 
 def test_a_closed_instance_reset_for_reuse_runs_as_a_new_one(fmu):

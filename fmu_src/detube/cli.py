@@ -501,15 +501,29 @@ def leave(status):
     import threading
 
     status = 0 if status is None else status
-    if any(t is not threading.main_thread() and not t.daemon and t.is_alive() for t in threading.enumerate()):
+    if not isinstance(status, int) or any(t is not threading.main_thread() and not t.daemon and t.is_alive()
+                                          for t in threading.enumerate()):
         sys.exit(status)
     atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
         try:
-            stream.flush()
-        except (OSError, ValueError):   # a closed pipe (`detube ... | head`) or stream: nothing more to say
+            if stream is not None:
+                stream.flush()
+        except BrokenPipeError:         # `detube ... | head`: the reader wanted no more
             pass
-    os._exit(status if isinstance(status, int) else 1)
+        except (OSError, ValueError) as e:
+            # output lost (a full disk, a closed stream): not a success, as Python's own exit would say (120)
+            try:
+                os.write(2, f"detube: output not written: {e}\n".encode())
+            except OSError:
+                pass
+            status = status or 120
+    try:   # C libraries' buffered output (ngspice's, the FMU's), which os._exit would drop
+        import ctypes
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+    os._exit(status)
 
 
 def entry():

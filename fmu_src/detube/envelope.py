@@ -477,9 +477,13 @@ class Envelope:
 
     def limit_at(self, f):
         """(q, phi, l) on the limit curve at force f, from the interpolating polynomials of its parts."""
-        for p in self.limit_parts():
+        parts = self.limit_parts()
+        for p in parts:
             if p.f.min() - 1e-14 <= f <= p.f.max() + 1e-14:
                 return p.interpolate(f)
+        if self.f_min <= f <= self.f_max:   # inside a jump (its two sides 1e-10 of the range apart): the nearer
+            p = min(parts, key=lambda p: min(abs(f - p.f.min()), abs(f - p.f.max())))
+            return p.interpolate(min(max(f, p.f.min()), p.f.max()))
         raise ParameterError(f"force {f:g} is outside the envelope's range [{self.f_min:g}, {self.f_max:g}]")
 
     def si(self, design, ring_mass=None):

@@ -72,7 +72,8 @@ def lapack_address(name):
     if spec is None or not spec.submodule_search_locations:
         return None
     libs = os.path.join(os.path.dirname(list(spec.submodule_search_locations)[0]), "scipy.libs")
-    found = [p for p in glob.glob(os.path.join(libs, "libscipy_openblas*.so*")) if "64" not in os.path.basename(p)]
+    found = [p for p in glob.glob(os.path.join(libs, "libscipy_openblas*.so*"))
+             if not os.path.basename(p).startswith("libscipy_openblas64")]
     if len(found) != 1:
         return None
     try:

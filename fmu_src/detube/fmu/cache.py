@@ -15,6 +15,8 @@ from ..paths import cache_root
 from .interface import MODEL_NAME
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
+#: the file that marks a folder of the cache (``extracted`` keeps its FMU's extraction there, and only there)
+CACHED = ".detube-cached-fmu"
 
 
 def libpython_path():
@@ -63,35 +65,44 @@ def cached_fmu(cache_dir=None, log=print):
         from .build import build_fmu
 
         build_fmu(path.parent, log=log)
+    mark = path.parent / CACHED
+    if not mark.exists():
+        try:
+            mark.write_text("made by detube.fmu.cache.cached_fmu: its extraction may be kept beside it\n")
+        except OSError:
+            pass
     return path
 
 
 def extracted(path):
-    """The folder beside a cached FMU (``cached_fmu``'s ``fmu-<hash>/DielectricTube.fmu``) that holds its files,
-    extracted at the first call on the machine and kept with it; None for any other FMU file (a host extracts that
-    one itself). Every process that runs the cached FMU loads it from there instead of extracting 4 MB again (15 ms
-    of each ``detube run``'s set-up). A stamp of the FMU's size and time says which file the folder was made from;
-    a stale folder is replaced. Made in a temporary folder and renamed, so that processes starting together (a
-    sweep's workers) never load a half-written one."""
+    """The folder beside an FMU that ``cached_fmu`` made (its folder holds the ``CACHED`` mark) where the FMU's files
+    are extracted, at the first call on the machine, and kept; None for any other FMU file (a host extracts that
+    one itself) and wherever the folder cannot be had (a cache that is not writable: the caller extracts then).
+    Every process that runs the cached FMU loads it from there instead of extracting 4 MB again (15 ms of each
+    ``detube run``'s set-up). The folder is named after the FMU file's size and time, so a replaced file gets a new
+    one and no folder is ever replaced under a process that uses it; it is made in a temporary folder and renamed
+    into place (processes that start together, a sweep's workers, each use whichever rename came first)."""
     path = Path(path)
-    if path.name != f"{MODEL_NAME}.fmu" or not path.parent.name.startswith("fmu-"):
-        return None
-    folder = path.parent / "extracted"
-    st = path.stat()
-    key = f"{st.st_size} {st.st_mtime_ns}"
-    stamp = folder / ".extracted-from"
-    if stamp.is_file() and stamp.read_text() == key:
-        return folder
-    tmp = Path(tempfile.mkdtemp(prefix=".extracting-", dir=path.parent))
     try:
-        with zipfile.ZipFile(path) as z:
-            z.extractall(tmp)
-        (tmp / stamp.name).write_text(key)
-        if folder.exists():
-            shutil.rmtree(folder, ignore_errors=True)
-        os.rename(tmp, folder)
-    except OSError:
-        # another process renamed its copy first (or the folder is not writable): use it if it is this file's
-        shutil.rmtree(tmp, ignore_errors=True)
-        return folder if stamp.is_file() and stamp.read_text() == key else None
-    return folder
+        if not (path.parent / CACHED).is_file():
+            return None
+        st = path.stat()
+        folder = path.parent / f"extracted-{st.st_size}-{st.st_mtime_ns}"
+        if (folder / "modelDescription.xml").is_file():
+            return folder
+        tmp = Path(tempfile.mkdtemp(prefix=".extracting-", dir=path.parent))
+        try:
+            with zipfile.ZipFile(path) as z:
+                z.extractall(tmp)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o755 & ~umask)   # mkdtemp's 0700 would shut out another user of a shared cache
+            os.rename(tmp, folder)
+        except OSError:
+            if not (folder / "modelDescription.xml").is_file():   # not another process's rename first
+                raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return folder
+    except (OSError, zipfile.BadZipFile):
+        return None
