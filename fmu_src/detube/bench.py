@@ -1076,10 +1076,51 @@ def envelope_bench(quick=False, out=print):
     return rows
 
 
+def envelope_map_bench(quick=False, out=print):
+    """The envelope over the design map's range (``envelope.MAP_*``: aspects, pre-stretches, the three force ranges;
+    the Koh 2011 breakdown law of the default film): each design's area at ``detube envelope``'s default resolution
+    and at the design map's (12 intervals, refined from the estimate) against the same computation on 80 Chebyshev
+    intervals along the force curves and 40 along each part of the limit and the rest curve, with no refinement.
+    Prints, for each force range and for all, the largest difference and estimate relative to the area, in how
+    many designs the estimate bounds the difference, and the default's run time. ``quick``: the middle force only."""
+    from .breakdown import KOH_2011
+    from .envelope import MAP_ASPECTS, MAP_FORCE_RATIO, MAP_FORCES, MAP_PRESTRETCHES, resolution, tube_envelope
+    from .params import TubeDesign
+    from .tube import Tube
+
+    d = TubeDesign()
+    koh = KOH_2011.scaled(d.field_scale)
+    rows = []
+    for fmax in (MAP_FORCES[1:2] if quick else MAP_FORCES):
+        for a in MAP_ASPECTS:
+            for b in MAP_PRESTRETCHES:
+                fmin, tube = MAP_FORCE_RATIO * fmax, Tube(a, b, d.Jlim)
+                t0 = time.perf_counter()
+                e = tube_envelope(tube, fmin, fmax, breakdown=koh)
+                dt = time.perf_counter() - t0
+                m = tube_envelope(tube, fmin, fmax, breakdown=koh, **resolution(12))
+                r = tube_envelope(tube, fmin, fmax, breakdown=koh, n_curve=80, n_limit=40, n_rest=40, rtol=None)
+                rows.append(dict(aspect=a, prestretch=b, force_max=fmax, seconds=dt,
+                                 err=abs(e.area / r.area - 1), estimate=e.area_error / r.area,
+                                 err_map=abs(m.area / r.area - 1), estimate_map=m.area_error / r.area))
+    out(f"{'force range':<18}{'designs':>8}{'default: err':>14}{'estimate':>10}{'bounds':>8}{'mean s':>8}"
+        f"{'max s':>7}{'map (12): err':>15}{'bounds':>8}")
+    for fmax in sorted({r["force_max"] for r in rows}) + [None]:
+        g = [r for r in rows if fmax is None or r["force_max"] == fmax]
+        label = "all" if fmax is None else f"f in [{MAP_FORCE_RATIO * fmax:.3g}, {fmax:.3g}]"
+        out(f"{label:<18}{len(g):>8}{max(r['err'] for r in g):>14.1e}{max(r['estimate'] for r in g):>10.1e}"
+            f"{sum(r['estimate'] >= r['err'] for r in g):>8}{sum(r['seconds'] for r in g) / len(g):>8.2f}"
+            f"{max(r['seconds'] for r in g):>7.2f}{max(r['err_map'] for r in g):>15.1e}"
+            f"{sum(r['estimate_map'] >= r['err_map'] for r in g):>8}")
+    out(f"machine: {machine()}")
+    return rows
+
+
 BENCHES = {"solver": lambda q: solver_bench(quick=q), "range": lambda q: range_bench(quick=q),
            "fmu": lambda q: fmu_bench(quick=q), "cosim": lambda q: cosim_bench(quick=q),
            "wrinkling": lambda q: wrinkling_bench(quick=q), "sweep": lambda q: sweep_bench(quick=q),
-           "sweep-memory": lambda q: sweep_memory_bench(quick=q), "envelope": lambda q: envelope_bench(quick=q)}
+           "sweep-memory": lambda q: sweep_memory_bench(quick=q), "envelope": lambda q: envelope_bench(quick=q),
+           "envelope-map": lambda q: envelope_map_bench(quick=q)}
 
 
 def run(what, quick=False, doc=None):
