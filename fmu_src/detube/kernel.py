@@ -22,7 +22,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .paths import cache_root
+from .paths import cache_root, make_shared
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "kernel.c"
@@ -54,9 +54,7 @@ def compile_shared(sources, dest, flags=(), libs=(), what="a shared library"):
             raise CompileError(f"compiling {what} took more than 300 s: {' '.join(cmd)}") from None
         if p.returncode != 0:
             raise CompileError(f"compiling {what} failed: {' '.join(cmd)}\n{p.stderr}")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o755 & ~umask)  # mkstemp's file is 0600: a library others load (the FMU's) must be readable
+        make_shared(tmp)  # mkstemp's file is 0600: a library others load (the FMU's) must be readable
         os.replace(tmp, dest)
     finally:
         if os.path.exists(tmp):

@@ -22,3 +22,11 @@ def cache_root():
     """The folder of detube's builds and records (FMUs, the solver's kernel, netlists ngspice accepted):
     ``$DETUBE_CACHE`` or ``~/.cache/detube``. Here, not in ``kernel``, whose import loads the kernel."""
     return Path(os.environ.get("DETUBE_CACHE") or Path.home() / ".cache" / "detube")
+
+
+def make_shared(path, mode=0o755):
+    """Give ``path`` (a file or folder made by mkstemp or mkdtemp, whose 0600/0700 would shut out other users of a
+    shared cache) ``mode`` as the user's umask allows, as a file made with open() would get."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, mode & ~umask)

@@ -4,8 +4,8 @@
 
 Brent's root finder and LAPACK (f2py's ``_flapack``; for the kernel, the routines of the OpenBLAS scipy bundles,
 or else ``cython_lapack``'s C functions) are scipy's compiled modules, loaded from their files: the ones
-``scipy.optimize.brentq`` and ``scipy.linalg.lapack`` call, so the results are the same to the last bit. Each is registered under its own name, so that scipy,
-imported later in the process, uses the same module; where scipy's layout is not the one expected, the public
+``scipy.optimize.brentq`` and ``scipy.linalg.lapack`` call, so the results are the same to the last bit. Each is
+registered under its own name, so that scipy, imported later in the process, uses the same module; where scipy's layout is not the one expected, the public
 modules are imported instead. The bounded scalar minimiser is pure Python in scipy, transcribed here
 (``minimize_bounded``). ``tests/test_scipy_direct.py`` holds all of them to scipy's answers."""
 import importlib.machinery
@@ -21,17 +21,25 @@ import numpy as np
 XTOL, RTOL, MAXITER = 2e-12, 4 * np.finfo(float).eps, 100
 
 
+def _scipy_folder():
+    """scipy's package folder, found without running its ``__init__`` (version checks and helpers the compiled
+    modules do not need); None without scipy."""
+    spec = importlib.util.find_spec("scipy")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return list(spec.submodule_search_locations)[0]
+
+
 def _extension(package, name):
     """The compiled module scipy.<package>.<name>, loaded from its file; None where there is none (or it does not
     load)."""
     full = f"scipy.{package}.{name}"
     if full in sys.modules:
         return sys.modules[full]
-    # where scipy is, without running its __init__ (version checks and helpers the compiled modules do not need)
-    spec = importlib.util.find_spec("scipy")
-    if spec is None or not spec.submodule_search_locations:
+    scipy_folder = _scipy_folder()
+    if scipy_folder is None:
         return None
-    folder = os.path.join(list(spec.submodule_search_locations)[0], package)
+    folder = os.path.join(scipy_folder, package)
     for suffix in importlib.machinery.EXTENSION_SUFFIXES:
         path = os.path.join(folder, name + suffix)
         if not os.path.isfile(path):
@@ -68,10 +76,10 @@ def lapack_address(name):
     import ctypes
     import glob
 
-    spec = importlib.util.find_spec("scipy")
-    if spec is None or not spec.submodule_search_locations:
+    scipy_folder = _scipy_folder()
+    if scipy_folder is None:
         return None
-    libs = os.path.join(os.path.dirname(list(spec.submodule_search_locations)[0]), "scipy.libs")
+    libs = os.path.join(os.path.dirname(scipy_folder), "scipy.libs")
     found = [p for p in glob.glob(os.path.join(libs, "libscipy_openblas*.so*"))
              if not os.path.basename(p).startswith("libscipy_openblas64")]
     if len(found) != 1:

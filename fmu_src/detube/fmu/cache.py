@@ -11,7 +11,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from ..paths import cache_root
+from ..paths import cache_root, make_shared
 from .interface import MODEL_NAME
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
@@ -94,9 +94,7 @@ def extracted(path):
         try:
             with zipfile.ZipFile(path) as z:
                 z.extractall(tmp)
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o755 & ~umask)   # mkdtemp's 0700 would shut out another user of a shared cache
+            make_shared(tmp)
             os.rename(tmp, folder)
         except OSError:
             if not (folder / "modelDescription.xml").is_file():   # not another process's rename first
