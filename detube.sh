@@ -33,7 +33,7 @@ setup() {
   if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ detube.sh -nt "$stamp" ]; then
     echo "detube.sh: installing detube and its dependencies into $VENV (the first time about a minute)" >&2
     # editable in the compat mode: a plain path in a .pth file, where the default mode imports a finder (pathlib,
-    # re, urllib) at every interpreter start, about 10 ms of each short run
+    # re, urllib) at every interpreter start
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]' \
       --config-settings editable_mode=compat 2>&1 | grep -v "is ignored" || true
     "$VENV/bin/python" -c "import detube, numpy, scipy, matplotlib, pytest, xdist, pythonfmu, fmpy, PySpice, libcosimpy, distributed, pyarrow" && touch "$stamp"

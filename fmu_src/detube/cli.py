@@ -495,7 +495,7 @@ def leave(status):
     """End the process with ``status`` (an exit status, None for 0) once its work is on disk: the exit handlers run
     (logging's, Dask's, the FMU folders' removal) and the output is flushed, then ``os._exit`` skips the
     interpreter's finalisation, where numpy, fmpy, PySpice and the FMU's modules are torn down one by one for
-    nothing (about 40 ms of a short ``detube run``). Where a thread other than the main one still runs, the
+    nothing (a noticeable part of a short ``detube run``). Where a thread other than the main one still runs, the
     ordinary exit, which waits for it."""
     import atexit
     import threading

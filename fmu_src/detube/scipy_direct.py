@@ -71,7 +71,7 @@ def lapack_address(name):
     """The address of LAPACK's Fortran routine ``name`` (``dgetrf``) in the OpenBLAS that scipy's wheels bundle
     (``scipy.libs/libscipy_openblas*.so``, 32-bit integers, its symbols prefixed ``scipy_``): the function that
     ``_flapack`` and ``cython_lapack`` call, reached without loading ``cython_lapack``, whose import runs scipy's
-    ``__init__`` (20 ms of a first FMU instance). None where scipy is laid out otherwise (a distribution's scipy
+    ``__init__`` (most of a first FMU instance's instantiate). None where scipy is laid out otherwise (a distribution's scipy
     on the system's LAPACK, a 64-bit integer build): ``cython_lapack`` is the way then."""
     import ctypes
     import glob

@@ -78,8 +78,8 @@ def extracted(path):
     """The folder beside an FMU that ``cached_fmu`` made (its folder holds the ``CACHED`` mark) where the FMU's files
     are extracted, at the first call on the machine, and kept; None for any other FMU file (a host extracts that
     one itself) and wherever the folder cannot be had (a cache that is not writable: the caller extracts then).
-    Every process that runs the cached FMU loads it from there instead of extracting 4 MB again (15 ms of each
-    ``detube run``'s set-up). The folder is named after the FMU file's size and time, so a replaced file gets a new
+    Every process that runs the cached FMU loads it from there instead of extracting 4 MB again at each
+    ``detube run``. The folder is named after the FMU file's size and time, so a replaced file gets a new
     one and no folder is ever replaced under a process that uses it; it is made in a temporary folder and renamed
     into place (processes that start together, a sweep's workers, each use whichever rename came first)."""
     path = Path(path)
